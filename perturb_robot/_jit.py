@@ -1,0 +1,42 @@
+"""One place that configures numba for every compiled kernel of the package.
+
+Numba's on-disk cache is keyed on the file of the function being compiled only, so a change in a
+kernel that another kernel calls (an MDP step called by AdaPT, say) would leave a stale cache
+behind. We key the cache folder on a hash of every source file that holds kernels instead: edit
+any of them and everything recompiles once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+_KERNEL_SOURCES = ("domains", "learning")
+
+
+def _source_hash() -> str:
+    digest = hashlib.sha256()
+    for folder in _KERNEL_SOURCES:
+        for path in sorted((_PACKAGE / folder).glob("*.py")):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("PERTURB_ROBOT_CACHE") or os.environ.get("XDG_CACHE_HOME")
+    root = Path(base) if base else Path.home() / ".cache"
+    if not os.environ.get("PERTURB_ROBOT_CACHE"):
+        root = root / "perturb-robot"
+    return root / "numba" / _source_hash()
+
+
+import numba  # noqa: E402
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = str(_cache_dir())
+
+#: ``@njit`` for the package's kernels: cached, nogil, and no fastmath (the paper's arithmetic).
+njit = numba.njit(cache=True, nogil=True)

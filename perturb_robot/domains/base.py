@@ -1,0 +1,173 @@
+"""The team MDP ⟨S, A_H, A_R, T, R⟩ of §3, generalised to any number of agents.
+
+States are integers ``0 .. n_states-1``. A joint action ⟨a_1, ..., a_n⟩ is one integer in mixed
+radix with agent 0 (the human) most significant and the last agent (the robot) least significant,
+so with two agents ``joint = a_h * n_actions + a_r`` and a Q-table of shape
+``(n_states, n_joint)`` reshapes to ``Q[s, a_h, a_r]``.
+
+Every domain has two implementations of its dynamics that are kept apart on purpose:
+
+- a compiled sampler (``kernel_kind`` plus ``kernel_params``) that the learning kernels call;
+- an exact transition distribution written as plain Python enumeration, for tests.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+from perturb_robot.errors import InvalidParameterError, InvalidStateError
+
+#: ``kernel_kind`` codes understood by :func:`perturb_robot.learning.kernels.env_step`.
+KIND_FIRE = 0
+KIND_GRID = 1
+
+START_MODES = ("task", "random")
+
+
+class TeamMDP(ABC):
+    """A fully observable multi-agent MDP with a shared reward.
+
+    Subclasses set :attr:`domain`, :attr:`action_names`, :attr:`n_agents` and :attr:`n_states`
+    and implement the abstract methods.
+    """
+
+    domain: ClassVar[str]
+    action_names: ClassVar[tuple[str, ...]]
+    n_agents: int
+    n_states: int
+
+    # -- sizes and codes ---------------------------------------------------------------------
+    @property
+    def n_actions(self) -> int:
+        """Actions per agent (the same set for every agent)."""
+        return len(self.action_names)
+
+    @property
+    def n_joint(self) -> int:
+        """Number of joint actions, ``n_actions ** n_agents``."""
+        return self.n_actions**self.n_agents
+
+    @property
+    def agent_names(self) -> tuple[str, ...]:
+        if self.n_agents == 2:
+            return ("human", "robot")
+        return tuple(f"agent{i}" for i in range(self.n_agents))
+
+    def joint_action(self, *actions: int | str) -> int:
+        """Encode per-agent actions (indices or names), agent 0 first, as one joint index."""
+        if len(actions) != self.n_agents:
+            raise InvalidStateError(
+                f"expected {self.n_agents} actions (one per agent), got {len(actions)}: {actions!r}"
+            )
+        joint = 0
+        for a in actions:
+            joint = joint * self.n_actions + self.action_index(a)
+        return joint
+
+    def split_joint(self, joint: int) -> tuple[int, ...]:
+        """Decode a joint index into per-agent action indices, agent 0 first."""
+        self.check_joint(joint)
+        out = []
+        for _ in range(self.n_agents):
+            out.append(joint % self.n_actions)
+            joint //= self.n_actions
+        return tuple(reversed(out))
+
+    def action_index(self, action: int | str) -> int:
+        if isinstance(action, str):
+            name = action.strip().upper()
+            if name not in self.action_names:
+                raise InvalidStateError(
+                    f"unknown action {action!r}: expected one of {', '.join(self.action_names)}"
+                )
+            return self.action_names.index(name)
+        if not 0 <= int(action) < self.n_actions:
+            raise InvalidStateError(
+                f"action index {action!r} out of range: expected 0..{self.n_actions - 1}"
+            )
+        return int(action)
+
+    def check_state(self, s: int) -> int:
+        if not 0 <= int(s) < self.n_states:
+            raise InvalidStateError(f"state {s!r} out of range: expected 0..{self.n_states - 1}")
+        return int(s)
+
+    def check_joint(self, joint: int) -> int:
+        if not 0 <= int(joint) < self.n_joint:
+            raise InvalidStateError(
+                f"joint action {joint!r} out of range: expected 0..{self.n_joint - 1}"
+            )
+        return int(joint)
+
+    # -- start distributions -----------------------------------------------------------------
+    def start_states(self, mode: str = "task") -> np.ndarray:
+        """States an episode starts from, drawn uniformly.
+
+        ``"task"``: the task's own initial state(s). ``"random"``: the domain's random initial
+        states (:meth:`random_start_states`).
+        """
+        if mode == "task":
+            return np.asarray(self.initial_states(), dtype=np.int64)
+        if mode == "random":
+            return self.random_start_states()
+        raise InvalidParameterError(
+            f"unknown start mode {mode!r}: expected one of {', '.join(START_MODES)}"
+        )
+
+    def random_start_states(self) -> np.ndarray:
+        """States a "random" episode starts from: every non-goal state unless a domain says."""
+        return np.flatnonzero(~self.goal_mask()).astype(np.int64)
+
+    def goal_mask(self) -> np.ndarray:
+        """Boolean array over states: True where the state is a goal (terminal)."""
+        return np.array([self.is_goal(s) for s in range(self.n_states)], dtype=bool)
+
+    # -- what subclasses provide -------------------------------------------------------------
+    @property
+    @abstractmethod
+    def kernel_kind(self) -> int:
+        """Which compiled sampler implements this domain."""
+
+    @abstractmethod
+    def kernel_params(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(float64 params, int64 table)`` handed to the compiled sampler."""
+
+    @abstractmethod
+    def initial_states(self) -> list[int]:
+        """The task's initial state(s)."""
+
+    @abstractmethod
+    def is_goal(self, s: int) -> bool:
+        """True if ``s`` is a goal state (the episode ends on reaching it)."""
+
+    @abstractmethod
+    def transition_distribution(self, s: int, joint: int) -> dict[int, tuple[float, float]]:
+        """Exact ``{s': (probability, reward)}`` for one state and joint action.
+
+        The reward is a function of ``(s, joint, s')``; the probabilities sum to one.
+        """
+
+    @abstractmethod
+    def transition_features(
+        self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray
+    ) -> np.ndarray:
+        """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist)."""
+
+    @abstractmethod
+    def describe(self) -> dict:
+        """JSON-ready description of the task (domain and every parameter)."""
+
+    @abstractmethod
+    def task_label(self) -> str:
+        """Short label such as ``[7,3]`` or ``goal (4,6)``."""
+
+    def step(self, s: int, joint: int, rng: np.random.Generator) -> tuple[int, float, bool]:
+        """Sample one transition in plain Python from the exact distribution (slow; for tests)."""
+        dist = self.transition_distribution(self.check_state(s), self.check_joint(joint))
+        nexts = list(dist)
+        probs = np.array([dist[n][0] for n in nexts])
+        s2 = nexts[int(rng.choice(len(nexts), p=probs / probs.sum()))]
+        return s2, dist[s2][1], self.is_goal(s2)

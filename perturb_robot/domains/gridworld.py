@@ -1,0 +1,354 @@
+"""The collaborative GridWorld of §5.2: two agents on a 10×10 grid reach a shared goal.
+
+A state is both positions, ``s = pos_h · 100 + pos_r`` with ``pos = row · 10 + col`` (10,000
+states). Each agent moves UP, DOWN, LEFT, RIGHT or WAITs; a move goes the intended way with
+probability 0.8 and to either side (perpendicular) with 0.1 each; a move off the grid stays put.
+Rewards per step: −1; +1 for each agent that enters a token cell alone, +5 (once) when two or more
+agents enter the same token cell together; −5 for each agent that ends the step on a pit; +20 when
+every agent stands on the goal, which ends the episode.
+
+Tokens are never used up: the paper's state is the two positions only (10,000 states), so a token
+cannot be marked collected. Paying a token on *entering* its cell keeps R a function of
+⟨s, a, s'⟩ and stops an agent earning by standing still on one. The layout (Fig. 7's is not
+given) ships as ``data/gridworld_layout.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from functools import cache
+from importlib import resources
+
+import numpy as np
+
+from perturb_robot._jit import njit
+from perturb_robot.domains.base import KIND_GRID, TeamMDP
+from perturb_robot.errors import InvalidParameterError, InvalidStateError
+
+UP, DOWN, LEFT, RIGHT, WAIT = range(5)
+MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+#: The two perpendicular slips of each move.
+SLIPS = ((LEFT, RIGHT), (RIGHT, LEFT), (DOWN, UP), (UP, DOWN), (WAIT, WAIT))
+EMPTY, TOKEN, PIT = 0, 1, 2
+
+P_AGENTS, P_ROWS, P_COLS, P_GOAL, P_STEP, P_ALONE, P_TOGETHER, P_PIT, P_GOAL_R, P_INTENDED = range(
+    10
+)
+N_PARAMS = 10
+
+
+@cache
+def load_layout() -> dict:
+    """The shipped layout: rows, cols, tokens, pits, start, training and test goals."""
+    text = resources.files("perturb_robot.domains").joinpath("data/gridworld_layout.json")
+    return json.loads(text.read_text())
+
+
+@njit
+def grid_step(p, cells, work, s, joint):
+    """Sample one step of the GridWorld. ``work`` is int64 scratch of length >= 3 · n_agents."""
+    n = int(p[P_AGENTS])
+    rows = int(p[P_ROWS])
+    cols = int(p[P_COLS])
+    n_cells = rows * cols
+    x = s
+    for k in range(n - 1, -1, -1):
+        work[k] = x % n_cells
+        x //= n_cells
+    x = joint
+    for k in range(n - 1, -1, -1):
+        work[n + k] = x % 5
+        x //= 5
+    p_int = p[P_INTENDED]
+    for k in range(n):
+        a = work[n + k]
+        pos = work[k]
+        if a != WAIT:
+            u = np.random.random()
+            if u >= p_int:
+                a = SLIPS[a][0] if u < p_int + 0.5 * (1.0 - p_int) else SLIPS[a][1]
+            r = pos // cols + MOVES[a][0]
+            c = pos % cols + MOVES[a][1]
+            if 0 <= r < rows and 0 <= c < cols:
+                pos = r * cols + c
+        work[2 * n + k] = pos
+    reward = -p[P_STEP]
+    goal = int(p[P_GOAL])
+    at_goal = 0
+    s2 = 0
+    for k in range(n):
+        new = work[2 * n + k]
+        s2 = s2 * n_cells + new
+        if new == goal:
+            at_goal += 1
+        if cells[new] == PIT:
+            reward -= p[P_PIT]
+        if cells[new] == TOKEN and new != work[k]:
+            first = True
+            for m in range(k):
+                if work[2 * n + m] == new and work[m] != new:
+                    first = False
+            if first:
+                together = 0
+                for m in range(k, n):
+                    if work[2 * n + m] == new and work[m] != new:
+                        together += 1
+                reward += p[P_TOGETHER] if together >= 2 else p[P_ALONE]
+    done = at_goal == n
+    if done:
+        reward += p[P_GOAL_R]
+    return s2, reward, done
+
+
+Cell = tuple[int, int]
+
+
+class GridTask(TeamMDP):
+    """One GridWorld task: the shared layout with one goal cell.
+
+    Args:
+        goal: goal cell ``(row, col)``.
+        start: each agent's start cell, agent 0 (human) first; defaults to the layout's.
+        tokens, pits: cells; default to the shipped layout's.
+        rows, cols: grid size (10 × 10).
+        n_agents: team size (2 is the paper's); ``start`` must then give one cell per agent.
+        step_cost, token_alone, token_together, pit_penalty, goal_reward, p_intended: the
+            paper's −1, +1, +5, −5, +20 and 0.8.
+    """
+
+    domain = "grid"
+    action_names = ("UP", "DOWN", "LEFT", "RIGHT", "WAIT")
+
+    def __init__(
+        self,
+        goal: Sequence[int] = (0, 0),
+        *,
+        start: Sequence[Sequence[int]] | None = None,
+        tokens: Sequence[Sequence[int]] | None = None,
+        pits: Sequence[Sequence[int]] | None = None,
+        rows: int | None = None,
+        cols: int | None = None,
+        n_agents: int = 2,
+        step_cost: float = 1.0,
+        token_alone: float = 1.0,
+        token_together: float = 5.0,
+        pit_penalty: float = 5.0,
+        goal_reward: float = 20.0,
+        p_intended: float = 0.8,
+    ) -> None:
+        layout = load_layout()
+        self.rows = int(rows if rows is not None else layout["rows"])
+        self.cols = int(cols if cols is not None else layout["cols"])
+        if self.rows < 1 or self.cols < 1:
+            raise InvalidParameterError(f"grid size {self.rows}x{self.cols} must be at least 1x1")
+        if not isinstance(n_agents, int) or n_agents < 1:
+            raise InvalidParameterError(f"n_agents={n_agents!r} must be an integer >= 1")
+        if not 0.0 <= p_intended <= 1.0:
+            raise InvalidParameterError(f"p_intended={p_intended!r} is out of range: 0..1")
+        self.n_agents = n_agents
+        self.goal = self._cell(goal, "goal")
+        self.tokens = tuple(self._cell(c, "token") for c in (tokens or layout["tokens"]))
+        self.pits = tuple(self._cell(c, "pit") for c in (pits if pits is not None else layout["pits"]))
+        if start is None:
+            start = layout["start"][:n_agents]
+        self.start = tuple(self._cell(c, "start") for c in start)
+        if len(self.start) != n_agents:
+            raise InvalidParameterError(
+                f"start gives {len(self.start)} cells for {n_agents} agents: one per agent needed"
+            )
+        if self.goal in self.pits:
+            raise InvalidParameterError(f"goal {self.goal} is a pit: choose another cell")
+        if all(c == self.goal for c in self.start):
+            raise InvalidParameterError(f"every agent starts on the goal {self.goal}")
+        self.step_cost = float(step_cost)
+        self.token_alone = float(token_alone)
+        self.token_together = float(token_together)
+        self.pit_penalty = float(pit_penalty)
+        self.goal_reward = float(goal_reward)
+        self.p_intended = float(p_intended)
+        self.n_cells = self.rows * self.cols
+        self.n_states = self.n_cells**n_agents
+
+    def _cell(self, cell: Sequence[int], what: str) -> Cell:
+        r, c = (int(v) for v in cell)
+        if not (0 <= r < self.rows and 0 <= c < self.cols):
+            raise InvalidParameterError(
+                f"{what} cell {tuple(cell)!r} is off the grid: rows 0..{self.rows - 1}, "
+                f"cols 0..{self.cols - 1}"
+            )
+        return (r, c)
+
+    # -- coding ------------------------------------------------------------------------------
+    def encode(self, *cells: Sequence[int]) -> int:
+        """Agent cells (agent 0 first) → state index."""
+        if len(cells) != self.n_agents:
+            raise InvalidStateError(f"expected {self.n_agents} cells, got {len(cells)}")
+        s = 0
+        for cell in cells:
+            r, c = self._cell(cell, "agent")
+            s = s * self.n_cells + r * self.cols + c
+        return s
+
+    def decode(self, s: int) -> tuple[Cell, ...]:
+        """State index → agent cells, agent 0 first."""
+        self.check_state(s)
+        out = []
+        for _ in range(self.n_agents):
+            pos = s % self.n_cells
+            out.append((pos // self.cols, pos % self.cols))
+            s //= self.n_cells
+        return tuple(reversed(out))
+
+    def cell_table(self) -> np.ndarray:
+        cells = np.full(self.n_cells, EMPTY, dtype=np.int64)
+        for r, c in self.tokens:
+            cells[r * self.cols + c] = TOKEN
+        for r, c in self.pits:
+            cells[r * self.cols + c] = PIT
+        return cells
+
+    # -- TeamMDP -----------------------------------------------------------------------------
+    @property
+    def kernel_kind(self) -> int:
+        return KIND_GRID
+
+    def kernel_params(self) -> tuple[np.ndarray, np.ndarray]:
+        p = np.zeros(N_PARAMS)
+        p[P_AGENTS] = self.n_agents
+        p[P_ROWS] = self.rows
+        p[P_COLS] = self.cols
+        p[P_GOAL] = self.goal[0] * self.cols + self.goal[1]
+        p[P_STEP] = self.step_cost
+        p[P_ALONE] = self.token_alone
+        p[P_TOGETHER] = self.token_together
+        p[P_PIT] = self.pit_penalty
+        p[P_GOAL_R] = self.goal_reward
+        p[P_INTENDED] = self.p_intended
+        return p, self.cell_table()
+
+    def initial_states(self) -> list[int]:
+        return [self.encode(*self.start)]
+
+    def is_goal(self, s: int) -> bool:
+        return all(c == self.goal for c in self.decode(s))
+
+    def goal_mask(self) -> np.ndarray:
+        mask = np.zeros(self.n_states, dtype=bool)
+        mask[self.encode(*([self.goal] * self.n_agents))] = True
+        return mask
+
+    def reward(self, s: int, s2: int) -> float:
+        """R(s, a, s') — it depends on the action only through s'."""
+        before, after = self.decode(s), self.decode(s2)
+        r = -self.step_cost
+        entered: dict[Cell, int] = {}
+        for b, a in zip(before, after, strict=True):
+            if a in self.pits:
+                r -= self.pit_penalty
+            if a in self.tokens and a != b:
+                entered[a] = entered.get(a, 0) + 1
+        for count in entered.values():
+            r += self.token_together if count >= 2 else self.token_alone
+        if all(a == self.goal for a in after):
+            r += self.goal_reward
+        return r
+
+    def _moves(self, cell: Cell, action: int) -> list[tuple[Cell, float]]:
+        if action == WAIT:
+            return [(cell, 1.0)]
+        side = (1.0 - self.p_intended) / 2
+        out = []
+        for a, pr in ((action, self.p_intended), (SLIPS[action][0], side), (SLIPS[action][1], side)):
+            r, c = cell[0] + MOVES[a][0], cell[1] + MOVES[a][1]
+            out.append(((r, c) if 0 <= r < self.rows and 0 <= c < self.cols else cell, pr))
+        return out
+
+    def transition_distribution(self, s: int, joint: int) -> dict[int, tuple[float, float]]:
+        cells = self.decode(s)
+        actions = self.split_joint(joint)
+        branches: list[tuple[tuple[Cell, ...], float]] = [((), 1.0)]
+        for cell, a in zip(cells, actions, strict=True):
+            branches = [(acc + (c,), p * q) for acc, p in branches for c, q in self._moves(cell, a)]
+        out: dict[int, float] = {}
+        for after, pr in branches:
+            s2 = self.encode(*after)
+            out[s2] = out.get(s2, 0.0) + pr
+        return {s2: (pr, self.reward(s, s2)) for s2, pr in out.items() if pr > 0}
+
+    def transition_features(self, s, joint, s2) -> np.ndarray:
+        s, joint, s2 = (np.asarray(x, dtype=np.int64) for x in (s, joint, s2))
+        n = s.shape[0]
+
+        def positions(states: np.ndarray) -> list[np.ndarray]:
+            out, x = [], states.copy()
+            for _ in range(self.n_agents):
+                out.append(x % self.n_cells)
+                x //= self.n_cells
+            return out[::-1]
+
+        def one_hot(values: np.ndarray, size: int) -> np.ndarray:
+            m = np.zeros((n, size))
+            m[np.arange(n), values] = 1.0
+            return m
+
+        parts = []
+        for pos in positions(s):
+            parts += [one_hot(pos // self.cols, self.rows), one_hot(pos % self.cols, self.cols)]
+        x = joint.copy()
+        acts = []
+        for _ in range(self.n_agents):
+            acts.append(one_hot(x % self.n_actions, self.n_actions))
+            x //= self.n_actions
+        parts += acts[::-1]
+        for pos in positions(s2):
+            parts += [one_hot(pos // self.cols, self.rows), one_hot(pos % self.cols, self.cols)]
+        return np.concatenate(parts, axis=1)
+
+    def describe(self) -> dict:
+        return {
+            "domain": self.domain,
+            "goal": list(self.goal),
+            "start": [list(c) for c in self.start],
+            "tokens": [list(c) for c in self.tokens],
+            "pits": [list(c) for c in self.pits],
+            "rows": self.rows,
+            "cols": self.cols,
+            "n_agents": self.n_agents,
+            "step_cost": self.step_cost,
+            "token_alone": self.token_alone,
+            "token_together": self.token_together,
+            "pit_penalty": self.pit_penalty,
+            "goal_reward": self.goal_reward,
+            "p_intended": self.p_intended,
+        }
+
+    def task_label(self) -> str:
+        return f"({self.goal[0]},{self.goal[1]})"
+
+    def task_key(self) -> list[int]:
+        return list(self.goal)
+
+    def __repr__(self) -> str:
+        return f"GridTask(goal={self.goal}, start={self.start})"
+
+
+def training_goals() -> list[Cell]:
+    return [tuple(c) for c in load_layout()["training_goals"]]
+
+
+def test_goals() -> list[Cell]:
+    return [tuple(c) for c in load_layout()["test_goals"]]
+
+
+def random_test_goals(n: int, seed: int) -> list[Cell]:
+    """``n`` distinct goals off the corners, pits and start cells (the paper's random test goals)."""
+    layout = load_layout()
+    banned = {tuple(c) for c in layout["training_goals"] + layout["pits"] + layout["start"]}
+    cells = [
+        (r, c) for r in range(layout["rows"]) for c in range(layout["cols"]) if (r, c) not in banned
+    ]
+    if not 1 <= n <= len(cells):
+        raise InvalidParameterError(f"n={n} random test goals: expected 1..{len(cells)}")
+    rng = np.random.default_rng(seed)
+    return [cells[i] for i in sorted(rng.choice(len(cells), size=n, replace=False))]

@@ -1,0 +1,34 @@
+"""Exception types. Each names the bad value and what would be valid."""
+
+
+class PerturbRobotError(Exception):
+    """Base class for every error this package raises on purpose."""
+
+
+class InvalidParameterError(PerturbRobotError, ValueError):
+    """A parameter is out of range or of the wrong kind."""
+
+
+class InvalidStateError(PerturbRobotError, ValueError):
+    """A state or joint action is not part of the MDP."""
+
+
+class LibraryFileError(PerturbRobotError):
+    """A Q-value library file is missing, truncated, corrupt or does not match."""
+
+
+def check_range(name: str, value, low, high) -> None:
+    """Raise :class:`InvalidParameterError` unless ``low <= value <= high``."""
+    if not (low <= value <= high):
+        raise InvalidParameterError(f"{name}={value!r} is out of range: expected {low}..{high}")
+
+
+def check_positive_int(name: str, value, *, allow_zero: bool = False) -> int:
+    """Return ``value`` as an int, or raise if it is not a (non-negative) positive integer."""
+    if isinstance(value, bool) or int(value) != value:
+        raise InvalidParameterError(f"{name}={value!r} must be an integer")
+    value = int(value)
+    if value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else ">= 1"
+        raise InvalidParameterError(f"{name}={value!r} must be {bound}")
+    return value
