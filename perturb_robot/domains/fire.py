@@ -24,8 +24,8 @@ give probabilities above 100 % and are rejected.
 from __future__ import annotations
 
 import itertools
-from functools import cache
 from collections.abc import Sequence
+from functools import cache
 
 import numpy as np
 

@@ -1,0 +1,174 @@
+"""A library of Q-value functions L = {Q_1, ..., Q_N} learned on source tasks, and its file format.
+
+A library file is a ``.npz`` archive read with ``allow_pickle=False``: ``Q`` (N, n_states,
+n_joint), optionally ``Q_local`` (N, n_states, n_actions), and ``meta``, a JSON document (stored
+as UTF-8 bytes) with the format version, the domain, each source task's full description, the
+learning parameters, episodes and seed. Anything truncated, corrupt or not matching (domain,
+shape, version) is refused with :class:`~perturb_robot.errors.LibraryFileError` saying which.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from perturb_robot import __version__
+from perturb_robot.domains import FireTask, GridTask, TeamMDP, check_domain
+from perturb_robot.errors import InvalidParameterError, LibraryFileError, check_positive_int
+from perturb_robot.learning.params import QParams
+from perturb_robot.learning.q_learning import q_learning
+
+FORMAT = "perturb-robot-library"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class QLibrary:
+    """Source tasks with one learned joint Q each (and the robot's local Q, if kept)."""
+
+    domain: str
+    tasks: list[TeamMDP]
+    Q: np.ndarray
+    Q_local: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_domain(self.domain)
+        if len(self.tasks) != self.Q.shape[0]:
+            raise InvalidParameterError(f"{len(self.tasks)} tasks but {self.Q.shape[0]} Q's")
+        for t in self.tasks:
+            if t.domain != self.domain:
+                raise InvalidParameterError(f"task {t!r} is not a {self.domain} task")
+
+    def __len__(self) -> int:
+        return len(self.tasks)
+
+    def labels(self) -> list[str]:
+        return [t.task_label() for t in self.tasks]
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the library to ``path`` (``.npz`` is appended if missing) atomically."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        meta = {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "package_version": __version__,
+            "domain": self.domain,
+            "tasks": [t.describe() for t in self.tasks],
+            "shape": list(self.Q.shape),
+            **{k: v for k, v in self.meta.items() if k not in ("format", "version", "domain")},
+        }
+        arrays = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
+        if self.Q_local is not None:
+            arrays["Q_local"] = self.Q_local
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".part")
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, domain: str | None = None) -> QLibrary:
+        """Read a library file; ``domain`` (if given) must match the file's."""
+        path = Path(path)
+        if not path.is_file():
+            raise LibraryFileError(f"library file {str(path)!r} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                names = set(data.files)
+                if not {"Q", "meta"} <= names:
+                    raise LibraryFileError(
+                        f"{path}: not a library file (arrays {sorted(names)}; need Q and meta)"
+                    )
+                meta_raw = data["meta"].tobytes()
+                Q = data["Q"]
+                Q_local = data["Q_local"] if "Q_local" in names else None
+        except LibraryFileError:
+            raise
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+            raise LibraryFileError(f"{path}: truncated or corrupt library file ({exc})") from exc
+        try:
+            meta = json.loads(meta_raw.decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise LibraryFileError(f"{path}: metadata is not valid JSON ({exc})") from exc
+        if meta.get("format") != FORMAT:
+            raise LibraryFileError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+        if meta.get("version") != FORMAT_VERSION:
+            raise LibraryFileError(
+                f"{path}: format version {meta.get('version')!r}; this perturb-robot reads "
+                f"version {FORMAT_VERSION}"
+            )
+        file_domain = meta.get("domain")
+        if domain is not None and file_domain != domain:
+            raise LibraryFileError(f"{path}: a {file_domain!r} library, but {domain!r} was asked")
+        try:
+            tasks = [task_from_description(d) for d in meta["tasks"]]
+        except (KeyError, TypeError, InvalidParameterError, ValueError) as exc:
+            raise LibraryFileError(f"{path}: bad task description in metadata ({exc})") from exc
+        if not tasks:
+            raise LibraryFileError(f"{path}: the library has no source tasks")
+        want = (len(tasks), tasks[0].n_states, tasks[0].n_joint)
+        if Q.shape != want or Q.dtype != np.float64:
+            raise LibraryFileError(
+                f"{path}: Q has shape {Q.shape} ({Q.dtype}); {len(tasks)} {file_domain} tasks "
+                f"need {want} float64"
+            )
+        if Q_local is not None and Q_local.shape != (*want[:2], tasks[0].n_actions):
+            raise LibraryFileError(f"{path}: Q_local has shape {Q_local.shape}, expected "
+                                   f"{(*want[:2], tasks[0].n_actions)}")
+        if not np.all(np.isfinite(Q)):
+            raise LibraryFileError(f"{path}: Q holds non-finite values")
+        return cls(file_domain, tasks, Q, Q_local, meta)
+
+
+def task_from_description(d: dict) -> TeamMDP:
+    """Rebuild a task from :meth:`TeamMDP.describe` output."""
+    d = dict(d)
+    kind = d.pop("domain")
+    if kind == "fire":
+        wind, dryness, initial = d.pop("wind"), d.pop("dryness"), d.pop("initial")
+        return FireTask(wind, dryness, [tuple(x) for x in initial], **d)
+    if kind == "grid":
+        goal = d.pop("goal")
+        return GridTask(goal, **d)
+    raise InvalidParameterError(f"unknown domain {kind!r} in task description")
+
+
+def train_library(
+    tasks: list[TeamMDP],
+    episodes: int,
+    *,
+    params: QParams = QParams(),
+    local: bool = True,
+    seed: int = 0,
+    progress=None,
+) -> QLibrary:
+    """Learn one joint Q per source task by Q-learning from zeros, episodes from random starts.
+
+    ``progress`` (optional) is called with each finished task's index.
+    """
+    episodes = check_positive_int("episodes", episodes)
+    if not tasks:
+        raise InvalidParameterError("train_library needs at least one source task")
+    domain = tasks[0].domain
+    seeds = np.random.SeedSequence(seed).generate_state(len(tasks))
+    Qs, Qrs = [], []
+    for i, task in enumerate(tasks):
+        result = q_learning(task, episodes, local=local, start="random", params=params,
+                            seed=int(seeds[i]))
+        Qs.append(result.Q)
+        Qrs.append(result.Q_local)
+        if progress is not None:
+            progress(i)
+    meta = {"episodes": episodes, "params": params.to_dict(), "seed": seed, "start": "random"}
+    return QLibrary(domain, list(tasks), np.stack(Qs), np.stack(Qrs) if local else None, meta)
