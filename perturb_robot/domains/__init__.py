@@ -14,7 +14,9 @@ __all__ = ["DOMAINS", "START_MODES", "FireTask", "GridTask", "TeamMDP", "make_ta
 
 def check_domain(domain: str) -> str:
     if domain not in DOMAINS:
-        raise InvalidParameterError(f"unknown domain {domain!r}: expected one of {', '.join(DOMAINS)}")
+        raise InvalidParameterError(
+            f"unknown domain {domain!r}: expected one of {', '.join(DOMAINS)}"
+        )
     return domain
 
 

@@ -151,9 +151,7 @@ class TeamMDP(ABC):
         """
 
     @abstractmethod
-    def transition_features(
-        self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray
-    ) -> np.ndarray:
+    def transition_features(self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray) -> np.ndarray:
         """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist)."""
 
     @abstractmethod

@@ -149,7 +149,9 @@ class GridTask(TeamMDP):
         self.n_agents = n_agents
         self.goal = self._cell(goal, "goal")
         self.tokens = tuple(self._cell(c, "token") for c in (tokens or layout["tokens"]))
-        self.pits = tuple(self._cell(c, "pit") for c in (pits if pits is not None else layout["pits"]))
+        self.pits = tuple(
+            self._cell(c, "pit") for c in (pits if pits is not None else layout["pits"])
+        )
         if start is None:
             start = layout["start"][:n_agents]
         self.start = tuple(self._cell(c, "start") for c in start)
@@ -259,7 +261,11 @@ class GridTask(TeamMDP):
             return [(cell, 1.0)]
         side = (1.0 - self.p_intended) / 2
         out = []
-        for a, pr in ((action, self.p_intended), (SLIPS[action][0], side), (SLIPS[action][1], side)):
+        for a, pr in (
+            (action, self.p_intended),
+            (SLIPS[action][0], side),
+            (SLIPS[action][1], side),
+        ):
             r, c = cell[0] + MOVES[a][0], cell[1] + MOVES[a][1]
             out.append(((r, c) if 0 <= r < self.rows and 0 <= c < self.cols else cell, pr))
         return out
@@ -269,7 +275,7 @@ class GridTask(TeamMDP):
         actions = self.split_joint(joint)
         branches: list[tuple[tuple[Cell, ...], float]] = [((), 1.0)]
         for cell, a in zip(cells, actions, strict=True):
-            branches = [(acc + (c,), p * q) for acc, p in branches for c, q in self._moves(cell, a)]
+            branches = [((*acc, c), p * q) for acc, p in branches for c, q in self._moves(cell, a)]
         out: dict[int, float] = {}
         for after, pr in branches:
             s2 = self.encode(*after)

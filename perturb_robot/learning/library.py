@@ -124,8 +124,10 @@ class QLibrary:
                 f"need {want} float64"
             )
         if Q_local is not None and Q_local.shape != (*want[:2], tasks[0].n_actions):
-            raise LibraryFileError(f"{path}: Q_local has shape {Q_local.shape}, expected "
-                                   f"{(*want[:2], tasks[0].n_actions)}")
+            raise LibraryFileError(
+                f"{path}: Q_local has shape {Q_local.shape}, expected "
+                f"{(*want[:2], tasks[0].n_actions)}"
+            )
         if not np.all(np.isfinite(Q)):
             raise LibraryFileError(f"{path}: Q holds non-finite values")
         return cls(file_domain, tasks, Q, Q_local, meta)
@@ -164,8 +166,9 @@ def train_library(
     seeds = np.random.SeedSequence(seed).generate_state(len(tasks))
     Qs, Qrs = [], []
     for i, task in enumerate(tasks):
-        result = q_learning(task, episodes, local=local, start="random", params=params,
-                            seed=int(seeds[i]))
+        result = q_learning(
+            task, episodes, local=local, start="random", params=params, seed=int(seeds[i])
+        )
         Qs.append(result.Q)
         Qrs.append(result.Q_local)
         if progress is not None:

@@ -67,7 +67,9 @@ def prql_kernel(
         if include_omega and c == n_past:
             R = pi_reuse(kind, p, cells, work, Q, policies[0], s, 0.0, 0.0, H, alpha, gamma, eps)
         else:
-            R = pi_reuse(kind, p, cells, work, Q, policies[c], s, psi, upsilon, H, alpha, gamma, eps)
+            R = pi_reuse(
+                kind, p, cells, work, Q, policies[c], s, psi, upsilon, H, alpha, gamma, eps
+            )
         W[c] = (W[c] * U[c] + R) / (U[c] + 1)
         U[c] += 1
         tau += delta_tau
@@ -116,7 +118,9 @@ def prql(
     if library.shape[0] == 0 and not include_omega:
         raise InvalidParameterError("PRQL needs at least one policy: an empty library and no Π_Ω")
     Q = new_q(mdp) if prior is None else check_q(mdp, prior, "prior").copy()
-    policies = greedy_policies(library) if library.shape[0] else np.zeros((1, mdp.n_states), np.int64)
+    policies = (
+        greedy_policies(library) if library.shape[0] else np.zeros((1, mdp.n_states), np.int64)
+    )
     n_choices = library.shape[0] + (1 if include_omega else 0)
     W, U = np.zeros(n_choices), np.zeros(n_choices, dtype=np.int64)
     returns, chosen = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)

@@ -98,9 +98,7 @@ class RBM:
         return float(np.mean(np.sum((data - recon) ** 2, axis=1)))
 
 
-def transition_data(
-    mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int
-) -> np.ndarray:
+def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
     """``n`` binary-coded ⟨s, a, s'⟩ samples of ``mdp``."""
     s, a, s2 = sample_transitions(mdp, n, start=start, horizon=horizon, seed=seed)
     return mdp.transition_features(s, a, s2)
@@ -120,7 +118,9 @@ def train_source_rbms(
     seeds = np.random.SeedSequence(seed).generate_state(2 * len(sources))
     out = []
     for i, mdp in enumerate(sources):
-        data = transition_data(mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i]))
+        data = transition_data(
+            mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i])
+        )
         rng = np.random.default_rng(int(seeds[2 * i + 1]))
         out.append(RBM(data.shape[1], n_hidden, rng, rbm.init_scale).fit(data, rbm, rng))
     return out
@@ -180,7 +180,9 @@ def prql_rbdist(
         rbms = train_source_rbms(
             sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm
         )
-    errors = rbdist_errors(target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target)
+    errors = rbdist_errors(
+        target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target
+    )
     chosen = int(np.argmin(errors))
     result = prql(
         target, library, episodes, prior=library[chosen], start=start, params=params,
