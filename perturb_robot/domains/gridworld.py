@@ -348,7 +348,7 @@ def test_goals() -> list[Cell]:
 
 
 def random_test_goals(n: int, seed: int) -> list[Cell]:
-    """``n`` distinct goals off the corners, pits and start cells (the paper's random test goals)."""
+    """``n`` distinct goals off the corners, pits and starts (the paper's random test goals)."""
     layout = load_layout()
     banned = {tuple(c) for c in layout["training_goals"] + layout["pits"] + layout["start"]}
     cells = [

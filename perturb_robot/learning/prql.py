@@ -53,8 +53,8 @@ def pi_reuse(kind, p, cells, work, Q, past, s, psi, upsilon, H, alpha, gamma, ep
 
 @njit
 def prql_kernel(
-    kind, p, cells, Q, policies, n_past, include_omega, starts, K, H, alpha, gamma, eps, tau, delta_tau,
-    psi, upsilon, seed, W, U, returns, chosen,
+    kind, p, cells, Q, policies, n_past, include_omega, starts, K, H, alpha, gamma, eps, tau,
+    delta_tau, psi, upsilon, seed, W, U, returns, chosen,
 ):  # fmt: skip
     """PRQL's main loop in place on Q. Choice index N (the last) is Π_Ω when included."""
     np.random.seed(seed)
@@ -126,8 +126,8 @@ def prql(
     returns, chosen = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
     prql_kernel(
-        kind, p, cells, Q, policies, library.shape[0], include_omega, mdp.start_states(start), episodes,
-        params.horizon, params.alpha, params.gamma, params.epsilon, transfer.tau,
+        kind, p, cells, Q, policies, library.shape[0], include_omega, mdp.start_states(start),
+        episodes, params.horizon, params.alpha, params.gamma, params.epsilon, transfer.tau,
         transfer.delta_tau, transfer.psi, transfer.upsilon, seed, W, U, returns, chosen,
     )  # fmt: skip
     return PRQLResult(Q, W, U, returns, chosen)
