@@ -19,13 +19,21 @@ class LibraryFileError(PerturbRobotError):
 
 def check_range(name: str, value, low, high) -> None:
     """Raise :class:`InvalidParameterError` unless ``low <= value <= high``."""
-    if not (low <= value <= high):
+    try:
+        ok = low <= value <= high
+    except TypeError:
+        ok = False
+    if not ok:
         raise InvalidParameterError(f"{name}={value!r} is out of range: expected {low}..{high}")
 
 
 def check_positive_int(name: str, value, *, allow_zero: bool = False) -> int:
     """Return ``value`` as an int, or raise if it is not a (non-negative) positive integer."""
-    if isinstance(value, bool) or int(value) != value:
+    try:
+        ok = not isinstance(value, bool) and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
         raise InvalidParameterError(f"{name}={value!r} must be an integer")
     value = int(value)
     if value < 0 or (value == 0 and not allow_zero):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from perturb_robot.domains.base import START_MODES, TeamMDP
 from perturb_robot.domains.fire import FireTask
 from perturb_robot.domains.gridworld import GridTask
@@ -23,7 +25,11 @@ def check_domain(domain: str) -> str:
 def make_task(domain: str, key, **options) -> TeamMDP:
     """A task from its key: fire ``(wind, dryness)``, grid goal ``(row, col)``."""
     check_domain(domain)
-    a, b = key
+    what = "(wind, dryness)" if domain == "fire" else "(row, col) of the goal"
+    try:
+        a, b = key
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"task key {key!r} is not a pair {what}") from None
     if domain == "fire":
         return FireTask(a, b, **options)
     return GridTask((a, b), **options)
@@ -41,6 +47,8 @@ def parse_task(domain: str, text: str) -> tuple:
     except ValueError:
         raise InvalidParameterError(f"task {text!r} is not of the form {what}") from None
     if domain == "fire":
+        if not all(math.isfinite(v) for v in values):
+            raise InvalidParameterError(f"task {text!r}: wind and dryness must be numbers in 0..9")
         values = tuple(int(v) if v == int(v) else v for v in values)
     make_task(domain, values)  # validates ranges
     return values

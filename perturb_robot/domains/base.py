@@ -25,6 +25,16 @@ KIND_FIRE = 0
 KIND_GRID = 1
 
 START_MODES = ("task", "random")
+#: Most agents a domain accepts: the compiled samplers' scratch space and int64 codes bound it.
+MAX_AGENTS = 8
+
+
+def check_n_agents(n_agents) -> int:
+    if isinstance(n_agents, bool) or not isinstance(n_agents, int | np.integer):
+        raise InvalidParameterError(f"n_agents={n_agents!r} must be an integer 1..{MAX_AGENTS}")
+    if not 1 <= n_agents <= MAX_AGENTS:
+        raise InvalidParameterError(f"n_agents={n_agents!r} is out of range: 1..{MAX_AGENTS}")
+    return int(n_agents)
 
 
 class TeamMDP(ABC):
@@ -84,6 +94,11 @@ class TeamMDP(ABC):
                     f"unknown action {action!r}: expected one of {', '.join(self.action_names)}"
                 )
             return self.action_names.index(name)
+        if isinstance(action, bool) or not isinstance(action, int | np.integer):
+            raise InvalidStateError(
+                f"action {action!r} must be an index 0..{self.n_actions - 1} or one of "
+                f"{', '.join(self.action_names)}"
+            )
         if not 0 <= int(action) < self.n_actions:
             raise InvalidStateError(
                 f"action index {action!r} out of range: expected 0..{self.n_actions - 1}"

@@ -30,7 +30,7 @@ from functools import cache
 import numpy as np
 
 from perturb_robot._jit import njit
-from perturb_robot.domains.base import KIND_FIRE, TeamMDP
+from perturb_robot.domains.base import KIND_FIRE, TeamMDP, check_n_agents
 from perturb_robot.errors import InvalidParameterError, InvalidStateError, check_range
 
 N_HOUSES = 5
@@ -206,8 +206,7 @@ class FireTask(TeamMDP):
             if isinstance(value, bool) or not isinstance(value, int | float | np.number):
                 raise InvalidParameterError(f"{name}={value!r} must be a number in 0..9")
             check_range(name, value, 0, 9)
-        if not isinstance(n_agents, int) or n_agents < 1:
-            raise InvalidParameterError(f"n_agents={n_agents!r} must be an integer >= 1")
+        n_agents = check_n_agents(n_agents)
         if burn_penalty_mode not in BURN_PENALTY_MODES:
             raise InvalidParameterError(
                 f"burn_penalty_mode={burn_penalty_mode!r}: expected one of "
@@ -235,17 +234,19 @@ class FireTask(TeamMDP):
     @staticmethod
     def _check_initial(initial) -> tuple[tuple[int, ...], ...]:
         items = list(initial)
-        many = items and not isinstance(items[0], int | np.integer)
-        states = [tuple(int(v) for v in x) for x in items] if many else [tuple(items)]
+        many = bool(items) and isinstance(items[0], Sequence | np.ndarray)
+        states = [tuple(x) for x in items] if many else [tuple(items)]
         for st in states:
-            if len(st) != N_HOUSES or any(not 0 <= v <= 3 for v in st):
+            integral = all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in st)
+            if len(st) != N_HOUSES or not integral or any(not 0 <= v <= 3 for v in st):
                 raise InvalidStateError(
                     f"initial fire state {st!r} is invalid: expected {N_HOUSES} intensities "
                     "in 0..3 (A to E)"
                 )
+            st = tuple(int(v) for v in st)
             if all(v == 0 for v in st):
                 raise InvalidStateError(f"initial fire state {st!r} has no fire: it is a goal")
-        return tuple(states)
+        return tuple(tuple(int(v) for v in st) for st in states)
 
     # -- TeamMDP -----------------------------------------------------------------------------
     @property

@@ -23,7 +23,7 @@ from importlib import resources
 import numpy as np
 
 from perturb_robot._jit import njit
-from perturb_robot.domains.base import KIND_GRID, TeamMDP
+from perturb_robot.domains.base import KIND_GRID, TeamMDP, check_n_agents
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
 
 UP, DOWN, LEFT, RIGHT, WAIT = range(5)
@@ -142,13 +142,14 @@ class GridTask(TeamMDP):
         self.cols = int(cols if cols is not None else layout["cols"])
         if self.rows < 1 or self.cols < 1:
             raise InvalidParameterError(f"grid size {self.rows}x{self.cols} must be at least 1x1")
-        if not isinstance(n_agents, int) or n_agents < 1:
-            raise InvalidParameterError(f"n_agents={n_agents!r} must be an integer >= 1")
+        n_agents = check_n_agents(n_agents)
         if not 0.0 <= p_intended <= 1.0:
             raise InvalidParameterError(f"p_intended={p_intended!r} is out of range: 0..1")
         self.n_agents = n_agents
         self.goal = self._cell(goal, "goal")
-        self.tokens = tuple(self._cell(c, "token") for c in (tokens or layout["tokens"]))
+        self.tokens = tuple(
+            self._cell(c, "token") for c in (tokens if tokens is not None else layout["tokens"])
+        )
         self.pits = tuple(
             self._cell(c, "pit") for c in (pits if pits is not None else layout["pits"])
         )
@@ -159,6 +160,9 @@ class GridTask(TeamMDP):
             raise InvalidParameterError(
                 f"start gives {len(self.start)} cells for {n_agents} agents: one per agent needed"
             )
+        overlap = sorted(set(self.tokens) & set(self.pits))
+        if overlap:
+            raise InvalidParameterError(f"cells {overlap} are both a token and a pit: choose one")
         if self.goal in self.pits:
             raise InvalidParameterError(f"goal {self.goal} is a pit: choose another cell")
         if all(c == self.goal for c in self.start):
@@ -173,7 +177,15 @@ class GridTask(TeamMDP):
         self.n_states = self.n_cells**n_agents
 
     def _cell(self, cell: Sequence[int], what: str) -> Cell:
-        r, c = (int(v) for v in cell)
+        try:
+            r, c = cell
+            if int(r) != r or int(c) != c:
+                raise ValueError
+            r, c = int(r), int(c)
+        except (TypeError, ValueError, OverflowError):
+            raise InvalidParameterError(
+                f"{what} cell {cell!r} is not a (row, col) pair of integers"
+            ) from None
         if not (0 <= r < self.rows and 0 <= c < self.cols):
             raise InvalidParameterError(
                 f"{what} cell {tuple(cell)!r} is off the grid: rows 0..{self.rows - 1}, "

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,13 +58,13 @@ class QLibrary:
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz")
         meta = {
+            **self.meta,
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "package_version": __version__,
             "domain": self.domain,
             "tasks": [t.describe() for t in self.tasks],
             "shape": list(self.Q.shape),
-            **{k: v for k, v in self.meta.items() if k not in ("format", "version", "domain")},
         }
         arrays = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
         if self.Q_local is not None:
@@ -84,7 +85,12 @@ class QLibrary:
         if not path.is_file():
             raise LibraryFileError(f"library file {str(path)!r} does not exist")
         try:
-            with np.load(path, allow_pickle=False) as data:
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise LibraryFileError(
+                    f"{path}: not a library file (a bare .npy array; need a .npz with Q and meta)"
+                )
+            with data:
                 names = set(data.files)
                 if not {"Q", "meta"} <= names:
                     raise LibraryFileError(
@@ -95,12 +101,16 @@ class QLibrary:
                 Q_local = data["Q_local"] if "Q_local" in names else None
         except LibraryFileError:
             raise
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
             raise LibraryFileError(f"{path}: truncated or corrupt library file ({exc})") from exc
         try:
             meta = json.loads(meta_raw.decode())
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise LibraryFileError(f"{path}: metadata is not valid JSON ({exc})") from exc
+        if not isinstance(meta, dict):
+            raise LibraryFileError(
+                f"{path}: metadata is a JSON {type(meta).__name__}, expected an object"
+            )
         if meta.get("format") != FORMAT:
             raise LibraryFileError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
         if meta.get("version") != FORMAT_VERSION:
@@ -109,6 +119,10 @@ class QLibrary:
                 f"version {FORMAT_VERSION}"
             )
         file_domain = meta.get("domain")
+        try:
+            check_domain(file_domain)
+        except InvalidParameterError as exc:
+            raise LibraryFileError(f"{path}: {exc}") from None
         if domain is not None and file_domain != domain:
             raise LibraryFileError(f"{path}: a {file_domain!r} library, but {domain!r} was asked")
         try:
@@ -117,6 +131,11 @@ class QLibrary:
             raise LibraryFileError(f"{path}: bad task description in metadata ({exc})") from exc
         if not tasks:
             raise LibraryFileError(f"{path}: the library has no source tasks")
+        wrong = [t.task_label() for t in tasks if t.domain != file_domain]
+        if wrong:
+            raise LibraryFileError(
+                f"{path}: the file says domain {file_domain!r} but holds tasks {wrong} of another"
+            )
         want = (len(tasks), tasks[0].n_states, tasks[0].n_joint)
         if Q.shape != want or Q.dtype != np.float64:
             raise LibraryFileError(
@@ -130,6 +149,8 @@ class QLibrary:
             )
         if not np.all(np.isfinite(Q)):
             raise LibraryFileError(f"{path}: Q holds non-finite values")
+        if Q_local is not None and not np.all(np.isfinite(Q_local)):
+            raise LibraryFileError(f"{path}: Q_local holds non-finite values")
         return cls(file_domain, tasks, Q, Q_local, meta)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 from perturb_robot.errors import InvalidParameterError, check_positive_int, check_range
@@ -44,9 +45,11 @@ class TransferParams:
     upsilon: float = 0.95
 
     def __post_init__(self) -> None:
-        if self.tau < 0 or self.delta_tau < 0:
+        if not (self.tau >= 0 and self.delta_tau >= 0) or not math.isfinite(
+            self.tau + self.delta_tau
+        ):
             raise InvalidParameterError(
-                f"tau={self.tau!r}, delta_tau={self.delta_tau!r}: both must be >= 0"
+                f"tau={self.tau!r}, delta_tau={self.delta_tau!r}: both must be finite and >= 0"
             )
         check_range("psi", self.psi, 0.0, 1.0)
         check_range("upsilon", self.upsilon, 0.0, 1.0)

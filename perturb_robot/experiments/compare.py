@@ -1,0 +1,375 @@
+"""Figs. 6 and 8: AdaPT, PRQL, PRQL-RBDist and Q-learning on test tasks, given limited episodes.
+
+For each run and test task every algorithm learns for K test episodes from the same source
+library, then its learned Q is scored by the mean return of greedy executions of the task
+(:func:`perturb_robot.learning.evaluation.evaluate`). Per task we report AdaPT's and Q-learning's
+mean over runs, PRQL's mean and min–max over its priors (uninformative, then each source's Q) and
+PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do.
+
+Runs are independent and seeded from ``(seed, run)``, so ``jobs > 1`` gives results identical to
+a serial run. The source RBMs of PRQL-RBDist do not depend on the target, so each run trains them
+once and reuses them across its test tasks; the time reported for a PRQL-RBDist call still
+includes that training.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from perturb_robot.domains import START_MODES, TeamMDP, check_domain, make_task
+from perturb_robot.domains import fire as fire_mod
+from perturb_robot.domains import gridworld as grid_mod
+from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.learning.adapt import adapt
+from perturb_robot.learning.evaluation import EVAL_MODES, evaluate
+from perturb_robot.learning.library import QLibrary, train_library
+from perturb_robot.learning.params import (
+    RBDIST_HIDDEN,
+    RBDIST_SAMPLES,
+    TEST_EPISODES,
+    TRAIN_EPISODES,
+    QParams,
+    TransferParams,
+)
+from perturb_robot.learning.prql import prql
+from perturb_robot.learning.q_learning import q_learning
+from perturb_robot.learning.rbdist import RBMParams, prql_rbdist, train_source_rbms
+from perturb_robot.learning.warmup import warm_up
+
+ALGORITHMS = ("adapt", "prql", "prql_rbdist", "q_learning")
+LABELS = {
+    "adapt": "AdaPT",
+    "prql": "PRQL",
+    "prql_rbdist": "PRQL-RBDist",
+    "q_learning": "Q-learning",
+}
+
+
+def default_sources(domain: str) -> list[TeamMDP]:
+    """The paper's source tasks: fire (0,0), (5,0), (0,5); grid goals at the four corners."""
+    check_domain(domain)
+    if domain == "fire":
+        return [make_task("fire", k) for k in fire_mod.TRAINING_TASKS]
+    return [make_task("grid", g) for g in grid_mod.training_goals()]
+
+
+def default_tests(domain: str) -> list[tuple]:
+    check_domain(domain)
+    return list(fire_mod.TEST_TASKS) if domain == "fire" else grid_mod.test_goals()
+
+
+@dataclass
+class CompareConfig:
+    """Everything that decides a comparison's numbers.
+
+    episodes: K test episodes (paper: 2,000 fire, 5,000 grid). train_episodes: K per source
+    (400,000 / 1,000,000). runs: independent runs (50). eval_episodes: greedy executions scoring
+    each learned Q. start: where test-phase episodes start ("task" or "random"). eval_mode:
+    "online" or "frozen" (see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
+    """
+
+    domain: str = "fire"
+    tasks: list[tuple] = field(default_factory=list)
+    runs: int = 50
+    episodes: int | None = None
+    train_episodes: int | None = None
+    eval_episodes: int = 100
+    start: str = "task"
+    eval_mode: str = "online"
+    hidden: tuple[int, ...] = RBDIST_HIDDEN
+    rbdist_samples: int | None = None
+    algorithms: tuple[str, ...] = ALGORITHMS
+    seed: int = 0
+    params: QParams = field(default_factory=QParams)
+    transfer: TransferParams = field(default_factory=TransferParams)
+    rbm: RBMParams = field(default_factory=RBMParams)
+
+    def __post_init__(self) -> None:
+        check_domain(self.domain)
+        if not self.tasks:
+            self.tasks = default_tests(self.domain)
+        self.tasks = [tuple(t) for t in self.tasks]
+        for t in self.tasks:
+            make_task(self.domain, t)  # validates
+        self.runs = check_positive_int("runs", self.runs)
+        self.episodes = check_positive_int(
+            "episodes", TEST_EPISODES[self.domain] if self.episodes is None else self.episodes
+        )
+        self.train_episodes = check_positive_int(
+            "train_episodes",
+            TRAIN_EPISODES[self.domain] if self.train_episodes is None else self.train_episodes,
+        )
+        self.eval_episodes = check_positive_int("eval_episodes", self.eval_episodes)
+        self.rbdist_samples = check_positive_int(
+            "rbdist_samples",
+            RBDIST_SAMPLES[self.domain] if self.rbdist_samples is None else self.rbdist_samples,
+        )
+        if self.start not in START_MODES:
+            raise InvalidParameterError(
+                f"start={self.start!r}: expected one of {', '.join(START_MODES)}"
+            )
+        if self.eval_mode not in EVAL_MODES:
+            raise InvalidParameterError(
+                f"eval_mode={self.eval_mode!r}: expected one of {', '.join(EVAL_MODES)}"
+            )
+        for a in self.algorithms:
+            if a not in ALGORITHMS:
+                raise InvalidParameterError(
+                    f"unknown algorithm {a!r}: expected some of {', '.join(ALGORITHMS)}"
+                )
+        self.hidden = tuple(check_positive_int("hidden units", h) for h in self.hidden)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["tasks"] = [list(t) for t in self.tasks]
+        return d
+
+
+def _seeds(seed: int, run: int, n: int) -> list[int]:
+    return [int(x) for x in np.random.SeedSequence([seed, run]).generate_state(n)]
+
+
+def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
+    """One run over every test task: ``{"values": {task_index: {...}}, "seconds": {...}}``."""
+    tasks = [make_task(cfg.domain, t) for t in cfg.tasks]
+    n_src = len(library)
+    per_task = 4 + n_src + len(cfg.hidden)
+    seeds = _seeds(cfg.seed, run, 1 + len(cfg.hidden) + per_task * len(tasks))
+    eval_seed = seeds[0]
+    seconds: dict[str, list[float]] = {a: [] for a in cfg.algorithms}
+    rbms, rbm_time = {}, {}
+    if "prql_rbdist" in cfg.algorithms:
+        for i, h in enumerate(cfg.hidden):
+            t0 = time.perf_counter()
+            rbms[h] = train_source_rbms(
+                library.tasks, cfg.rbdist_samples, h, rbm=cfg.rbm,
+                horizon=cfg.params.horizon, seed=seeds[1 + i],
+            )  # fmt: skip
+            rbm_time[h] = time.perf_counter() - t0
+    common = {"start": cfg.start, "params": cfg.params}
+
+    def score(task: TeamMDP, Q: np.ndarray) -> float:
+        return evaluate(
+            task, Q, cfg.eval_episodes, start="task", mode=cfg.eval_mode,
+            params=cfg.params, seed=eval_seed,
+        )  # fmt: skip
+
+    def timed(name: str, fn: Callable, *args, extra: float = 0.0, **kwargs):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        seconds[name].append(time.perf_counter() - t0 + extra)
+        return out
+
+    values: dict[int, dict] = {}
+    base = 1 + len(cfg.hidden)
+    for ti, task in enumerate(tasks):
+        s = seeds[base + ti * per_task : base + (ti + 1) * per_task]
+        out: dict = {}
+        if "adapt" in cfg.algorithms:
+            res = timed("adapt", adapt, task, library.Q, cfg.episodes, transfer=cfg.transfer,
+                        seed=s[0], **common)  # fmt: skip
+            out["adapt"] = score(task, res.Q)
+            out["adapt_index"] = res.index
+        if "q_learning" in cfg.algorithms:
+            res = timed("q_learning", q_learning, task, cfg.episodes, seed=s[1], **common)
+            out["q_learning"] = score(task, res.Q)
+        if "prql" in cfg.algorithms:
+            out["prql"] = []
+            for pi, prior in enumerate([None, *library.Q]):
+                res = timed("prql", prql, task, library.Q, cfg.episodes, prior=prior,
+                            transfer=cfg.transfer, seed=s[4 + pi], **common)  # fmt: skip
+                out["prql"].append(score(task, res.Q))
+        if "prql_rbdist" in cfg.algorithms:
+            out["prql_rbdist"], out["rbdist_choice"] = [], []
+            for hi, h in enumerate(cfg.hidden):
+                res = timed("prql_rbdist", prql_rbdist, task, library.tasks, library.Q,
+                            cfg.episodes, rbms=rbms[h], n_samples=cfg.rbdist_samples,
+                            transfer=cfg.transfer, seed=s[4 + n_src + hi], extra=rbm_time[h],
+                            **common)  # fmt: skip
+                out["prql_rbdist"].append(score(task, res.Q))
+                out["rbdist_choice"].append(res.chosen)
+        values[ti] = out
+    return {"values": values, "seconds": seconds}
+
+
+_WORKER: dict = {}
+_BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def single_threaded_blas_env():
+    old = {k: os.environ.get(k) for k in _BLAS_VARS}
+    os.environ.update({k: "1" for k in _BLAS_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _worker_init(cfg: CompareConfig, library: QLibrary) -> None:
+    _WORKER["cfg"], _WORKER["library"] = cfg, library
+    warm_up()
+
+
+def _worker_run(run: int) -> tuple[int, dict]:
+    return run, run_once(_WORKER["cfg"], _WORKER["library"], run)
+
+
+def get_library(cfg: CompareConfig, library: QLibrary | None, progress=None) -> QLibrary:
+    if library is not None:
+        if library.domain != cfg.domain:
+            raise InvalidParameterError(
+                f"a {library.domain} library cannot be used for the {cfg.domain} domain"
+            )
+        return library
+    return train_library(
+        default_sources(cfg.domain), cfg.train_episodes, params=cfg.params, seed=cfg.seed,
+        progress=progress,
+    )  # fmt: skip
+
+
+def compare(
+    cfg: CompareConfig,
+    library: QLibrary | None = None,
+    *,
+    jobs: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Run the comparison; returns the JSON-ready result (see module docstring).
+
+    ``library`` defaults to one trained on the paper's source tasks with ``train_episodes``.
+    ``progress`` is called with 1 after each finished run.
+    """
+    jobs = check_positive_int("jobs", jobs)
+    warm_up()
+    t0 = time.perf_counter()
+    library = get_library(cfg, library)
+    train_seconds = time.perf_counter() - t0
+    runs: dict[int, dict] = {}
+    if jobs == 1 or cfg.runs == 1:
+        for r in range(cfg.runs):
+            runs[r] = run_once(cfg, library, r)
+            if progress:
+                progress(1)
+    else:
+        # Fresh interpreters with one BLAS thread each: jobs processes share the cores without
+        # oversubscription, and numba's cache makes their start cheap.
+        pool = ProcessPoolExecutor(
+            max_workers=min(jobs, cfg.runs), mp_context=mp.get_context("spawn"),
+            initializer=_worker_init, initargs=(cfg, library),
+        )  # fmt: skip
+        with single_threaded_blas_env(), pool:
+            for r, res in pool.map(_worker_run, range(cfg.runs)):
+                runs[r] = res
+                if progress:
+                    progress(1)
+    result = aggregate(cfg, library, [runs[r] for r in range(cfg.runs)])
+    result["seconds"]["library_training"] = train_seconds
+    result["seconds"]["total"] = time.perf_counter() - t0
+    return result
+
+
+def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> dict:
+    tasks_out = []
+    for ti, key in enumerate(cfg.tasks):
+        vals = [r["values"][ti] for r in runs]
+        algos: dict[str, dict] = {}
+        for name in ("adapt", "q_learning"):
+            if name in cfg.algorithms:
+                x = np.array([v[name] for v in vals])
+                algos[name] = {"mean": float(x.mean()), "std": float(x.std()), "runs": x.tolist()}
+        if "adapt" in cfg.algorithms:
+            counts = np.bincount([v["adapt_index"] for v in vals], minlength=len(library))
+            algos["adapt"]["chosen_source"] = dict(
+                zip(library.labels(), counts.tolist(), strict=True)
+            )
+        if "prql" in cfg.algorithms:
+            per = np.array([v["prql"] for v in vals]).mean(axis=0)
+            names = ["uninformative", *library.labels()]
+            algos["prql"] = {
+                "mean": float(per.mean()), "min": float(per.min()), "max": float(per.max()),
+                "per_prior": dict(zip(names, per.tolist(), strict=True)),
+            }  # fmt: skip
+        if "prql_rbdist" in cfg.algorithms:
+            per = np.array([v["prql_rbdist"] for v in vals]).mean(axis=0)
+            choices = np.array([v["rbdist_choice"] for v in vals])
+            algos["prql_rbdist"] = {
+                "mean": float(per.mean()), "min": float(per.min()), "max": float(per.max()),
+                "per_hidden": {str(h): float(m) for h, m in zip(cfg.hidden, per, strict=True)},
+                "chosen_source": {
+                    str(h): dict(zip(library.labels(),
+                                     np.bincount(choices[:, i], minlength=len(library)).tolist(),
+                                     strict=True))
+                    for i, h in enumerate(cfg.hidden)
+                },
+            }  # fmt: skip
+        tasks_out.append({"task": list(key), "label": make_task(cfg.domain, key).task_label(),
+                          "algorithms": algos})  # fmt: skip
+    seconds = {}
+    for name in cfg.algorithms:
+        xs = [x for r in runs for x in r["seconds"][name]]
+        seconds[name] = float(np.mean(xs)) if xs else 0.0
+    return {
+        "domain": cfg.domain,
+        "tasks": tasks_out,
+        "seconds": seconds,
+        "sources": library.labels(),
+        "config": cfg.to_dict(),
+        "summary": summarize(tasks_out, cfg.algorithms),
+    }
+
+
+def summarize(tasks_out: list[dict], algorithms: Sequence[str]) -> dict:
+    """Counts behind the paper's claims: on how many tasks AdaPT ≥ each other algorithm."""
+    out: dict = {"n_tasks": len(tasks_out)}
+    if "adapt" not in algorithms:
+        return out
+    for other in algorithms:
+        if other == "adapt":
+            continue
+        wins = sum(
+            t["algorithms"]["adapt"]["mean"] >= t["algorithms"][other]["mean"] for t in tasks_out
+        )
+        out[f"adapt_at_least_{other}"] = int(wins)
+    for name in ("prql", "prql_rbdist"):
+        if name in algorithms:
+            ranges = [
+                t["algorithms"][name]["max"] - t["algorithms"][name]["min"] for t in tasks_out
+            ]
+            out[f"{name}_mean_range"] = float(np.mean(ranges))
+    return out
+
+
+def format_table(result: dict) -> str:
+    """The result as a plain-text table, one row per test task."""
+    algos = [a for a in ALGORITHMS if a in result["tasks"][0]["algorithms"]]
+    head = f"{'task':>10} " + " ".join(f"{LABELS[a]:>22}" for a in algos)
+    lines = [f"{result['domain']} domain: mean accumulated reward (higher is better)", head]
+    for t in result["tasks"]:
+        cells = []
+        for a in algos:
+            v = t["algorithms"][a]
+            cell = f"{v['mean']:.1f}"
+            if "min" in v:
+                cell += f" [{v['min']:.0f},{v['max']:.0f}]"
+            cells.append(f"{cell:>22}")
+        lines.append(f"{t['label']:>10} " + " ".join(cells))
+    secs = result["seconds"]
+    lines.append("seconds per call: " + ", ".join(f"{LABELS[a]} {secs[a]:.4f}" for a in algos))
+    s = result["summary"]
+    for a in algos:
+        if a != "adapt" and f"adapt_at_least_{a}" in s:
+            lines.append(f"AdaPT >= {LABELS[a]} on {s[f'adapt_at_least_{a}']}/{s['n_tasks']} tasks")
+    return "\n".join(lines)

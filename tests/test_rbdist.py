@@ -1,0 +1,183 @@
+"""RBDist (an RBM per source task, target samples scored by reconstruction error) and
+PRQL-RBDist on the fire task (paper §5)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from perturb_robot.domains import FireTask
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.learning import prql_rbdist
+from perturb_robot.learning.rbdist import (
+    RBM,
+    RBMParams,
+    _sigmoid,
+    rbdist_errors,
+    train_source_rbms,
+    transition_data,
+)
+
+N_SAMPLES = 2000
+N_HIDDEN = 20
+SOURCE_KEYS = [(0, 0), (5, 0), (0, 5)]
+N_FEATURES = 5 * 5 + 2 * 6 + 5 * 5  # state digits, two agents' actions, next-state digits
+
+
+@pytest.fixture(scope="module")
+def sources():
+    return [FireTask(w, d) for w, d in SOURCE_KEYS]
+
+
+@pytest.fixture(scope="module")
+def rbms(sources):
+    return train_source_rbms(sources, N_SAMPLES, N_HIDDEN, seed=0)
+
+
+@pytest.fixture(scope="module")
+def library(sources):
+    """Distinct constant Q's, so which one seeded PRQL can be read off the result."""
+    task = sources[0]
+    return np.stack([np.full((task.n_states, task.n_joint), -float(i)) for i in range(3)])
+
+
+# -- the data -----------------------------------------------------------------------------------
+def test_transition_data_is_one_hot_per_digit(sources):
+    data = transition_data(sources[1], 500, start="random", horizon=30, seed=0)
+    assert data.shape == (500, N_FEATURES)
+    assert set(np.unique(data).tolist()) <= {0.0, 1.0}
+    blocks = [5] * 5 + [6] * 2 + [5] * 5
+    edges = np.cumsum([0, *blocks])
+    for lo, hi in itertools.pairwise(edges):
+        np.testing.assert_array_equal(data[:, lo:hi].sum(axis=1), 1.0)
+
+
+# -- the RBM ------------------------------------------------------------------------------------
+def test_reconstruction_error_is_the_mean_squared_error(sources):
+    data = transition_data(sources[0], 100, start="random", horizon=30, seed=1)
+    rng = np.random.default_rng(0)
+    rbm = RBM(data.shape[1], 7, rng, 0.1)
+    recon = _sigmoid(_sigmoid(data @ rbm.W + rbm.c) @ rbm.W.T + rbm.b)
+    expected = np.mean(np.sum((data - recon) ** 2, axis=1))
+    assert rbm.reconstruction_error(data) == pytest.approx(expected, rel=1e-12)
+    assert rbm.W.shape == (N_FEATURES, 7)
+
+
+def test_reconstruction_error_drops_with_training(sources):
+    data = transition_data(sources[1], N_SAMPLES, start="random", horizon=30, seed=3)
+    errors = []
+    for epochs in (1, 5, 20):
+        rng = np.random.default_rng(0)
+        rbm = RBM(data.shape[1], N_HIDDEN, rng, 0.01)
+        if epochs == 1:
+            errors.append(rbm.reconstruction_error(data))  # untrained
+        rbm.fit(data, RBMParams(epochs=epochs), rng)
+        errors.append(rbm.reconstruction_error(data))
+    assert errors[0] > errors[1] > errors[2] > errors[3], errors
+    assert errors[3] < 0.5 * errors[0]
+
+
+def test_sigmoid_does_not_overflow():
+    with np.errstate(all="raise"):
+        y = _sigmoid(np.array([-1e6, -50.0, 0.0, 50.0, 1e6]))
+    assert y[0] == 0.0 and y[2] == 0.5 and y[-1] == 1.0
+    assert np.all(np.diff(y) >= 0)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"cd_steps": 0}, {"epochs": 0}, {"batch_size": -1}, {"learning_rate": 0.0}, {"epochs": 1.5}],
+)
+def test_bad_rbm_params_are_refused(kwargs):
+    with pytest.raises(InvalidParameterError):
+        RBMParams(**kwargs)
+
+
+def test_cd_k_with_several_steps_trains(sources):
+    data = transition_data(sources[2], 500, start="random", horizon=30, seed=4)
+    rng = np.random.default_rng(1)
+    rbm = RBM(data.shape[1], 10, rng, 0.01)
+    before = rbm.reconstruction_error(data)
+    rbm.fit(data, RBMParams(cd_steps=3, epochs=5), rng)
+    assert np.all(np.isfinite(rbm.W))
+    assert rbm.reconstruction_error(data) < before
+
+
+# -- RBDist -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("index", range(len(SOURCE_KEYS)))
+@pytest.mark.parametrize("start", ["task", "random"])
+def test_matching_source_has_the_lowest_error(rbms, index, start):
+    target = FireTask(*SOURCE_KEYS[index])
+    errors = rbdist_errors(target, rbms, N_SAMPLES, start=start, seed=100 + index)
+    assert errors.shape == (3,)
+    assert np.all(np.isfinite(errors)) and np.all(errors > 0)
+    assert int(np.argmin(errors)) == index, errors
+
+
+def test_train_source_rbms_is_seeded(sources):
+    a = train_source_rbms(sources[:2], 300, 5, seed=4)
+    b = train_source_rbms(sources[:2], 300, 5, seed=4)
+    c = train_source_rbms(sources[:2], 300, 5, seed=5)
+    assert len(a) == 2
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.W, y.W)
+        np.testing.assert_array_equal(x.b, y.b)
+    assert not np.array_equal(a[0].W, c[0].W)
+    # each source gets its own stream, not the same one
+    assert not np.array_equal(a[0].W, a[1].W)
+
+
+def test_n_hidden_must_be_positive(sources):
+    with pytest.raises(InvalidParameterError, match="n_hidden"):
+        train_source_rbms(sources, 100, 0)
+
+
+# -- PRQL-RBDist --------------------------------------------------------------------------------
+@pytest.mark.parametrize("index", range(len(SOURCE_KEYS)))
+def test_prql_rbdist_seeds_prql_with_the_argmin(sources, library, rbms, index):
+    target = FireTask(*SOURCE_KEYS[index])
+    result = prql_rbdist(target, sources, library, 0, rbms=rbms, n_samples=N_SAMPLES, seed=1)
+    assert result.chosen == int(np.argmin(result.errors)) == index
+    # zero episodes: the returned Q is exactly the prior, i.e. the chosen source's Q
+    np.testing.assert_array_equal(result.Q, library[index])
+    assert result.Q is result.prql.Q
+
+
+def test_prql_rbdist_whole_pipeline(sources, library):
+    target = FireTask(1, 5)
+    result = prql_rbdist(
+        target, sources, library, 20, n_hidden=N_HIDDEN, n_samples=N_SAMPLES, seed=7
+    )
+    assert result.errors.shape == (3,)
+    assert result.chosen == int(np.argmin(result.errors))
+    assert result.Q.shape == (target.n_states, target.n_joint) == (3125, 36)
+    assert result.prql.returns.shape == (20,)
+    assert result.prql.W.shape == (4,)  # three past policies and Π_Ω
+    assert not np.array_equal(result.Q, library[result.chosen])  # PRQL learned on top of it
+    np.testing.assert_array_equal(library[1], -1.0)  # the library is left alone
+    again = prql_rbdist(
+        target, sources, library, 20, n_hidden=N_HIDDEN, n_samples=N_SAMPLES, seed=7
+    )
+    np.testing.assert_array_equal(again.errors, result.errors)
+    np.testing.assert_array_equal(again.Q, result.Q)
+    other = prql_rbdist(
+        target, sources, library, 20, n_hidden=N_HIDDEN, n_samples=N_SAMPLES, seed=8
+    )
+    assert not np.array_equal(other.errors, result.errors)
+
+
+def test_prql_rbdist_with_given_rbms_is_seeded(sources, library, rbms):
+    target = FireTask(3, 3)
+    a = prql_rbdist(target, sources, library, 10, rbms=rbms, n_samples=500, seed=2)
+    b = prql_rbdist(target, sources, library, 10, rbms=rbms, n_samples=500, seed=2)
+    c = prql_rbdist(target, sources, library, 10, rbms=rbms, n_samples=500, seed=3)
+    np.testing.assert_array_equal(a.errors, b.errors)
+    np.testing.assert_array_equal(a.Q, b.Q)
+    assert not np.array_equal(a.errors, c.errors)
+
+
+def test_one_q_per_source_is_required(sources, library):
+    with pytest.raises(InvalidParameterError, match="one Q per source"):
+        prql_rbdist(sources[0], sources, library[:2], 5, n_samples=100, n_hidden=2)
