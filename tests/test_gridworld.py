@@ -16,7 +16,7 @@ from scipy.stats import chisquare
 from perturb_robot.domains import GridTask
 from perturb_robot.domains.gridworld import grid_step, load_layout
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
-from perturb_robot.learning.kernels import env_step, seed_kernel
+from perturb_robot.learning.kernels import env_reset, env_step, seed_kernel
 
 UP, DOWN, LEFT, RIGHT, WAIT = range(5)
 LAYOUT = load_layout()
@@ -65,6 +65,7 @@ def kernel_samples(task, s: int, joint: int, n: int, seed: int):
     out_r = np.empty(n)
     out_done = np.empty(n, bool)
     for i in range(n):
+        env_reset(kind, work)  # each sample is an episode's first step
         out_s2[i], out_r[i], out_done[i] = env_step(kind, p, cells, work, s, joint)
     return out_s2, out_r, out_done
 
@@ -317,7 +318,9 @@ def test_layout_file_tokens_and_pits(grid_task, grid_layout):
     assert sorted(np.flatnonzero(table == 1).tolist()) == sorted(r * 10 + c for r, c in TOKENS)
     assert sorted(np.flatnonzero(table == 2).tolist()) == sorted(r * 10 + c for r, c in PITS)
     _p, cells = grid_task.kernel_params()
-    np.testing.assert_array_equal(cells, table)
+    np.testing.assert_array_equal(cells[:100], table)
+    index = cells[100:]
+    assert sorted(index[index >= 0].tolist()) == list(range(len(TOKENS)))
 
 
 def test_custom_tokens_and_pits_including_none():
@@ -460,3 +463,62 @@ def test_token_on_a_pit_is_rejected_or_rewarded_consistently():
     dist = task.transition_distribution(s, joint)
     s2s, rs, _ = kernel_samples(task, s, joint, 5, seed=0)
     assert [dist[int(x)][1] for x in s2s] == rs.tolist()
+
+
+# -- token modes --------------------------------------------------------------------------------
+def _token_walk(task):
+    """Human steps onto token (1,3), off, and back on; the robot waits far away."""
+    return [task.encode((1, 2), (7, 7)), task.encode((1, 3), (7, 7)),
+            task.encode((1, 2), (7, 7)), task.encode((1, 3), (7, 7))]  # fmt: skip
+
+
+def _kernel_rewards(task, states, joint):
+    """Replay a fixed path through the compiled step by choosing p_intended = 1 moves."""
+    kind, (p, cells) = task.kernel_kind, task.kernel_params()
+    work = np.zeros(64, np.int64)
+    env_reset(kind, work)
+    out = []
+    for s, a in zip(states[:-1], joint, strict=True):
+        s2, r, _ = env_step(kind, p, cells, work, s, a)
+        out.append((int(s2), float(r)))
+    return out
+
+
+@pytest.mark.parametrize("mode, second", [("once", -1.0), ("every_entry", 0.0)])
+def test_a_token_pays_once_per_episode_or_every_entry(mode, second):
+    task = GridTask((9, 9), p_intended=1.0, token_mode=mode)
+    path = _token_walk(task)
+    right, left = task.joint_action(3, 4), task.joint_action(2, 4)  # human RIGHT/LEFT, robot WAIT
+    got = _kernel_rewards(task, path, [right, left, right])
+    assert [s2 for s2, _ in got] == path[1:]
+    assert [r for _, r in got] == [0.0, -1.0, second]
+    # The exact model agrees given the episode's collected tokens.
+    collected = task.collected_after(path[0], path[1])
+    assert collected == (frozenset({(1, 3)}) if mode == "once" else frozenset())
+    assert task.reward(path[2], path[3], collected) == second
+
+
+def test_reset_clears_the_collected_tokens():
+    task = GridTask((9, 9), p_intended=1.0)
+    kind, (p, cells) = task.kernel_kind, task.kernel_params()
+    work = np.zeros(64, np.int64)
+    s, right = task.encode((1, 2), (7, 7)), task.joint_action(3, 4)
+    env_reset(kind, work)
+    assert env_step(kind, p, cells, work, s, right)[1] == 0.0
+    assert env_step(kind, p, cells, work, s, right)[1] == -1.0
+    env_reset(kind, work)
+    assert env_step(kind, p, cells, work, s, right)[1] == 0.0
+
+
+def test_entering_together_collects_the_token_for_both():
+    task = GridTask((9, 9), p_intended=1.0)
+    s = task.encode((1, 2), (1, 4))
+    s2 = task.encode((1, 3), (1, 3))
+    assert task.reward(s, s2) == -1.0 + 5.0
+    assert task.collected_after(s, s2) == frozenset({(1, 3)})
+    assert task.reward(s, s2, {(1, 3)}) == -1.0
+
+
+def test_unknown_token_mode_is_refused():
+    with pytest.raises(InvalidParameterError, match="token_mode='sometimes'"):
+        GridTask((9, 9), token_mode="sometimes")

@@ -7,16 +7,23 @@ Rewards per step: −1; +1 for each agent that enters a token cell alone, +5 (on
 agents enter the same token cell together; −5 for each agent that ends the step on a pit; +20 when
 every agent stands on the goal, which ends the episode.
 
-Tokens are never used up: the paper's state is the two positions only (10,000 states), so a token
-cannot be marked collected. Paying a token on *entering* its cell keeps R a function of
-⟨s, a, s'⟩ and stops an agent earning by standing still on one. The layout (Fig. 7's is not
-given) ships as ``data/gridworld_layout.json``.
+A token pays when an agent *enters* its cell. ``token_mode`` says how often (docs/readings.md):
+
+- ``"once"`` (default): each token pays once per episode — the team "collects" it. The paper's
+  state is the two positions only (10,000 states), so which tokens are gone is episode memory
+  outside the state: the compiled step keeps it as a bit mask in its work buffer (reset at each
+  episode's start) and the exact distributions take it as ``collected``.
+- ``"every_entry"``: tokens are never used up and R is a function of ⟨s, a, s'⟩; the team can
+  then farm a token (in, out, in together: +5 every two steps), which outpays every goal within
+  H = 30 and makes the policy ignore the goal.
+
+The layout (Fig. 7's is not given) ships as ``data/gridworld_layout.json``.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from functools import cache
 from importlib import resources
 
@@ -32,10 +39,13 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 SLIPS = ((LEFT, RIGHT), (RIGHT, LEFT), (DOWN, UP), (UP, DOWN), (WAIT, WAIT))
 EMPTY, TOKEN, PIT = 0, 1, 2
 
-P_AGENTS, P_ROWS, P_COLS, P_GOAL, P_STEP, P_ALONE, P_TOGETHER, P_PIT, P_GOAL_R, P_INTENDED = range(
-    10
-)
-N_PARAMS = 10
+(P_AGENTS, P_ROWS, P_COLS, P_GOAL, P_STEP, P_ALONE, P_TOGETHER, P_PIT, P_GOAL_R, P_INTENDED,
+ P_ONCE) = range(11)  # fmt: skip
+N_PARAMS = 11
+TOKEN_MODES = ("once", "every_entry")
+#: Work-buffer slot holding the episode's collected-token bit mask (see grid_reset).
+W_COLLECTED = 60
+MAX_TOKENS = 62
 
 
 @cache
@@ -46,12 +56,24 @@ def load_layout() -> dict:
 
 
 @njit
+def grid_reset(work):
+    """Start an episode: no token collected yet."""
+    work[W_COLLECTED] = 0
+
+
+@njit
 def grid_step(p, cells, work, s, joint):
-    """Sample one step of the GridWorld. ``work`` is int64 scratch of length >= 3 · n_agents."""
+    """Sample one step of the GridWorld.
+
+    ``cells`` is ``kernel_params()[1]``: the cell types, then each cell's token index (−1 if
+    none). ``work`` is int64 scratch of length > W_COLLECTED; slot W_COLLECTED carries the
+    episode's collected tokens between steps (``grid_reset`` clears it).
+    """
     n = int(p[P_AGENTS])
     rows = int(p[P_ROWS])
     cols = int(p[P_COLS])
     n_cells = rows * cols
+    once = p[P_ONCE] > 0.0
     x = s
     for k in range(n - 1, -1, -1):
         work[k] = x % n_cells
@@ -89,12 +111,17 @@ def grid_step(p, cells, work, s, joint):
             for m in range(k):
                 if work[2 * n + m] == new and work[m] != new:
                     first = False
+            bit = np.int64(1) << cells[n_cells + new]
+            if first and once and (work[W_COLLECTED] & bit) != 0:
+                first = False  # already collected this episode
             if first:
                 together = 0
                 for m in range(k, n):
                     if work[2 * n + m] == new and work[m] != new:
                         together += 1
                 reward += p[P_TOGETHER] if together >= 2 else p[P_ALONE]
+                if once:
+                    work[W_COLLECTED] |= bit
     done = at_goal == n
     if done:
         reward += p[P_GOAL_R]
@@ -115,6 +142,7 @@ class GridTask(TeamMDP):
         n_agents: team size (2 is the paper's); ``start`` must then give one cell per agent.
         step_cost, token_alone, token_together, pit_penalty, goal_reward, p_intended: the
             paper's −1, +1, +5, −5, +20 and 0.8.
+        token_mode: ``"once"`` (a token pays once per episode) or ``"every_entry"``.
     """
 
     domain = "grid"
@@ -136,6 +164,7 @@ class GridTask(TeamMDP):
         pit_penalty: float = 5.0,
         goal_reward: float = 20.0,
         p_intended: float = 0.8,
+        token_mode: str = "once",
     ) -> None:
         layout = load_layout()
         self.rows = int(rows if rows is not None else layout["rows"])
@@ -159,6 +188,15 @@ class GridTask(TeamMDP):
         if len(self.start) != n_agents:
             raise InvalidParameterError(
                 f"start gives {len(self.start)} cells for {n_agents} agents: one per agent needed"
+            )
+        if token_mode not in TOKEN_MODES:
+            raise InvalidParameterError(
+                f"token_mode={token_mode!r}: expected one of {', '.join(TOKEN_MODES)}"
+            )
+        self.token_mode = token_mode
+        if len(set(self.tokens)) > MAX_TOKENS:
+            raise InvalidParameterError(
+                f"{len(set(self.tokens))} tokens: at most {MAX_TOKENS} are supported"
             )
         overlap = sorted(set(self.tokens) & set(self.pits))
         if overlap:
@@ -239,7 +277,11 @@ class GridTask(TeamMDP):
         p[P_PIT] = self.pit_penalty
         p[P_GOAL_R] = self.goal_reward
         p[P_INTENDED] = self.p_intended
-        return p, self.cell_table()
+        p[P_ONCE] = self.token_mode == "once"
+        index = np.full(self.n_cells, -1, dtype=np.int64)
+        for k, (r, c) in enumerate(dict.fromkeys(self.tokens)):
+            index[r * self.cols + c] = k
+        return p, np.concatenate([self.cell_table(), index])
 
     def initial_states(self) -> list[int]:
         return [self.encode(*self.start)]
@@ -252,17 +294,31 @@ class GridTask(TeamMDP):
         mask[self.encode(*([self.goal] * self.n_agents))] = True
         return mask
 
-    def reward(self, s: int, s2: int) -> float:
-        """R(s, a, s') — it depends on the action only through s'."""
-        before, after = self.decode(s), self.decode(s2)
-        r = -self.step_cost
+    def _entered(self, s: int, s2: int, collected: Collection[Cell]) -> dict[Cell, int]:
+        """Token cells entered on s → s' that pay, with how many agents entered each."""
         entered: dict[Cell, int] = {}
-        for b, a in zip(before, after, strict=True):
+        for b, a in zip(self.decode(s), self.decode(s2), strict=True):
+            if a in self.tokens and a != b:
+                if self.token_mode == "once" and a in collected:
+                    continue
+                entered[a] = entered.get(a, 0) + 1
+        return entered
+
+    def collected_after(self, s: int, s2: int, collected: Collection[Cell] = ()) -> frozenset:
+        """The episode's collected tokens after s → s' (always empty for ``every_entry``)."""
+        if self.token_mode != "once":
+            return frozenset()
+        return frozenset(collected) | frozenset(self._entered(s, s2, collected))
+
+    def reward(self, s: int, s2: int, collected: Collection[Cell] = ()) -> float:
+        """R(s, a, s'); it depends on the action only through s'. ``collected``: the tokens
+        already collected this episode (``token_mode="once"``)."""
+        after = self.decode(s2)
+        r = -self.step_cost
+        for a in after:
             if a in self.pits:
                 r -= self.pit_penalty
-            if a in self.tokens and a != b:
-                entered[a] = entered.get(a, 0) + 1
-        for count in entered.values():
+        for count in self._entered(s, s2, collected).values():
             r += self.token_together if count >= 2 else self.token_alone
         if all(a == self.goal for a in after):
             r += self.goal_reward
@@ -282,7 +338,10 @@ class GridTask(TeamMDP):
             out.append(((r, c) if 0 <= r < self.rows and 0 <= c < self.cols else cell, pr))
         return out
 
-    def transition_distribution(self, s: int, joint: int) -> dict[int, tuple[float, float]]:
+    def transition_distribution(
+        self, s: int, joint: int, collected: Collection[Cell] = ()
+    ) -> dict[int, tuple[float, float]]:
+        """Exact {s': (P, R)}; ``collected`` as in :meth:`reward` (default: an episode's start)."""
         cells = self.decode(s)
         actions = self.split_joint(joint)
         branches: list[tuple[tuple[Cell, ...], float]] = [((), 1.0)]
@@ -292,7 +351,7 @@ class GridTask(TeamMDP):
         for after, pr in branches:
             s2 = self.encode(*after)
             out[s2] = out.get(s2, 0.0) + pr
-        return {s2: (pr, self.reward(s, s2)) for s2, pr in out.items() if pr > 0}
+        return {s2: (pr, self.reward(s, s2, collected)) for s2, pr in out.items() if pr > 0}
 
     def transition_features(self, s, joint, s2) -> np.ndarray:
         s, joint, s2 = (np.asarray(x, dtype=np.int64) for x in (s, joint, s2))
@@ -339,6 +398,7 @@ class GridTask(TeamMDP):
             "pit_penalty": self.pit_penalty,
             "goal_reward": self.goal_reward,
             "p_intended": self.p_intended,
+            "token_mode": self.token_mode,
         }
 
     def task_label(self) -> str:

@@ -72,8 +72,10 @@ class CompareConfig:
 
     episodes: K test episodes (paper: 2,000 fire, 5,000 grid). train_episodes: K per source
     (400,000 / 1,000,000). runs: independent runs (50). eval_episodes: greedy executions scoring
-    each learned Q. start: where test-phase episodes start ("task" or "random"). eval_mode:
-    "online" or "frozen" (see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
+    each learned Q. start: where test-phase episodes start — "random" (default; Fig. 5 line 1:
+    "initialized at a randomly selected state") or "task" (the task's own initial state).
+    eval_mode: "frozen" (default; greedy executions of the learned Q) or "online" (each execution
+    keeps learning; see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
     """
 
     domain: str = "fire"
@@ -82,8 +84,8 @@ class CompareConfig:
     episodes: int | None = None
     train_episodes: int | None = None
     eval_episodes: int = 100
-    start: str = "task"
-    eval_mode: str = "online"
+    start: str = "random"
+    eval_mode: str = "frozen"
     hidden: tuple[int, ...] = RBDIST_HIDDEN
     rbdist_samples: int | None = None
     algorithms: tuple[str, ...] = ALGORITHMS
@@ -321,6 +323,11 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
     for name in cfg.algorithms:
         xs = [x for r in runs for x in r["seconds"][name]]
         seconds[name] = float(np.mean(xs)) if xs else 0.0
+    if "prql_rbdist" in cfg.algorithms:
+        xs = np.array([r["seconds"]["prql_rbdist"] for r in runs]).reshape(-1, len(cfg.hidden))
+        seconds["prql_rbdist_per_hidden"] = {
+            str(h): float(m) for h, m in zip(cfg.hidden, xs.mean(axis=0), strict=True)
+        }
     return {
         "domain": cfg.domain,
         "tasks": tasks_out,

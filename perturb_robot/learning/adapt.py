@@ -26,6 +26,7 @@ from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import (
     WORK_SIZE,
+    env_reset,
     env_step,
     epsilon_greedy,
     local_update,
@@ -70,6 +71,7 @@ def adapt_kernel(
     for k in range(K):  # line 3
         c = softmax_choice(W, tau)  # line 4
         s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
         R = update_qvalues(kind, p, cells, work, Qs, Qrs, c, s, H, alpha, gamma, eps, n_actions)
         W[c] = (W[c] * U[c] + R) / (U[c] + 1)  # line 6
         U[c] += 1  # line 7

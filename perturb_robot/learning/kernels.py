@@ -15,9 +15,16 @@ import numpy as np
 from perturb_robot._jit import njit
 from perturb_robot.domains.base import KIND_FIRE
 from perturb_robot.domains.fire import fire_step
-from perturb_robot.domains.gridworld import grid_step
+from perturb_robot.domains.gridworld import grid_reset, grid_step
 
 WORK_SIZE = 64
+
+
+@njit
+def env_reset(kind, work):
+    """Start an episode: clear the domain's episode memory (GridWorld's collected tokens)."""
+    if kind != KIND_FIRE:
+        grid_reset(work)
 
 
 @njit
@@ -123,6 +130,7 @@ def evaluate_kernel(kind, p, cells, Q, starts, n_episodes, H, alpha, gamma, seed
         if learn:
             Q[:, :] = base
         s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
         total = 0.0
         disc = 1.0
         for _ in range(H):
@@ -147,6 +155,7 @@ def sample_kernel(kind, p, cells, starts, n_joint, H, seed, s_out, a_out, s2_out
     i = 0
     while i < n:
         s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
         for _ in range(H):
             if i >= n:
                 break

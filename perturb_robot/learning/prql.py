@@ -20,6 +20,7 @@ from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import (
     WORK_SIZE,
+    env_reset,
     env_step,
     epsilon_greedy,
     q_update,
@@ -64,6 +65,7 @@ def prql_kernel(
     for k in range(K):
         c = softmax_choice(W, tau)
         s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
         if include_omega and c == n_past:
             R = pi_reuse(kind, p, cells, work, Q, policies[0], s, 0.0, 0.0, H, alpha, gamma, eps)
         else:

@@ -16,6 +16,7 @@ from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import (
     WORK_SIZE,
+    env_reset,
     env_step,
     epsilon_greedy,
     local_update,
@@ -34,6 +35,7 @@ def q_learning_kernel(
     local = Qr.shape[0] > 0
     for k in range(K):
         s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
         total = 0.0
         disc = 1.0
         for _ in range(H):

@@ -1,0 +1,302 @@
+"""``perturb-robot``: the command line.
+
+Subcommands import what they need when they run, so ``--help`` and the light commands stay fast
+and the heavy layers (MuJoCo tabletop, hardware) load only for the commands that use them. Every
+command that produces results prints them and, with ``--json PATH``, writes them as JSON.
+Errors in the input exit with status 2 and one line naming the bad value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from perturb_robot import __version__
+from perturb_robot.errors import PerturbRobotError
+
+EXIT_USAGE = 2
+DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
+
+
+def _bar(desc: str, total: int):
+    """A tqdm progress bar on stderr (silent when stderr is not a terminal)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", disable=None, leave=False, file=sys.stderr)
+
+
+def _write_json(path: str | None, doc: dict) -> None:
+    if path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".part")
+        tmp.write_text(json.dumps(doc, indent=1))
+        os.replace(tmp, p)
+        print(f"wrote {p}")
+
+
+def _tasks(domain: str, texts: Sequence[str] | None) -> list[tuple] | None:
+    from perturb_robot.domains import parse_task
+
+    return None if not texts else [parse_task(domain, t) for t in texts]
+
+
+# -- train -----------------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    import time
+
+    from perturb_robot.domains import make_task
+    from perturb_robot.experiments.compare import default_sources
+    from perturb_robot.learning import train_library
+    from perturb_robot.learning.params import TRAIN_EPISODES
+    from perturb_robot.learning.warmup import warm_up
+
+    keys = _tasks(args.domain, args.tasks)
+    tasks = (
+        default_sources(args.domain) if keys is None else [make_task(args.domain, k) for k in keys]
+    )
+    episodes = TRAIN_EPISODES[args.domain] if args.episodes is None else args.episodes
+    warm_up()
+    bar = _bar("training sources", len(tasks))
+    t0 = time.perf_counter()
+    lib = train_library(tasks, episodes, seed=args.seed, progress=lambda i: bar.update(1))
+    bar.close()
+    seconds = time.perf_counter() - t0
+    path = lib.save(args.out)
+    print(
+        f"{args.domain} library: {', '.join(lib.labels())}; {episodes:,} episodes each, "
+        f"seed {args.seed}, {seconds:.1f} s → {path}"
+    )
+    _write_json(
+        args.json,
+        {
+            "library": str(path),
+            "domain": args.domain,
+            "tasks": lib.labels(),
+            "episodes": episodes,
+            "seed": args.seed,
+            "seconds": seconds,
+        },
+    )
+    return 0
+
+
+# -- compare ---------------------------------------------------------------------------------
+def cmd_compare(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.compare import CompareConfig, compare, format_table
+    from perturb_robot.learning import QLibrary
+
+    cfg = CompareConfig(
+        domain=args.domain,
+        tasks=_tasks(args.domain, args.tasks) or [],
+        runs=args.runs,
+        episodes=args.episodes,
+        train_episodes=args.train_episodes,
+        eval_episodes=args.eval_episodes,
+        start=args.start,
+        eval_mode=args.eval_mode,
+        hidden=tuple(args.hidden),
+        algorithms=tuple(args.algorithms),
+        seed=args.seed,
+    )
+    library = QLibrary.load(args.library, domain=args.domain) if args.library else None
+    if library is None:
+        print(
+            f"training the {args.domain} source library ({cfg.train_episodes:,} episodes each)…",
+            file=sys.stderr,
+        )
+    bar = None
+
+    def progress(n: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = _bar(f"{args.domain} runs", cfg.runs)
+        bar.update(n)
+
+    result = compare(cfg, library, jobs=args.jobs, progress=progress)
+    if bar is not None:
+        bar.close()
+    print(format_table(result))
+    _write_json(args.json, result)
+    if args.plot:
+        from perturb_robot.experiments.plots import plot_compare
+
+        print(f"wrote {plot_compare(result, args.plot)}")
+    return 0
+
+
+# -- reproduce -------------------------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.reproduce import reproduce
+
+    bars = []
+
+    def factory(label: str, total: int):
+        bar = _bar(label, total)
+        bars.append(bar)
+        return lambda n: bar.update(n)
+
+    profile = "quick" if args.quick else "paper"
+    doc = reproduce(
+        args.out,
+        profile=profile,
+        seed=args.seed,
+        jobs=args.jobs,
+        alternatives=not args.no_alternatives,
+        progress_factory=factory,
+    )
+    for bar in bars:
+        bar.close()
+    print((Path(args.out) / "report.md").read_text())
+    print(f"wrote {args.out}/report.md, reproduce.json, fire.png, grid.png")
+    _write_json(args.json, doc)
+    return 0
+
+
+# -- bench -----------------------------------------------------------------------------------
+def cmd_bench(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.bench import CASES, format_bench, run_bench
+
+    names = args.only or list(CASES)
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=len(names) + (0 if args.no_compile else 1),
+        desc="bench",
+        disable=None,
+        leave=False,
+        file=sys.stderr,
+    )
+
+    def progress(name: str) -> None:
+        bar.set_postfix_str(name)
+        bar.update(1)
+
+    out = run_bench(
+        names, repeats=args.repeats, compile_times=not args.no_compile, progress=progress
+    )
+    bar.close()
+    print(format_bench(out))
+    _write_json(args.json, out)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="perturb-robot",
+        description="Perturbation training for human-robot teams (AdaPT, PRQL, PRQL-RBDist).",
+    )
+    p.add_argument("--version", action="version", version=f"perturb-robot {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def domain_arg(sp):
+        sp.add_argument("--domain", choices=("fire", "grid"), default="fire")
+
+    t = sub.add_parser("train", help="learn the source tasks' Q library and save it")
+    domain_arg(t)
+    t.add_argument(
+        "--tasks",
+        nargs="+",
+        metavar="T",
+        help="source tasks, fire W,D or grid goal ROW,COL (default: the paper's)",
+    )
+    t.add_argument("--episodes", type=int, help="episodes per source (paper: 400000 / 1000000)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", required=True, help="library file to write (.npz)")
+    t.add_argument("--json", metavar="PATH")
+    t.set_defaults(func=cmd_train)
+
+    c = sub.add_parser("compare", help="Figs. 6/8: AdaPT vs PRQL vs PRQL-RBDist vs Q-learning")
+    domain_arg(c)
+    c.add_argument(
+        "--tasks",
+        nargs="+",
+        metavar="T",
+        help="test tasks, fire W,D or grid goal ROW,COL (default: the shipped set)",
+    )
+    c.add_argument("--runs", type=int, default=5, help="independent runs (paper: 50; default 5)")
+    c.add_argument("--episodes", type=int, help="test episodes K (paper: 2000 fire, 5000 grid)")
+    c.add_argument(
+        "--train-episodes", type=int, help="episodes per source task (paper: 400000 / 1000000)"
+    )
+    c.add_argument(
+        "--eval-episodes", type=int, default=100, help="greedy executions scoring each learned Q"
+    )
+    c.add_argument(
+        "--start",
+        choices=("random", "task"),
+        default="random",
+        help="where test-phase episodes start (docs/readings.md)",
+    )
+    c.add_argument(
+        "--eval-mode",
+        choices=("frozen", "online"),
+        default="frozen",
+        help="score while still learning (online) or with Q frozen",
+    )
+    c.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=list(DEFAULT_HIDDEN),
+        help="PRQL-RBDist hidden-unit counts",
+    )
+    c.add_argument(
+        "--algorithms",
+        nargs="+",
+        default=["adapt", "prql", "prql_rbdist", "q_learning"],
+        choices=("adapt", "prql", "prql_rbdist", "q_learning"),
+    )
+    c.add_argument("--library", metavar="LIB", help="a library from `train` (default: train one)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel runs (results identical to --jobs 1)",
+    )
+    c.add_argument("--json", metavar="PATH")
+    c.add_argument("--plot", metavar="PNG")
+    c.set_defaults(func=cmd_compare)
+
+    r = sub.add_parser("reproduce", help="§5 in one go: both domains, figures, report, JSON")
+    r.add_argument("--out", default="out/reproduce", metavar="DIR")
+    r.add_argument("--quick", action="store_true", help="a few minutes instead of the paper's runs")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    r.add_argument(
+        "--no-alternatives",
+        action="store_true",
+        help="skip measuring the evaluation-semantics alternatives",
+    )
+    r.add_argument("--json", metavar="PATH", help="also write the JSON here")
+    r.set_defaults(func=cmd_reproduce)
+
+    b = sub.add_parser("bench", help="speed beside the paper's figures")
+    b.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
+    b.add_argument("--json", metavar="PATH")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except PerturbRobotError as exc:
+        print(f"perturb-robot {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

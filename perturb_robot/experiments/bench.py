@@ -1,0 +1,323 @@
+"""Speed benchmarks, each beside the paper's figure (§5.1.2, §5.2, §7.2) and the project's target.
+
+Every case times a real call of the public API on a library learned with the paper's episode
+counts, after the kernels are compiled; the median over ``repeats`` is reported. Compilation is
+measured separately in fresh interpreters: ``compile_cold`` with an empty numba cache,
+``compile_warm`` with the cache the cold run left.
+
+Other layers register extra cases with :func:`register` (the tabletop adds its physics cases).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from perturb_robot.errors import InvalidParameterError, check_positive_int
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    """One measure. ``setup(ctx)`` returns the zero-argument callable that is timed."""
+
+    name: str
+    what: str
+    setup: Callable[[dict], Callable[[], object]]
+    paper_seconds: float | None = None
+    paper_note: str = ""
+    target_seconds: float | None = None
+    repeats: int | None = None
+
+
+CASES: dict[str, BenchCase] = {}
+
+
+def register(case: BenchCase) -> BenchCase:
+    if case.name in CASES:
+        raise InvalidParameterError(f"benchmark {case.name!r} is already registered")
+    CASES[case.name] = case
+    return case
+
+
+def _library(ctx: dict, domain: str):
+    key = f"library_{domain}"
+    if key not in ctx:
+        from perturb_robot.experiments.compare import default_sources
+        from perturb_robot.learning import train_library
+        from perturb_robot.learning.params import TRAIN_EPISODES
+
+        t0 = time.perf_counter()
+        ctx[key] = train_library(default_sources(domain), TRAIN_EPISODES[domain], seed=0)
+        ctx[f"{key}_seconds"] = time.perf_counter() - t0
+    return ctx[key]
+
+
+def _fire_task():
+    from perturb_robot.domains import FireTask
+
+    return FireTask(5, 5)
+
+
+def _grid_task():
+    from perturb_robot.domains import GridTask
+
+    return GridTask((5, 9))
+
+
+def _adapt_fire(ctx):
+    from perturb_robot.learning import adapt
+
+    lib, task, it = _library(ctx, "fire"), _fire_task(), iter(range(10**9))
+    return lambda: adapt(task, lib.Q, 2000, seed=next(it))
+
+
+def _adapt_grid(ctx):
+    from perturb_robot.learning import adapt
+
+    lib, task, it = _library(ctx, "grid"), _grid_task(), iter(range(10**9))
+    return lambda: adapt(task, lib.Q, 5000, seed=next(it))
+
+
+def _qlearn_fire(ctx):
+    from perturb_robot.learning import q_learning
+
+    lib, task, it = _library(ctx, "fire"), _fire_task(), iter(range(10**9))
+    return lambda: q_learning(task, 200_000, Q=lib.Q[0].copy(), start="random", seed=next(it))
+
+
+def _decision_fire(ctx):
+    from perturb_robot.learning import adapt
+
+    lib, task, it = _library(ctx, "fire"), _fire_task(), iter(range(10**9))
+    return lambda: adapt(task, lib.Q, 1500, library_local=lib.Q_local.copy(), seed=next(it))
+
+
+def _rbdist(domain: str, hidden: int):
+    def setup(ctx):
+        from perturb_robot.learning import prql_rbdist
+        from perturb_robot.learning.params import RBDIST_SAMPLES, TEST_EPISODES
+
+        lib = _library(ctx, domain)
+        task = _fire_task() if domain == "fire" else _grid_task()
+        n, k, it = RBDIST_SAMPLES[domain], TEST_EPISODES[domain], iter(range(10**9))
+        return lambda: prql_rbdist(
+            task, lib.tasks, lib.Q, k, n_hidden=hidden, n_samples=n, seed=next(it)
+        )
+
+    return setup
+
+
+register(
+    BenchCase(
+        "adapt_fire_2000",
+        "AdaPT, 3 source Q's, 2,000 fire episodes",
+        _adapt_fire,
+        0.575,
+        "§5.1.2",
+        0.015,
+    )
+)
+register(
+    BenchCase(
+        "adapt_grid_5000",
+        "AdaPT, 4 source Q's, 5,000 grid episodes",
+        _adapt_grid,
+        2.259,
+        "§5.2",
+        0.060,
+    )
+)
+register(
+    BenchCase(
+        "qlearn_fire_200000",
+        "200,000 Q-learning fire episodes (co-learning catch-up)",
+        _qlearn_fire,
+        10.0,
+        "§7.2: 10–50 s",
+        1.0,
+        repeats=3,
+    )
+)
+register(
+    BenchCase(
+        "decision_fire_1500",
+        "1,500 AdaPT episodes: the robot's decision budget",
+        _decision_fire,
+        0.25,
+        "§7.2: 250 ms reaction time",
+        0.010,
+    )
+)
+register(
+    BenchCase(
+        "rbdist_fire_500",
+        "PRQL-RBDist, 500 hidden units (RBMs trained), 2,000 fire episodes",
+        _rbdist("fire", 500),
+        77.79,
+        "§5.1.2",
+        repeats=1,
+    )
+)
+register(
+    BenchCase(
+        "rbdist_fire_1",
+        "PRQL-RBDist, 1 hidden unit, 2,000 fire episodes",
+        _rbdist("fire", 1),
+        1.573,
+        "§5.1.2",
+        repeats=1,
+    )
+)
+register(
+    BenchCase(
+        "rbdist_grid_1",
+        "PRQL-RBDist, 1 hidden unit, 5,000 grid episodes",
+        _rbdist("grid", 1),
+        4.214,
+        "§5.2",
+        repeats=1,
+    )
+)
+register(
+    BenchCase(
+        "rbdist_grid_500",
+        "PRQL-RBDist, 500 hidden units, 5,000 grid episodes",
+        _rbdist("grid", 500),
+        17.112,
+        "§5.2",
+        repeats=1,
+    )
+)
+
+CORE = tuple(CASES)
+
+_COMPILE_SNIPPET = (
+    "import time; t=time.perf_counter(); "
+    "from perturb_robot.learning.warmup import warm_up; warm_up(); "
+    "print(time.perf_counter()-t)"
+)
+
+
+def measure_compile(cache_dir: str | None = None) -> dict:
+    """Seconds to import and compile every kernel in a fresh process: cold (empty numba cache)
+    and warm (the cache the cold process wrote)."""
+    with tempfile.TemporaryDirectory(prefix="perturb-robot-bench-") as tmp:
+        env = {**os.environ, "PERTURB_ROBOT_CACHE": cache_dir or tmp}
+        out = {}
+        for label in ("cold", "warm"):
+            t0 = time.perf_counter()
+            proc = subprocess.run(
+                [sys.executable, "-c", _COMPILE_SNIPPET],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            out[label] = {
+                "process_seconds": time.perf_counter() - t0,
+                "warm_up_seconds": float(proc.stdout.strip().splitlines()[-1]),
+            }
+    return out
+
+
+def run_bench(
+    names: Sequence[str] | None = None,
+    *,
+    repeats: int = 5,
+    compile_times: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Run the named cases (all registered ones by default) → ``{"results": [...], ...}``."""
+    from perturb_robot.learning.warmup import warm_up
+
+    repeats = check_positive_int("repeats", repeats)
+    names = list(CASES) if names is None else list(names)
+    unknown = [n for n in names if n not in CASES]
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown benchmark(s) {unknown}: expected some of {', '.join(CASES)}"
+        )
+    warm_up()
+    ctx: dict = {}
+    results = []
+    for name in names:
+        case = CASES[name]
+        if progress:
+            progress(name)
+        fn = case.setup(ctx)
+        fn()  # first call: any lazy compile or allocation outside the timing
+        times = []
+        for _ in range(case.repeats or repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        sec = float(np.median(times))
+        row = {
+            "name": name,
+            "what": case.what,
+            "seconds": sec,
+            "min_seconds": float(min(times)),
+            "repeats": len(times),
+            "paper_seconds": case.paper_seconds,
+            "paper_note": case.paper_note,
+            "target_seconds": case.target_seconds,
+            "meets_target": None if case.target_seconds is None else sec <= case.target_seconds,
+            "speedup_vs_paper": None if case.paper_seconds is None else case.paper_seconds / sec,
+        }
+        results.append(row)
+    out: dict = {"results": results, "machine": machine_info()}
+    out["library_training_seconds"] = {
+        k.removeprefix("library_").removesuffix("_seconds"): v
+        for k, v in ctx.items()
+        if k.endswith("_seconds")
+    }
+    if compile_times:
+        if progress:
+            progress("compile")
+        out["compile"] = measure_compile()
+    return out
+
+
+def machine_info() -> dict:
+    import platform
+
+    import numba
+
+    return {
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+    }
+
+
+def _fmt_s(x: float | None) -> str:
+    if x is None:
+        return "—"
+    return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
+
+
+def format_bench(out: dict) -> str:
+    lines = [f"{'name':<22} {'measured':>11} {'paper':>10} {'target':>10}  {'ok':<4} speed-up"]
+    for r in out["results"]:
+        ok = {None: "", True: "yes", False: "NO"}[r["meets_target"]]
+        sp = "" if r["speedup_vs_paper"] is None else f"{r['speedup_vs_paper']:,.0f}×"
+        lines.append(
+            f"{r['name']:<22} {_fmt_s(r['seconds']):>11} {_fmt_s(r['paper_seconds']):>10} "
+            f"{_fmt_s(r['target_seconds']):>10}  {ok:<4} {sp}"
+        )
+    if "compile" in out:
+        c = out["compile"]
+        lines.append(
+            f"first process (empty cache): {c['cold']['process_seconds']:.1f} s; "
+            f"later processes (cached): {c['warm']['process_seconds']:.1f} s"
+        )
+    return "\n".join(lines)

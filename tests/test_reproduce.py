@@ -1,0 +1,78 @@
+"""``reproduce`` end to end on tiny settings: files, report sections, claims."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.experiments.reproduce import (
+    ALTERNATIVES,
+    PAPER_SECONDS,
+    profile_configs,
+    reproduce,
+)
+
+TINY = {
+    "runs": 1,
+    "episodes": 30,
+    "train_episodes": 400,
+    "eval_episodes": 2,
+    "hidden": (1, 5),
+    "rbdist_samples": 100,
+}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro")
+    return out, reproduce(out, overrides=TINY)
+
+
+def test_writes_figures_json_and_report(tiny):
+    out, doc = tiny
+    for name in ("fire.png", "grid.png", "reproduce.json", "report.md"):
+        assert (out / name).stat().st_size > 0
+    assert json.loads((out / "reproduce.json").read_text())["profile"] == "quick"
+    assert set(doc["domains"]) == {"fire", "grid"}
+
+
+def test_report_sets_results_beside_the_papers_claims(tiny):
+    out, doc = tiny
+    md = (out / "report.md").read_text()
+    for text in (
+        "## fire (Fig. 6)",
+        "## grid (Fig. 8)",
+        "AdaPT at or above Q-learning",
+        "PRQL's performance changes drastically with the prior",
+        "PRQL-RBDist is very sensitive to the number of hidden units",
+        "## Evaluation semantics (fire)",
+        "0.575 s",
+        "2.259 s",
+    ):
+        assert text in md
+    n = doc["domains"]["fire"]["summary"]["n_tasks"]
+    k = doc["domains"]["fire"]["summary"]["adapt_at_least_q_learning"]
+    assert f"| AdaPT at or above Q-learning on most tasks | {k}/{n} tasks |" in md
+
+
+def test_every_alternative_is_measured(tiny):
+    _, doc = tiny
+    assert [(r["start"], r["eval_mode"]) for r in doc["alternatives"]] == list(ALTERNATIVES)
+
+
+def test_paper_profile_uses_50_runs_and_50_random_goals():
+    cfg = profile_configs("paper")
+    assert cfg["fire"]["runs"] == 50 and cfg["grid"]["runs"] == 50
+    assert len(set(cfg["grid"]["tasks"])) == 50
+
+
+def test_unknown_profile_is_refused():
+    with pytest.raises(InvalidParameterError, match="profile 'full'"):
+        profile_configs("full")
+
+
+def test_paper_timings_are_the_papers():
+    assert PAPER_SECONDS["fire"]["prql_rbdist_500"] == 77.790
+    assert PAPER_SECONDS["grid"]["prql_rbdist_1"] == 4.214
