@@ -185,6 +185,156 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- team: session, sweep-comm, study, analyze -----------------------------------------------
+def _colearning_kw(args: argparse.Namespace) -> dict:
+    kw = {}
+    if getattr(args, "quick", False):
+        kw.update(offline_episodes=100_000, round_episodes=50_000)
+    for name in ("offline_episodes", "round_episodes", "decision_episodes"):
+        v = getattr(args, name, None)
+        if v is not None:
+            kw[name] = v
+    if getattr(args, "test_tasks", None):
+        kw["test_tasks"] = tuple(_tasks("fire", args.test_tasks))
+    return kw
+
+
+def cmd_session(args: argparse.Namespace) -> int:
+    from perturb_robot.team.colearning import CoLearningConfig, check_condition
+    from perturb_robot.team.session import SimulatedIO, run_session, test_rewards
+
+    check_condition(args.condition)
+    path = Path(args.log_dir) / f"{args.participant}.jsonl"
+    if path.exists() and not args.resume:
+        print(
+            f"perturb-robot session: error: {path} exists: add --resume to continue it, or "
+            "choose another --participant",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    if args.resume and not path.exists():
+        print(
+            f"perturb-robot session: error: nothing to resume: {path} does not exist",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    cfg = CoLearningConfig(condition=args.condition, **_colearning_kw(args))
+    if args.partner:
+        from perturb_robot.team.partners import make_partner
+
+        io = SimulatedIO(
+            make_partner(args.partner), seed=args.seed, echo=print if args.echo else None
+        )
+    else:
+        from perturb_robot.team.console import ConsoleIO
+
+        io = ConsoleIO()
+    res = run_session(
+        args.participant,
+        args.condition,
+        io,
+        path,
+        cfg=cfg,
+        seed=args.seed,
+        thresholds={"eps_sugg": args.eps_sugg, "eps_acc": args.eps_acc},
+        practice=not args.no_practice,
+        resume=args.resume,
+        progress=lambda msg: print(f"robot: {msg}…", file=sys.stderr),
+    )
+    tests = test_rewards(res)
+    print(
+        f"{args.participant} ({args.condition}): "
+        + ", ".join(f"{k} {v:g}" for k, v in tests.items())
+        + f"; log {path}"
+    )
+    _write_json(
+        args.json,
+        {
+            "participant": args.participant,
+            "condition": args.condition,
+            "log": str(path),
+            "team_rewards": res.team_rewards,
+        },
+    )
+    return 0
+
+
+def cmd_sweep_comm(args: argparse.Namespace) -> int:
+    from perturb_robot.domains.fire import TEST_TASKS
+    from perturb_robot.experiments.compare import default_sources
+    from perturb_robot.experiments.sweep import (
+        SweepConfig,
+        control_tables,
+        format_sweep,
+        plot_sweep,
+        sweep_comm,
+    )
+    from perturb_robot.learning import QLibrary, train_library
+
+    tasks = _tasks("fire", args.tasks) or list(TEST_TASKS)
+    cfgs = [
+        SweepConfig(partner=p, tasks=tasks, runs=args.runs, episodes=args.episodes, seed=args.seed)
+        for p in args.partner
+    ]
+    if args.library:
+        lib = QLibrary.load(args.library, domain="fire")
+    else:
+        print("training the fire source library (400,000 episodes each)…", file=sys.stderr)
+        lib = train_library(default_sources("fire"), 400_000, seed=args.seed)
+    docs = []
+    for c in cfgs:
+        bar = _bar(f"sweep {c.partner}", len(c.tasks) * c.runs)
+        docs.append(sweep_comm(c, lib, progress=bar.update))
+        bar.close()
+        print(format_sweep(docs[-1]))
+    out = docs[0] if len(docs) == 1 else {"partners": docs, "tables": control_tables(docs)}
+    _write_json(args.json, out)
+    if args.plot:
+        print(f"wrote {plot_sweep(docs, args.plot)}")
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.analysis import analyze, format_analysis, plot_analysis
+    from perturb_robot.experiments.study import run_study
+
+    kw = _colearning_kw(args)
+    n = args.participants * 3
+    bar = _bar("synthetic participants", n)
+    paths = run_study(
+        args.out,
+        participants=args.participants,
+        partner=args.partner,
+        cfg_kw=kw,
+        seed=args.seed,
+        jobs=args.jobs,
+        progress=bar.update,
+    )
+    bar.close()
+    result = analyze(paths)
+    print(format_analysis(result))
+    print(f"logs in {args.out}")
+    _write_json(args.json, result)
+    if args.plot:
+        print(f"wrote {plot_analysis(result, args.plot)}")
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.analysis import analyze, format_analysis, plot_analysis
+
+    paths = []
+    for p in args.logs:
+        q = Path(p)
+        paths += sorted(q.glob("*.jsonl")) if q.is_dir() else [q]
+    result = analyze(paths)
+    print(format_analysis(result))
+    _write_json(args.json, result)
+    if args.plot:
+        print(f"wrote {plot_analysis(result, args.plot)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="perturb-robot",
@@ -282,6 +432,72 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
     b.add_argument("--json", metavar="PATH")
     b.set_defaults(func=cmd_bench)
+
+    se = sub.add_parser(
+        "session", help="§7.2: a participant session at the keyboard (or simulated)"
+    )
+    se.add_argument("--participant", required=True, metavar="ID")
+    se.add_argument(
+        "--condition",
+        required=True,
+        choices=("perturbation-adapt", "perturbation-q", "procedural-q"),
+    )
+    se.add_argument(
+        "--partner",
+        choices=("rational", "semi-rational", "random", "noisy-rational"),
+        help="replace the person with a simulated partner (a synthetic participant)",
+    )
+    se.add_argument("--log-dir", default="logs", metavar="DIR", help="where ID.jsonl is written")
+    se.add_argument("--resume", action="store_true", help="continue an interrupted session")
+    se.add_argument("--eps-sugg", type=float, default=5.0, help="suggestion threshold ε_sugg")
+    se.add_argument("--eps-acc", type=float, default=5.0, help="acceptance threshold ε_acc")
+    se.add_argument("--no-practice", action="store_true", help="skip the two practice rounds")
+    se.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer simulated episodes (100,000 offline, 50,000 per round)",
+    )
+    se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--echo", action="store_true", help="print a simulated session's steps")
+    se.add_argument("--json", metavar="PATH")
+    se.set_defaults(func=cmd_session)
+
+    sw = sub.add_parser("sweep-comm", help="§6.2.1: thresholds {0,2,5,10}² × partner (Fig. 10)")
+    sw.add_argument(
+        "--partner",
+        nargs="+",
+        default=["random"],
+        choices=("rational", "semi-rational", "random", "noisy-rational"),
+    )
+    sw.add_argument("--tasks", nargs="+", metavar="W,D", help="test tasks (default: the ten)")
+    sw.add_argument("--runs", type=int, default=10, help="runs per condition (paper: 50)")
+    sw.add_argument("--episodes", type=int, default=2000, help="AdaPT episodes before each run")
+    sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--json", metavar="PATH")
+    sw.add_argument("--plot", metavar="PNG")
+    sw.set_defaults(func=cmd_sweep_comm)
+
+    st = sub.add_parser("study", help="§7–8 with synthetic participants, then the analysis")
+    st.add_argument("--participants", type=int, default=12, help="per condition (paper: 12)")
+    st.add_argument(
+        "--partner",
+        default="semi-rational",
+        choices=("rational", "semi-rational", "random", "noisy-rational"),
+    )
+    st.add_argument("--out", default="out/study", metavar="DIR", help="where the logs go")
+    st.add_argument("--quick", action="store_true", help="fewer simulated episodes")
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    st.add_argument("--json", metavar="PATH")
+    st.add_argument("--plot", metavar="PNG")
+    st.set_defaults(func=cmd_study)
+
+    an = sub.add_parser("analyze", help="reward, Likert and suggestion statistics from logs")
+    an.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")
+    an.add_argument("--json", metavar="PATH")
+    an.add_argument("--plot", metavar="PNG")
+    an.set_defaults(func=cmd_analyze)
     return p
 
 

@@ -17,6 +17,10 @@ class LibraryFileError(PerturbRobotError):
     """A Q-value library file is missing, truncated, corrupt or does not match."""
 
 
+class LogFileError(PerturbRobotError):
+    """A participant log file or record is missing, malformed, interrupted or would be clobbered."""
+
+
 def check_range(name: str, value, low, high) -> None:
     """Raise :class:`InvalidParameterError` unless ``low <= value <= high``."""
     try:

@@ -105,6 +105,11 @@ class TeamMDP(ABC):
             )
         return int(action)
 
+    def feasible_actions(self, s: int) -> list[int]:
+        """Actions an agent can sensibly take in ``s`` (all of them unless a domain says)."""
+        self.check_state(s)
+        return list(range(self.n_actions))
+
     def check_state(self, s: int) -> int:
         if not 0 <= int(s) < self.n_states:
             raise InvalidStateError(f"state {s!r} out of range: expected 0..{self.n_states - 1}")
@@ -118,12 +123,23 @@ class TeamMDP(ABC):
         return int(joint)
 
     # -- start distributions -----------------------------------------------------------------
-    def start_states(self, mode: str = "task") -> np.ndarray:
+    def start_states(self, mode="task") -> np.ndarray:
         """States an episode starts from, drawn uniformly.
 
         ``"task"``: the task's own initial state(s). ``"random"``: the domain's random initial
-        states (:meth:`random_start_states`).
+        states (:meth:`random_start_states`). A sequence of state indices: exactly those (e.g.
+        the state a team is in, for the robot's test-time decision).
         """
+        if not isinstance(mode, str):
+            states = np.asarray(mode)
+            if states.ndim != 1 or states.size == 0 or not np.issubdtype(states.dtype, np.integer):
+                raise InvalidParameterError(
+                    f"start states {mode!r}: expected 'task', 'random' or a non-empty list of "
+                    "state indices"
+                )
+            for x in states:
+                self.check_state(int(x))
+            return states.astype(np.int64)
         if mode == "task":
             return np.asarray(self.initial_states(), dtype=np.int64)
         if mode == "random":

@@ -279,6 +279,11 @@ class FireTask(TeamMDP):
         levels = _all_levels()
         return np.all((levels == 0) | (levels == BURNED), axis=1)
 
+    def feasible_actions(self, s: int) -> list[int]:
+        """The burning fires (1–3) and WAIT: what a partner can act on (§6.2.1 "feasible")."""
+        levels = decode_fire(self.check_state(s))
+        return [i for i, x in enumerate(levels) if 1 <= x <= 3] + [WAIT]
+
     def random_start_states(self) -> np.ndarray:
         """Every state with each fire at 0–3 and at least one burning (§5.1: "each of the fires
         was initialized at differing levels of intensity, from level 0 (no fire) to level 3")."""

@@ -1,0 +1,1 @@
+"""The human-robot team: communication protocol, partners, co-learning, sessions, logs."""

@@ -1,0 +1,327 @@
+"""Co-learning (§7.2, Fig. 11): the robot's knowledge, the training schedules of the three study
+conditions, and one round of teamwork with a partner.
+
+The robot starts from an **offline base Q**: Q-learning for 500,000 episodes over the whole state
+space of a *deterministic* base task (w = d = 0; extinguishing always −3 together, −1 alone).
+Before each training round it simulates K = 200,000 episodes on its **approximate model** of the
+variant (the wind and dryness it is told, off by up to ``model_noise`` levels). Conditions:
+
+- ``perturbation-adapt``: base, w = 6, d = 6, two rounds each; one Q per variant, each starting
+  from the base Q, kept as a library; tests decide with AdaPT over the library;
+- ``perturbation-q``: the same variants, one Q updated throughout; tests use Q-learning;
+- ``procedural-q``: the base task six times, one Q.
+
+During a round every executed step updates the robot's Q in use (and, in tests with AdaPT, every
+library entry, as Update-QValues does). At test time the robot decides each step after
+``decision_episodes`` = 1,500 episodes from the current state (the 250 ms reaction time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
+from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.learning.adapt import adapt
+from perturb_robot.learning.params import QParams, TransferParams
+from perturb_robot.learning.q_learning import q_learning
+from perturb_robot.team.exchange import Exchange, communicate, next_initiator
+from perturb_robot.team.partners import Partner, Turn
+from perturb_robot.team.protocol import FixedThresholds, joint_values
+
+CONDITIONS = ("perturbation-adapt", "perturbation-q", "procedural-q")
+BASE_TASK = (0, 0)
+#: The perturbations of §7.2.1: some wind (w = 6), then some dryness (d = 6).
+PERTURBATIONS = ((6, 0), (0, 6))
+#: The three test tasks of §7.2.2.
+STUDY_TEST_TASKS = ((0, 0), (2, 9), (9, 2))
+#: Test 1 is the base task "initialized at different intensities than in the training tasks".
+TEST_BASE_INITIAL = (3, 0, 2, 3, 1)
+
+
+def check_condition(condition: str) -> str:
+    if condition not in CONDITIONS:
+        raise InvalidParameterError(
+            f"unknown condition {condition!r}: expected one of {', '.join(CONDITIONS)}"
+        )
+    return condition
+
+
+@dataclass(frozen=True)
+class Round:
+    """One round of a schedule: ``session`` name, ``round`` within it (1-based), true task key,
+    which library entry the robot trains (``variant``), whether it is a test."""
+
+    session: str
+    round: int
+    task: tuple[int, int]
+    variant: int
+    test: bool = False
+    initial: tuple[int, ...] = DEFAULT_INITIAL
+
+
+def training_schedule(condition: str) -> list[Round]:
+    """Fig. 11: three training sessions of two rounds each."""
+    check_condition(condition)
+    variants = [BASE_TASK, *PERTURBATIONS] if condition != "procedural-q" else [BASE_TASK] * 3
+    out = []
+    for i, key in enumerate(variants):
+        v = i if condition == "perturbation-adapt" else 0
+        out += [Round(f"train-{i + 1}", r, key, v) for r in (1, 2)]
+    return out
+
+
+def test_schedule(
+    tasks: Sequence[tuple[int, int]] = STUDY_TEST_TASKS,
+    base_initial: Sequence[int] = TEST_BASE_INITIAL,
+) -> list[Round]:
+    out = []
+    for i, key in enumerate(tasks):
+        init = tuple(base_initial) if tuple(key) == BASE_TASK else DEFAULT_INITIAL
+        out.append(Round(f"test-{i + 1}", 1, tuple(key), -1, True, init))
+    return out
+
+
+@dataclass
+class CoLearningConfig:
+    """Numbers of the co-learning protocol (paper defaults)."""
+
+    condition: str = "perturbation-adapt"
+    offline_episodes: int = 500_000
+    round_episodes: int = 200_000
+    decision_episodes: int = 1500
+    model_noise: int = 1
+    horizon_rounds: int = 30
+    test_tasks: tuple = STUDY_TEST_TASKS
+    params: QParams = field(default_factory=QParams)
+    transfer: TransferParams = field(default_factory=TransferParams)
+
+    def __post_init__(self) -> None:
+        check_condition(self.condition)
+        self.offline_episodes = check_positive_int("offline_episodes", self.offline_episodes)
+        self.round_episodes = check_positive_int(
+            "round_episodes", self.round_episodes, allow_zero=True
+        )
+        self.decision_episodes = check_positive_int("decision_episodes", self.decision_episodes)
+        self.model_noise = check_positive_int("model_noise", self.model_noise, allow_zero=True)
+        self.horizon_rounds = check_positive_int("horizon_rounds", self.horizon_rounds)
+        self.test_tasks = tuple(tuple(t) for t in self.test_tasks)
+        for t in self.test_tasks:
+            FireTask(*t)
+
+    def to_dict(self) -> dict:
+        return {
+            "condition": self.condition,
+            "offline_episodes": self.offline_episodes,
+            "round_episodes": self.round_episodes,
+            "decision_episodes": self.decision_episodes,
+            "model_noise": self.model_noise,
+            "horizon_rounds": self.horizon_rounds,
+            "test_tasks": [list(t) for t in self.test_tasks],
+            "params": self.params.to_dict(),
+        }
+
+
+def deterministic_base_task() -> FireTask:
+    """§7.2.1: "a deterministic version of the task without wind or dryness"."""
+    return FireTask(0, 0, p_together=1.0, p_alone=1.0)
+
+
+def offline_base(episodes: int = 500_000, *, params: QParams = QParams(), seed: int = 0):
+    """The robot's initial knowledge: (Q, Q_local) from Q-learning over the whole state space."""
+    res = q_learning(
+        deterministic_base_task(), episodes, local=True, start="random", params=params, seed=seed
+    )
+    return res.Q, res.Q_local
+
+
+def approximate_model(key: Sequence[int], noise: int, rng: np.random.Generator) -> tuple:
+    """What the robot is told: wind and dryness each off by a uniform integer in ±noise."""
+    out = []
+    for v in key:
+        off = int(rng.integers(-noise, noise + 1)) if noise else 0
+        out.append(int(min(9, max(0, int(v) + off))))
+    return tuple(out)
+
+
+class Robot:
+    """The robot's knowledge: a library of joint Q's with their local Q(s, a_r).
+
+    ``perturbation-adapt`` keeps one entry per training variant; the Q conditions keep one.
+    ``active`` is the entry in use.
+    """
+
+    def __init__(self, condition: str, Q: np.ndarray, Q_local: np.ndarray, *, n_variants=3):
+        self.condition = check_condition(condition)
+        n = n_variants if condition == "perturbation-adapt" else 1
+        self.Qs = np.stack([Q] * n).astype(np.float64)
+        self.Qrs = np.stack([Q_local] * n).astype(np.float64)
+        self.active = 0
+
+    @property
+    def uses_adapt(self) -> bool:
+        return self.condition == "perturbation-adapt"
+
+    @property
+    def Q(self) -> np.ndarray:
+        return self.Qs[self.active]
+
+    @property
+    def Q_local(self) -> np.ndarray:
+        return self.Qrs[self.active]
+
+    def simulate(self, model: FireTask, episodes: int, params: QParams, seed: int) -> None:
+        """Between rounds: Q-learning on the approximate model for the active entry."""
+        if episodes == 0:
+            return
+        res = q_learning(
+            model,
+            episodes,
+            Q=self.Q,
+            Q_local=self.Q_local,
+            start="random",
+            params=params,
+            seed=seed,
+        )
+        self.Qs[self.active], self.Qrs[self.active] = res.Q, res.Q_local
+
+    def decide(self, model: FireTask, s: int, episodes: int, cfg: CoLearningConfig, seed: int):
+        """Test time: learn ``episodes`` from the current state, then pick the entry to use."""
+        if self.uses_adapt:
+            res = adapt(
+                model,
+                self.Qs,
+                episodes,
+                library_local=self.Qrs,
+                start=[s],
+                params=cfg.params,
+                transfer=cfg.transfer,
+                seed=seed,
+            )
+            self.Qs, self.Qrs, self.active = res.library, res.library_local, res.index
+        else:
+            res = q_learning(
+                model,
+                episodes,
+                Q=self.Q,
+                Q_local=self.Q_local,
+                start=[s],
+                params=cfg.params,
+                seed=seed,
+            )
+            self.Qs[0], self.Qrs[0] = res.Q, res.Q_local
+
+    def learn_step(
+        self,
+        s: int,
+        joint: int,
+        r: float,
+        s2: int,
+        done: bool,
+        params: QParams,
+        n_actions: int,
+        all_entries: bool,
+    ) -> None:
+        """The executed step's Q-learning update (every entry when ``all_entries``)."""
+        entries = range(len(self.Qs)) if all_entries else [self.active]
+        a_r = joint % n_actions
+        for i in entries:
+            for Q, a in ((self.Qs[i], joint), (self.Qrs[i], a_r)):
+                target = r if done else r + params.gamma * Q[s2].max()
+                Q[s, a] += params.alpha * (target - Q[s, a])
+
+    def arrays(self) -> dict:
+        return {"Qs": self.Qs, "Qrs": self.Qrs, "active": np.array(self.active)}
+
+    def load_arrays(self, d) -> None:
+        self.Qs, self.Qrs, self.active = np.array(d["Qs"]), np.array(d["Qrs"]), int(d["active"])
+
+
+@dataclass
+class StepResult:
+    step: int
+    state: int
+    exchange: Exchange
+    joint: int
+    next_state: int
+    reward: float
+    done: bool
+    seconds: float
+    decision_seconds: float
+
+
+def round_seed(seed: int, index: int, step: int = -1) -> int:
+    """A seed for (session seed, round index, step); step −2 and −1 name per-round streams."""
+    return int(np.random.SeedSequence([seed, index, step + 2]).generate_state(1)[0])
+
+
+def play_round(
+    task: FireTask,
+    robot: Robot,
+    partner: Partner,
+    rnd: Round,
+    cfg: CoLearningConfig,
+    *,
+    model: FireTask,
+    seed: int,
+    thresholds=None,
+    start_state: int | None = None,
+    start_step: int = 0,
+    first_initiator: str = "robot",
+    learn: bool = True,
+    on_step: Callable[[StepResult], None] | None = None,
+    time_limit: float | None = None,
+    clock: Callable[[], float] | None = None,
+) -> list[StepResult]:
+    """Execute one round on the *true* task with communication every step; returns its steps.
+
+    Test rounds decide each step after ``cfg.decision_episodes`` of learning on ``model`` from the
+    current state. ``start_state``/``start_step`` continue a round (``--resume``).
+    """
+    import time
+
+    clock = clock or time.perf_counter
+    th = thresholds if thresholds is not None else FixedThresholds()
+    rng = np.random.default_rng(round_seed(seed, 10_000 + rnd.round, start_step))
+    s = task.initial_states()[0] if start_state is None else int(start_state)
+    initiator = first_initiator if start_step % 2 == 0 else next_initiator(first_initiator)
+    out = []
+    n = task.n_actions
+    for step in range(start_step, cfg.horizon_rounds):
+        if task.is_goal(s):
+            break
+        t0 = clock()
+        if rnd.test:
+            robot.decide(model, s, cfg.decision_episodes, cfg, round_seed(seed, 20_000, step))
+        t_dec = clock() - t0
+        q = joint_values(robot.Q, s, n)
+        turn = Turn(
+            s,
+            q,
+            task.feasible_actions(s),
+            task.feasible_actions(s),
+            rng,
+            task.action_names,
+            time_limit,
+        )
+        ex = communicate(initiator, q, robot.Q_local[s], partner, turn, th)
+        joint = task.joint_action(ex.human_action, ex.robot_action)
+        s2, r, done = task.step(s, joint, rng)
+        if learn:
+            robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test)
+        res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec)
+        out.append(res)
+        if on_step:
+            on_step(res)
+        s = s2
+        initiator = next_initiator(initiator)
+        if done:
+            break
+    return out
+
+
+def state_list(s: int) -> list[int]:
+    return list(decode_fire(s))

@@ -1,0 +1,131 @@
+"""One step's communication between the robot and its partner: who opens, what is said, and the
+joint action the team takes (Fig. 9 run against a :class:`~perturb_robot.team.partners.Partner`).
+
+:func:`communicate` returns an :class:`Exchange`: the initiator, the typed messages in order, the
+final joint action, who decided it (``partner``, ``robot``, or ``robot-timeout`` when the partner
+gave no answer in time) and the Q-values the robot compared — everything a log record needs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.team.partners import Partner, Turn
+from perturb_robot.team.protocol import (
+    ON_REJECT,
+    FixedThresholds,
+    Message,
+    argmax2,
+    robot_opening,
+    robot_reply,
+)
+
+INITIATORS = ("robot", "human")
+
+
+@dataclass
+class Exchange:
+    initiator: str
+    messages: list[Message]
+    human_action: int
+    robot_action: int
+    decided_by: str
+    timed_out: bool
+    q_values: dict = field(default_factory=dict)
+    thresholds: dict = field(default_factory=dict)
+
+    def message_dicts(self, action_names: Sequence[str]) -> list[dict]:
+        return [m.to_dict(action_names) for m in self.messages]
+
+    @property
+    def suggestion_outcome(self) -> str | None:
+        """For a robot suggestion: 'accepted' or 'rejected' by the partner; else None."""
+        if self.initiator != "robot" or not self.messages or self.messages[0].type != "suggest":
+            return None
+        if len(self.messages) < 2:
+            return None
+        return "accepted" if self.messages[1].type == "accept" else "rejected"
+
+
+def communicate(
+    initiator: str,
+    q: np.ndarray,
+    qr: np.ndarray,
+    partner: Partner,
+    turn: Turn,
+    thresholds=None,
+    *,
+    on_reject: str = "best_response",
+) -> Exchange:
+    """Run one step's exchange. ``q``: the robot's Q(s, ·, ·) as (n_h, n_r); ``qr``: its
+    Q(s, a_r); ``turn``: what the partner sees (its own value matrix may differ from ``q``)."""
+    if initiator not in INITIATORS:
+        raise InvalidParameterError(f"initiator {initiator!r}: expected one of {INITIATORS}")
+    if on_reject not in ON_REJECT:
+        raise InvalidParameterError(f"on_reject={on_reject!r}: expected one of {ON_REJECT}")
+    th = thresholds if thresholds is not None else FixedThresholds()
+    th_used = th.to_dict()
+    msgs: list[Message] = []
+    if initiator == "robot":
+        op = robot_opening(q, qr, th.eps_sugg, feasible_h=turn.feasible_h)
+        qv = {
+            "case": 1, "a_local": op.best_local, "suggest": op.suggest,
+            "value_best": op.value_best, "value_expected": op.value_expected, "gap": op.gap,
+        }  # fmt: skip
+        if op.suggest:
+            sugg = Message("robot", "suggest", op.human_action, op.robot_action)
+            msgs.append(sugg)
+            reply = partner.respond(turn, sugg)
+            if reply is None:
+                ex = Exchange("robot", msgs, op.human_action, op.robot_action, "robot-timeout",
+                              True, qv, th_used)  # fmt: skip
+            elif reply.type == "accept":
+                msgs.append(reply)
+                ex = Exchange("robot", msgs, op.human_action, op.robot_action, "partner", False,
+                              qv, th_used)  # fmt: skip
+            else:
+                msgs.append(reply)
+                a_h = int(reply.human_action)
+                a_r = int(np.argmax(q[a_h])) if on_reject == "best_response" else op.robot_action
+                if a_r != op.robot_action:
+                    msgs.append(Message("robot", "update", None, a_r))
+                ex = Exchange("robot", msgs, a_h, a_r, "partner", False, qv, th_used)
+        else:
+            msgs.append(Message("robot", "update", None, op.best_local))
+            a_h = partner.choose(turn, op.best_local)
+            if a_h is None:
+                a_h = int(np.argmax(q[:, op.best_local]))
+                ex = Exchange("robot", msgs, a_h, op.best_local, "robot-timeout", True, qv, th_used)
+            else:
+                ex = Exchange("robot", msgs, int(a_h), op.best_local, "partner", False, qv, th_used)
+    else:
+        opening = partner.initiate(turn)
+        if opening is None:
+            a_h, a_r = argmax2(q)
+            qv = {"case": 2, "timeout": True, "best_joint": [a_h, a_r]}
+            ex = Exchange("human", msgs, a_h, a_r, "robot-timeout", True, qv, th_used)
+        else:
+            msgs.append(opening)
+            a_h = int(opening.human_action)
+            sugg_r = None if opening.type == "update" else int(opening.robot_action)
+            rep = robot_reply(q, a_h, sugg_r, th.eps_acc)
+            qv = {"case": 2, "a_best_response": rep.best_response, "value_best": rep.value_best,
+                  "value_suggested": rep.value_suggested}  # fmt: skip
+            if rep.accepted is None:
+                msgs.append(Message("robot", "update", None, rep.robot_action))
+            elif rep.accepted:
+                msgs.append(Message("robot", "accept", a_h, rep.robot_action))
+            else:
+                msgs.append(Message("robot", "reject", None, rep.robot_action))
+            ex = Exchange("human", msgs, a_h, rep.robot_action, "partner", False, qv, th_used)
+    th.observe(turn.q if turn.q is not None else q, ex.human_action, ex.robot_action)
+    return ex
+
+
+def next_initiator(initiator: str) -> str:
+    """Initiation alternates every step."""
+    return "human" if initiator == "robot" else "robot"

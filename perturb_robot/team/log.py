@@ -1,0 +1,593 @@
+"""The participant log: one append-only JSONL file per participant that loses nothing.
+
+Line 1 is a ``"header"`` record; every later line is one ``"step"``, ``"round"``,
+``"questionnaire"`` or ``"event"`` record. Every record carries ``schema``, ``kind``, ``seq``
+(0, 1, 2, ... with no gaps) and ``time`` (unix seconds). :class:`SessionLog` validates a record,
+writes it with one ``write`` and ``fsync``-s it before :meth:`SessionLog.append` returns, so a
+record that was returned is on disk. A kill during a write leaves at most one last line without
+its newline: :func:`read_log` refuses such a file (and any malformed line, naming it), and
+:meth:`SessionLog.open_for_resume` repairs it, keeping the dropped bytes in an ``"event"``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from time import time
+from typing import IO, Any
+
+from perturb_robot import __version__
+from perturb_robot.errors import LogFileError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no advisory lock
+    fcntl = None
+
+__all__ = [
+    "DECIDERS",
+    "INITIATORS",
+    "MESSAGE_TYPES",
+    "PHASES",
+    "RECORD_KINDS",
+    "SCHEMA_VERSION",
+    "SENDERS",
+    "SessionLog",
+    "read_log",
+    "read_logs",
+    "validate_record",
+]
+
+SCHEMA_VERSION = 1
+RECORD_KINDS = ("header", "step", "round", "questionnaire", "event")
+INITIATORS = ("robot", "human")
+SENDERS = ("robot", "human")
+MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
+DECIDERS = ("partner", "robot", "robot-timeout")
+PHASES = ("start", "end")
+RESERVED = ("schema", "kind", "seq", "time")
+
+Position = tuple[str, int, int]
+
+
+# --- value checks ---------------------------------------------------------------------------
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_nat(v: Any) -> bool:
+    return _is_int(v) and v >= 0
+
+
+def _is_num(v: Any) -> bool:
+    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
+
+
+def _is_str(v: Any) -> bool:
+    return isinstance(v, str) and v != ""
+
+
+def _is_int_list(v: Any) -> bool:
+    return isinstance(v, list) and all(_is_int(x) for x in v)
+
+
+def _is_pair(v: Any) -> bool:
+    return _is_int_list(v) and len(v) == 2
+
+
+def _one_of(options: Sequence[str]) -> Callable[[Any], bool]:
+    return lambda v: isinstance(v, str) and v in options
+
+
+def _is_num_tree(v: Any) -> bool:
+    return _is_num(v) or (isinstance(v, list) and all(_is_num_tree(x) for x in v))
+
+
+def _is_q_values(v: Any) -> bool:
+    return isinstance(v, dict) and all(_is_num_tree(x) for x in v.values())
+
+
+def _is_thresholds(v: Any) -> bool:
+    return isinstance(v, dict) and all(_is_num(v.get(k)) for k in ("eps_sugg", "eps_acc"))
+
+
+def _is_answers(v: Any) -> bool:
+    return isinstance(v, dict) and all(_is_int(x) and 1 <= x <= 5 for x in v.values())
+
+
+def _choices(options: Sequence[str]) -> str:
+    return " or ".join(repr(o) for o in options)
+
+
+_NAT = (_is_nat, "an int >= 0")
+_NAME = (_is_str, "a non-empty string")
+_SESSION = (_is_str, "a non-empty string such as 'practice-1', 'train-1' or 'test-2'")
+
+# kind -> ((field, check, what is expected, required), ...)
+_FIELDS: dict[str, tuple[tuple[str, Callable[[Any], bool], str, bool], ...]] = {
+    "header": (
+        ("participant", *_NAME, True),
+        ("condition", *_NAME, True),
+        ("created", *_NAME, True),
+        ("package_version", *_NAME, True),
+        ("config", lambda v: isinstance(v, dict), "a JSON object", True),
+    ),
+    "step": (
+        ("session", *_SESSION, True),
+        ("round", *_NAT, True),
+        ("step", *_NAT, True),
+        ("state", _is_int_list, "a list of ints (the fire intensities)", True),
+        ("initiator", _one_of(INITIATORS), _choices(INITIATORS), True),
+        ("messages", lambda v: isinstance(v, list), "a list of message objects", True),
+        ("joint_action", _is_pair, "a list of 2 ints [a_h, a_r]", True),
+        ("next_state", _is_int_list, "a list of ints (the fire intensities)", True),
+        ("reward", _is_num, "a finite number", True),
+        ("seconds", lambda v: _is_num(v) and v >= 0, "a finite number >= 0", True),
+        ("thresholds", _is_thresholds, "{'eps_sugg': number, 'eps_acc': number}", True),
+        ("q_values", _is_q_values, "an object of name -> number or list of numbers", True),
+        ("timed_out", lambda v: isinstance(v, bool), "true or false", True),
+        ("decided_by", _one_of(DECIDERS), _choices(DECIDERS), True),
+    ),
+    "round": (
+        ("session", *_SESSION, True),
+        ("round", *_NAT, True),
+        ("phase", _one_of(PHASES), _choices(PHASES), True),
+        ("task", _is_pair, "a list of 2 ints [wind, dryness]", True),
+        ("team_reward", _is_num, "a finite number", False),
+    ),
+    "questionnaire": (
+        ("session", *_SESSION, True),
+        ("round", *_NAT, True),
+        ("answers", _is_answers, "an object of statement -> Likert answer (an int 1..5)", True),
+    ),
+    "event": (("message", *_NAME, True),),
+}
+
+
+def _show(v: Any, limit: int = 80) -> str:
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def validate_record(rec: dict, line: int | None = None) -> dict:
+    """Check ``rec`` against the schema for its kind; return it, or raise :class:`LogFileError`.
+
+    ``line`` (1-based), when given, is named in the message. Extra keys are allowed.
+    """
+    at = f"line {line}: " if line is not None else ""
+    if not isinstance(rec, dict):
+        raise LogFileError(f"{at}a record must be a JSON object, got {_show(rec)}")
+    schema = rec.get("schema", "<missing>")
+    if not _is_int(schema) or schema != SCHEMA_VERSION:
+        raise LogFileError(
+            f"{at}field 'schema' is {_show(schema)}; this perturb-robot reads schema "
+            f"{SCHEMA_VERSION}"
+        )
+    kind = rec.get("kind", "<missing>")
+    if kind not in RECORD_KINDS:
+        raise LogFileError(f"{at}field 'kind' is {_show(kind)}: expected {_choices(RECORD_KINDS)}")
+    at = f"{at}{kind} record: "
+    common = (("seq", *_NAT, True), ("time", lambda v: _is_num(v) and v >= 0, "unix seconds", True))
+    for name, check, expected, required in (*common, *_FIELDS[kind]):
+        if name not in rec:
+            if required:
+                raise LogFileError(f"{at}missing required field {name!r} ({expected})")
+            continue
+        if not check(rec[name]):
+            raise LogFileError(f"{at}field {name!r} must be {expected}, got {_show(rec[name])}")
+    if kind == "step":
+        if len(rec["next_state"]) != len(rec["state"]):
+            raise LogFileError(
+                f"{at}field 'next_state' has {len(rec['next_state'])} entries but 'state' has "
+                f"{len(rec['state'])}: expected the same number of fires"
+            )
+        for i, msg in enumerate(rec["messages"]):
+            _check_message(msg, f"{at}field 'messages[{i}]'")
+    return rec
+
+
+def _check_message(msg: Any, at: str) -> None:
+    expected = f"{{'sender': {_choices(SENDERS)}, 'type': {_choices(MESSAGE_TYPES)}, 'text': str}}"
+    if not isinstance(msg, dict):
+        raise LogFileError(f"{at} must be an object {expected}, got {_show(msg)}")
+    for key, ok in (
+        ("sender", msg.get("sender") in SENDERS),
+        ("type", msg.get("type") in MESSAGE_TYPES),
+        ("text", isinstance(msg.get("text"), str)),
+    ):
+        if not ok:
+            got = _show(msg[key]) if key in msg else "nothing"
+            raise LogFileError(f"{at}: key {key!r} is {got}; a message must be {expected}")
+
+
+# --- encoding and reading -------------------------------------------------------------------
+
+
+def _jsonable(obj: Any) -> Any:
+    """Let numpy arrays and scalars (anything with ``tolist``) into a record as plain JSON."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"a {type(obj).__name__} is not JSON serializable")
+
+
+def _encode(kind: str, seq: int, fields: Mapping[str, Any]) -> tuple[bytes, dict]:
+    """Build, serialize and validate one record: its line (with newline) and the parsed record.
+
+    The record is validated as it will be read back (tuples become lists, numpy values plain).
+    """
+    clash = sorted(set(fields) & set(RESERVED))
+    if clash:
+        raise LogFileError(f"{kind} record: {clash} are set by the log itself; leave them out")
+    rec = {"schema": SCHEMA_VERSION, "kind": kind, "seq": seq, "time": time(), **fields}
+    try:
+        text = json.dumps(rec, default=_jsonable, allow_nan=False)
+    except (TypeError, ValueError) as exc:  # NaN/inf, unserializable values, circular refs
+        raise LogFileError(f"{kind} record cannot be written as strict JSON: {exc}") from exc
+    parsed = validate_record(json.loads(text))
+    return (text + "\n").encode(), parsed
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"non-standard JSON constant {name}")
+
+
+def _parse(data: bytes, path: Path) -> tuple[list[dict], int]:
+    """Validate every newline-terminated line of ``data``; return the records and their end.
+
+    Bytes after the last newline (an incomplete last line) are not parsed: the caller decides.
+    """
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the data ends with a newline, else the incomplete last line
+    records: list[dict] = []
+    for number, raw in enumerate(lines, 1):
+        try:
+            rec = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise LogFileError(
+                f"{path}: line {number}: not a valid JSON record ({exc}): {_show(raw)}"
+            ) from exc
+        try:
+            validate_record(rec, number)
+        except LogFileError as exc:
+            raise LogFileError(f"{path}: {exc}") from None
+        if number == 1 and rec["kind"] != "header":
+            raise LogFileError(
+                f"{path}: line 1: the first record must be the 'header', got kind {rec['kind']!r}"
+            )
+        if number > 1 and rec["kind"] == "header":
+            raise LogFileError(f"{path}: line {number}: a second 'header'; only line 1 may be one")
+        if rec["seq"] != len(records):
+            raise LogFileError(
+                f"{path}: line {number}: seq {rec['seq']} is not consecutive: expected "
+                f"{len(records)}"
+            )
+        records.append(rec)
+    return records, len(data) - len(tail)
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise LogFileError(f"{path}: no such log file") from None
+    except OSError as exc:
+        raise LogFileError(f"{path}: cannot read the log file ({exc})") from exc
+
+
+def read_log(path: str | os.PathLike) -> list[dict]:
+    """Read and validate every record of a log file; any bad or incomplete line is an error.
+
+    Use this for analysis. An incomplete last line (a write interrupted by a kill) is refused
+    too; :meth:`SessionLog.open_for_resume` (the session's ``--resume``) repairs it.
+    """
+    path = Path(path)
+    data = _read_bytes(path)
+    records, end = _parse(data, path)
+    if end < len(data):
+        raise LogFileError(
+            f"{path}: line {len(records) + 1}: incomplete last line ({len(data) - end} bytes "
+            "with no newline): it looks like an interrupted write (the process was killed "
+            "while writing); resuming the session (--resume, SessionLog.open_for_resume) "
+            "repairs it"
+        )
+    if not records:
+        raise LogFileError(f"{path}: the file is empty: expected a 'header' record on line 1")
+    return records
+
+
+def read_logs(paths: Iterable[str | os.PathLike]) -> dict[str, list[dict]]:
+    """Read several log files, keyed by participant id; one file per participant."""
+    logs: dict[str, list[dict]] = {}
+    where: dict[str, Path] = {}
+    for p in paths:
+        records = read_log(p)
+        pid = records[0]["participant"]
+        if pid in logs:
+            raise LogFileError(
+                f"participant {pid!r} has two log files, {str(where[pid])!r} and {str(p)!r}: "
+                "expected one file per participant"
+            )
+        logs[pid], where[pid] = records, Path(p)
+    return logs
+
+
+# --- the writer -----------------------------------------------------------------------------
+
+
+def _lock(fh: IO[bytes], path: Path) -> None:
+    """Take an exclusive advisory lock so two processes never append to one log (POSIX only)."""
+    if fcntl is None:  # pragma: no cover
+        return
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        raise LogFileError(
+            f"{path}: the log is already open for writing (by another process or another "
+            "SessionLog); close that one first"
+        ) from None
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Make a new file's directory entry durable (skipped where directories cannot be opened)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some filesystems refuse fsync on a directory
+        pass
+    finally:
+        os.close(fd)
+
+
+class SessionLog:
+    """An open participant log. Make one with :meth:`create` or :meth:`open_for_resume`."""
+
+    def __init__(self, path: Path, fh: IO[bytes], records: list[dict], size: int) -> None:
+        self._path = path
+        self._fh: IO[bytes] | None = fh
+        self._records = records
+        self._size = size
+        self._broken = False
+
+    # construction
+
+    @classmethod
+    def create(
+        cls,
+        path: str | os.PathLike,
+        *,
+        participant: str,
+        condition: str,
+        config: Mapping[str, Any] | None = None,
+    ) -> SessionLog:
+        """Create a NEW log file at ``path`` and write its header; an existing file is refused."""
+        path = Path(path)
+        fields = {
+            "participant": participant,
+            "condition": condition,
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "package_version": __version__,
+            "config": dict(config) if config is not None else {},
+        }
+        data, header = _encode("header", 0, fields)  # a bad header creates no file
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fh = open(path, "ab", buffering=0, opener=lambda p, f: os.open(p, f | os.O_EXCL))
+        except FileExistsError:
+            raise LogFileError(
+                f"{path}: a log file already exists there; refusing to overwrite a "
+                "participant's data (SessionLog.open_for_resume continues it)"
+            ) from None
+        log = cls(path, fh, [], 0)
+        try:
+            _lock(fh, path)
+            log._write(data, header)
+        except BaseException:
+            log.close()
+            if path.stat().st_size == 0:  # our own empty file: leave no trace
+                path.unlink()
+            raise
+        _fsync_dir(path.parent)
+        return log
+
+    @classmethod
+    def open_for_resume(cls, path: str | os.PathLike) -> SessionLog:
+        """Open an existing log to append to, validating every line first.
+
+        An incomplete last line (no newline: the record being written when the process was
+        killed) is truncated away and an ``"event"`` records it, with ``dropped_bytes`` and the
+        dropped text. ``seq`` continues from the last record.
+        """
+        path = Path(path)
+        try:  # mode "ab" without O_CREAT: never conjure an empty log
+            fh = open(path, "ab", buffering=0, opener=lambda p, f: os.open(p, f & ~os.O_CREAT))
+        except FileNotFoundError:
+            raise LogFileError(
+                f"{path}: no such log file to resume (SessionLog.create starts a new one)"
+            ) from None
+        try:
+            _lock(fh, path)
+            data = _read_bytes(path)
+            records, end = _parse(data, path)
+            if not records:
+                raise LogFileError(
+                    f"{path}: no complete header line ({len(data)} bytes): the session was "
+                    "killed before its header was written; nothing to resume, start it anew"
+                )
+            log = cls(path, fh, records, end)
+            if end < len(data):
+                tail = data[end:]
+                os.ftruncate(fh.fileno(), end)
+                os.fsync(fh.fileno())
+                log.event(
+                    f"resume: dropped an incomplete last line ({len(tail)} bytes, no newline) "
+                    "left by an interrupted write",
+                    dropped_bytes=len(tail),
+                    dropped_text=tail.decode("utf-8", "replace"),
+                )
+        except BaseException:
+            fh.close()
+            raise
+        return log
+
+    # writing
+
+    def append(self, kind: str, **fields: Any) -> dict:
+        """Validate and durably write one record (``schema``/``kind``/``seq``/``time`` added).
+
+        Returns the record as it will be read back. Nothing is written if validation fails.
+        """
+        if kind == "header":
+            raise LogFileError("kind 'header' is written by SessionLog.create only")
+        if kind not in RECORD_KINDS:
+            raise LogFileError(f"field 'kind' is {_show(kind)}: expected {_choices(RECORD_KINDS)}")
+        data, rec = _encode(kind, len(self._records), fields)
+        self._write(data, rec)
+        return copy.deepcopy(rec)
+
+    def step(self, **fields: Any) -> dict:
+        """Append a ``"step"`` record (see the module docstring for its required fields)."""
+        return self.append("step", **fields)
+
+    def round_marker(
+        self,
+        session: str,
+        round: int,
+        phase: str,
+        task: Sequence[int],
+        *,
+        team_reward: float | None = None,
+        **extra: Any,
+    ) -> dict:
+        """Append a ``"round"`` record marking the ``phase`` ("start"/"end") of a round."""
+        if team_reward is not None:
+            extra["team_reward"] = team_reward
+        return self.append("round", session=session, round=round, phase=phase, task=task, **extra)
+
+    def questionnaire(
+        self, session: str, round: int, answers: Mapping[str, int], **extra: Any
+    ) -> dict:
+        """Append a ``"questionnaire"`` record: Likert ``answers`` (statement -> 1..5)."""
+        return self.append("questionnaire", session=session, round=round, answers=answers, **extra)
+
+    def event(self, message: str, **extra: Any) -> dict:
+        """Append a free-form ``"event"`` note (timeout, resume, error, ...)."""
+        return self.append("event", message=message, **extra)
+
+    def _write(self, data: bytes, rec: dict) -> None:
+        if self._fh is None:
+            raise LogFileError(f"{self._path}: the log is closed")
+        if self._broken:
+            raise LogFileError(
+                f"{self._path}: an earlier write failed and could not be rolled back; "
+                "reopen with SessionLog.open_for_resume"
+            )
+        try:
+            written = self._fh.write(data)
+            if written != len(data):
+                raise OSError(f"short write: {written} of {len(data)} bytes")
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except BaseException as exc:
+            self._rollback()
+            if not isinstance(exc, OSError):
+                raise
+            left = "may end with a partial line" if self._broken else "is as it was before"
+            raise LogFileError(
+                f"{self._path}: could not write record seq {rec['seq']} ({exc}); the file {left}"
+            ) from exc
+        self._size += len(data)
+        self._records.append(rec)
+
+    def _rollback(self) -> None:
+        """Cut the file back to its last complete record after a failed write."""
+        try:
+            os.ftruncate(self._fh.fileno(), self._size)
+        except OSError:
+            self._broken = True
+            return
+        try:
+            os.fsync(self._fh.fileno())
+        except OSError:  # best effort: readers already see the cut file
+            pass
+
+    # reading back
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    @property
+    def records(self) -> list[dict]:
+        """A copy of every record so far, header first."""
+        return copy.deepcopy(self._records)
+
+    @property
+    def header(self) -> dict:
+        return copy.deepcopy(self._records[0])
+
+    @property
+    def participant(self) -> str:
+        return self._records[0]["participant"]
+
+    @property
+    def condition(self) -> str:
+        return self._records[0]["condition"]
+
+    @property
+    def next_seq(self) -> int:
+        return len(self._records)
+
+    def last_position(self) -> Position | None:
+        """``(session, round, step)`` of the last step record, or None before the first step."""
+        for rec in reversed(self._records):
+            if rec["kind"] == "step":
+                return rec["session"], rec["round"], rec["step"]
+        return None
+
+    def completed_rounds(self) -> list[tuple[str, int]]:
+        """``(session, round)`` of every round with an ``"end"`` marker, in log order."""
+        return [
+            (r["session"], r["round"])
+            for r in self._records
+            if r["kind"] == "round" and r["phase"] == "end"
+        ]
+
+    def completed_steps(self, session: str, round: int) -> list[dict]:
+        """The step records logged for ``(session, round)``, in log order."""
+        return [
+            copy.deepcopy(r)
+            for r in self._records
+            if r["kind"] == "step" and r["session"] == session and r["round"] == round
+        ]
+
+    # lifetime
+
+    @property
+    def closed(self) -> bool:
+        return self._fh is None
+
+    def close(self) -> None:
+        """Close the file (and release its lock); every record is already on disk."""
+        if self._fh is not None:
+            fh, self._fh = self._fh, None
+            fh.close()
+
+    def __enter__(self) -> SessionLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self.closed else "open"
+        return f"SessionLog({str(self._path)!r}, {len(self._records)} records, {state})"

@@ -1,0 +1,251 @@
+"""Human-Robot-Communicate (paper §6.1, Fig. 9): how the robot suggests, updates, accepts, rejects.
+
+Every step one teammate *initiates*: it either **suggests** a joint action ⟨a_h, a_r⟩ or
+**updates** the other with its own action. Initiation alternates; the robot opens every test
+session. With ``q[a_h, a_r] = Q(s, a_h, a_r)`` the robot's joint values at the current state and
+``qr[a_r] = Q(s, a_r)`` its local values:
+
+Case 1, the robot initiates (lines 1–6). a'_r = argmax_{a_r} Q(s, a_r) (line 2);
+⟨a*_h, a*_r⟩ = argmax Q(s, ·, ·). If Q(s, a*_h, a*_r) − E_{a_h}[Q(s, a_h, a'_r)] > ε_sugg the robot
+suggests ⟨a*_h, a*_r⟩ (line 4); else it updates the partner with a'_r and the partner chooses a_h
+(line 6). E_{a_h} is uniform over the partner's feasible actions unless a belief P(a_h | s) is
+given.
+
+Case 2, the partner initiates (lines 7–15). a'_r = argmax_{a_r} Q(s, a*_h, a_r) (line 8). After an
+update the robot takes a'_r (line 10). After a suggestion ⟨a*_h, a*_r⟩ it **rejects** and takes
+a'_r when Q(s, a*_h, a'_r) − Q(s, a*_h, a*_r) > ε_acc (line 13), else **accepts** (line 15).
+
+Fig. 9 returns the robot's suggestion as the joint action (line 4); a partner may still reject it
+(§6.1: "the other teammate has the option to accept or reject it"). Then the partner names its own
+action a_h and the robot best-responds with argmax_{a_r} Q(s, a_h, a_r)
+(``on_reject="best_response"``, the reading in docs/readings.md) or keeps its suggested a*_r
+(``"keep"``).
+
+Thresholds are fixed (:class:`FixedThresholds`) or adapted to the partner's observed quality
+(:class:`AdaptiveThresholds`). Messages are typed (:class:`Message`) and render as plain English,
+reused by the console and by speech.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perturb_robot.errors import InvalidParameterError
+
+SENDERS = ("robot", "human")
+MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
+ON_REJECT = ("best_response", "keep")
+
+
+def check_threshold(name: str, value) -> float:
+    """A communication threshold: a finite number ≥ 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{name}={value!r} is not a number: expected >= 0") from None
+    if not math.isfinite(v) or v < 0:
+        raise InvalidParameterError(f"{name}={value!r} is out of range: expected a number >= 0")
+    return v
+
+
+# -- messages ---------------------------------------------------------------------------------
+def action_phrase(name: str) -> str:
+    """'A' → 'fire A'; 'WAIT' → 'wait'; grid moves lower-cased ('UP' → 'move up')."""
+    if name == "WAIT":
+        return "wait"
+    if len(name) == 1:
+        return f"fire {name}"
+    return f"move {name.lower()}"
+
+
+@dataclass(frozen=True)
+class Message:
+    """One utterance of the exchange. ``human_action``/``robot_action`` are action indices (or
+    None when the message does not name one)."""
+
+    sender: str
+    type: str
+    human_action: int | None = None
+    robot_action: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.sender not in SENDERS:
+            raise InvalidParameterError(f"sender {self.sender!r}: expected one of {SENDERS}")
+        if self.type not in MESSAGE_TYPES:
+            raise InvalidParameterError(f"message type {self.type!r}: expected {MESSAGE_TYPES}")
+
+    def text(self, action_names: Sequence[str]) -> str:
+        """Plain English from the sender's point of view."""
+
+        def a(i: int | None) -> str:
+            return action_phrase(action_names[i]) if i is not None else "?"
+
+        you, me = (
+            (self.human_action, self.robot_action)
+            if self.sender == "robot"
+            else (self.robot_action, self.human_action)
+        )
+        own = self.robot_action if self.sender == "robot" else self.human_action
+        if self.type == "suggest":
+            return f"I suggest: you take {a(you)}, I take {a(me)}."
+        if self.type == "update":
+            return f"I will take {a(own)}."
+        if self.type == "accept":
+            return "OK, I accept."
+        return f"No, I will take {a(own)} instead." if own is not None else "No."
+
+    def to_dict(self, action_names: Sequence[str]) -> dict:
+        d = {"sender": self.sender, "type": self.type, "text": self.text(action_names)}
+        if self.human_action is not None:
+            d["human_action"] = int(self.human_action)
+        if self.robot_action is not None:
+            d["robot_action"] = int(self.robot_action)
+        return d
+
+
+# -- the decisions of Fig. 9 ------------------------------------------------------------------
+def joint_values(Q: np.ndarray, s: int, n_actions: int) -> np.ndarray:
+    """Q(s, ·, ·) as an (n_h, n_r) matrix (joint = a_h · n + a_r)."""
+    return np.asarray(Q[s], dtype=float).reshape(n_actions, n_actions)
+
+
+def argmax2(q: np.ndarray) -> tuple[int, int]:
+    """⟨a*_h, a*_r⟩ = argmax over the joint matrix (first maximum)."""
+    i = int(np.argmax(q))
+    return i // q.shape[1], i % q.shape[1]
+
+
+@dataclass(frozen=True)
+class RobotOpening:
+    """Case 1's decision: ``suggest`` or not, the values compared, and the actions involved."""
+
+    suggest: bool
+    human_action: int  # a*_h
+    robot_action: int  # a*_r when suggesting, else a'_r
+    best_local: int  # a'_r
+    value_best: float  # Q(s, a*_h, a*_r)
+    value_expected: float  # E_{a_h}[Q(s, a_h, a'_r)]
+
+    @property
+    def gap(self) -> float:
+        return self.value_best - self.value_expected
+
+
+def robot_opening(
+    q: np.ndarray,
+    qr: np.ndarray,
+    eps_sugg: float,
+    *,
+    feasible_h: Sequence[int] | None = None,
+    belief_h: np.ndarray | None = None,
+) -> RobotOpening:
+    """Fig. 9 lines 1–6 (Case 1): suggest ⟨a*_h, a*_r⟩ or update with a'_r."""
+    a_local = int(np.argmax(qr))  # line 2
+    a_h, a_r = argmax2(q)
+    if belief_h is not None:
+        w = np.asarray(belief_h, dtype=float)
+        expected = float(w @ q[:, a_local] / w.sum())
+    else:
+        rows = list(range(q.shape[0])) if feasible_h is None else list(feasible_h)
+        expected = float(np.mean(q[rows, a_local]))
+    best = float(q[a_h, a_r])
+    suggest = best - expected > eps_sugg  # line 3
+    return RobotOpening(suggest, a_h, a_r if suggest else a_local, a_local, best, expected)
+
+
+@dataclass(frozen=True)
+class RobotReply:
+    """Case 2's decision. ``accepted`` is None after an update."""
+
+    robot_action: int
+    best_response: int  # a'_r
+    accepted: bool | None
+    value_best: float  # Q(s, a*_h, a'_r)
+    value_suggested: float | None  # Q(s, a*_h, a*_r)
+
+
+def robot_reply(q: np.ndarray, a_h: int, a_r: int | None, eps_acc: float) -> RobotReply:
+    """Fig. 9 lines 7–15 (Case 2): best-respond to an update; accept or reject a suggestion."""
+    row = q[a_h]
+    a_best = int(np.argmax(row))  # line 8
+    if a_r is None:  # line 9
+        return RobotReply(a_best, a_best, None, float(row[a_best]), None)  # line 10
+    if row[a_best] - row[a_r] > eps_acc:  # line 12
+        return RobotReply(a_best, a_best, False, float(row[a_best]), float(row[a_r]))  # line 13
+    return RobotReply(int(a_r), a_best, True, float(row[a_best]), float(row[a_r]))  # line 15
+
+
+# -- thresholds -------------------------------------------------------------------------------
+@dataclass
+class FixedThresholds:
+    """ε_sugg and ε_acc held constant (the paper's protocol)."""
+
+    eps_sugg: float = 5.0
+    eps_acc: float = 5.0
+
+    def __post_init__(self) -> None:
+        self.eps_sugg = check_threshold("eps_sugg", self.eps_sugg)
+        self.eps_acc = check_threshold("eps_acc", self.eps_acc)
+
+    def observe(self, q: np.ndarray, a_h: int, a_r: int) -> None:
+        """Fixed thresholds ignore what the partner does."""
+
+    def to_dict(self) -> dict:
+        return {"rule": "fixed", "eps_sugg": self.eps_sugg, "eps_acc": self.eps_acc}
+
+
+@dataclass
+class AdaptiveThresholds:
+    """Thresholds calibrated to the partner's observed quality (the paper's future work, §6.1:
+    "These thresholds may be set statically or tuned dynamically").
+
+    Each time the partner picks an action a_h while the robot's action is a_r, its regret
+    ρ = max_{a_h'} Q(s, a_h', a_r) − Q(s, a_h, a_r) ≥ 0 is folded into a running mean ρ̄ (rate
+    ``rate``). Both thresholds are ``eps_max · exp(−ρ̄ / scale)``: a partner who chooses as the
+    value function would keeps control (ε near ``eps_max``); one who errs hands control to the
+    robot (ε → 0: the robot suggests more and accepts less).
+    """
+
+    eps_max: float = 10.0
+    scale: float = 5.0
+    rate: float = 0.2
+    regret: float = 0.0
+    n_observed: int = 0
+    eps_sugg: float = field(init=False)
+    eps_acc: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.eps_max = check_threshold("eps_max", self.eps_max)
+        if not self.scale > 0:
+            raise InvalidParameterError(f"scale={self.scale!r}: expected > 0")
+        if not 0 < self.rate <= 1:
+            raise InvalidParameterError(f"rate={self.rate!r}: expected 0 < rate <= 1")
+        self._update()
+
+    def _update(self) -> None:
+        self.eps_sugg = self.eps_acc = self.eps_max * math.exp(-self.regret / self.scale)
+
+    def observe(self, q: np.ndarray, a_h: int, a_r: int) -> None:
+        rho = float(np.max(q[:, a_r]) - q[a_h, a_r])
+        self.n_observed += 1
+        self.regret += self.rate * (rho - self.regret)
+        self._update()
+
+    def to_dict(self) -> dict:
+        return {"rule": "adaptive", "eps_sugg": self.eps_sugg, "eps_acc": self.eps_acc,
+                "eps_max": self.eps_max, "regret": self.regret}  # fmt: skip
+
+
+THRESHOLD_RULES = ("fixed", "adaptive")
+
+
+def make_thresholds(rule: str = "fixed", **kw) -> FixedThresholds | AdaptiveThresholds:
+    if rule == "fixed":
+        return FixedThresholds(**kw)
+    if rule == "adaptive":
+        return AdaptiveThresholds(**kw)
+    raise InvalidParameterError(f"threshold rule {rule!r}: expected one of {THRESHOLD_RULES}")
