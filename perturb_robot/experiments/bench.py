@@ -196,6 +196,44 @@ register(
     )
 )
 
+
+def _decision_comm_fire(ctx):
+    from perturb_robot.team.colearning import CoLearningConfig, Robot
+    from perturb_robot.team.exchange import communicate
+    from perturb_robot.team.partners import Turn, make_partner
+    from perturb_robot.team.protocol import FixedThresholds, joint_values
+
+    lib, task = _library(ctx, "fire"), _fire_task()
+    robot = Robot("perturbation-adapt", lib.Q[0], lib.Q_local[0])
+    robot.Qs, robot.Qrs = lib.Q.copy(), lib.Q_local.copy()
+    cfg, partner, th = CoLearningConfig(), make_partner("semi-rational"), FixedThresholds()
+    s = task.initial_states()[0]
+    rng, it = np.random.default_rng(0), iter(range(10**9))
+
+    def step():
+        k = next(it)
+        robot.decide(task, s, 1500, cfg, seed=k)
+        q = joint_values(robot.Q, s, task.n_actions)
+        feas = task.feasible_actions(s)
+        turn = Turn(s, q, feas, feas, rng, task.action_names)
+        return communicate("robot" if k % 2 else "human", q, robot.Q_local[s], partner, turn, th)
+
+    return step
+
+
+register(
+    BenchCase(
+        "decision_comm_fire_1500",
+        "test-time decision: 1,500 AdaPT episodes from the "
+        "current state + one Human-Robot-Communicate exchange",
+        _decision_comm_fire,
+        0.25,
+        "§7.2.2: 250 ms",
+        0.010,
+        repeats=21,
+    )
+)
+
 CORE = tuple(CASES)
 
 _COMPILE_SNIPPET = (

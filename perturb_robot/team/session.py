@@ -256,6 +256,7 @@ def run_session(
         log = SessionLog.create(
             log_path, participant=participant, condition=condition, config=config
         )
+        _checkpoint_path(log_path).unlink(missing_ok=True)  # a stale one from a deleted log
     ckpt = _checkpoint_path(log_path)
     if base is None:
         if progress:
@@ -276,21 +277,37 @@ def run_session(
         io.introduce(INTRO)
     start_index = 0
     pending: dict | None = None  # a questionnaire due after a training round
+    loaded = False
     if resume and ckpt.exists():
         with np.load(ckpt) as d:
             robot.load_arrays(d)
             start_index = int(d["index"])
+        loaded = True
+
+    def has_record(kind: str, session: str, rnd_no: int, phase: str | None = None) -> bool:
+        return any(
+            r["kind"] == kind and r.get("session") == session and r.get("round") == rnd_no
+            and (phase is None or r.get("phase") == phase)
+            for r in log.records
+        )  # fmt: skip
+
     try:
         for index, rnd in enumerate(rounds):
-            if (rnd.session, rnd.round) in done_rounds or index < start_index:
+            if index < start_index:
                 continue
             task = FireTask(*rnd.task, initial=rnd.initial)
             mrng = np.random.default_rng(round_seed(seed, index))
             model_key = approximate_model(rnd.task, cfg.model_noise, mrng)
             model = FireTask(*model_key, initial=rnd.initial)
-            steps_logged = log.completed_steps(rnd.session, rnd.round) if resume else []
-            resuming_this = index == start_index and ckpt.exists() and resume
-            if not resuming_this:
+            play_seed = round_seed(seed, index, -1)
+            from_checkpoint = resume and index == start_index and loaded
+            if from_checkpoint:
+                # The robot is as it was when this round started; the log has what came after.
+                steps_logged = log.completed_steps(rnd.session, rnd.round)
+                if not has_record("round", rnd.session, rnd.round, "start"):
+                    log.round_marker(rnd.session, rnd.round, "start", list(rnd.task),
+                                     model=list(model_key), variant=rnd.variant)  # fmt: skip
+            else:
                 work = None
                 if rnd.session.startswith("train"):
                     robot.active = rnd.variant
@@ -308,37 +325,30 @@ def run_session(
                 elif work is not None:
                     io.while_robot_learns(work, label)
                 _save_checkpoint(ckpt, robot, index)
-                log.round_marker(
-                    rnd.session, rnd.round, "start", list(rnd.task),
-                    model=list(model_key), variant=rnd.variant,
-                )  # fmt: skip
+                log.round_marker(rnd.session, rnd.round, "start", list(rnd.task),
+                                 model=list(model_key), variant=rnd.variant)  # fmt: skip
                 steps_logged = []
-            # Replay what the log holds of this round (after a kill) to rebuild the robot.
+            # Replay the logged steps of this round (after a kill) to rebuild the robot exactly.
             s = task.initial_states()[0]
             total = 0.0
             for rec in steps_logged:
                 if rnd.test:
-                    robot.decide(
-                        model,
-                        rec["step_state"],
-                        cfg.decision_episodes,
-                        cfg,
-                        round_seed(seed, 20_000, rec["step"]),
-                    )
-                joint = task.joint_action(*rec["joint_action"])
+                    robot.decide(model, rec["step_state"], cfg.decision_episodes, cfg,
+                                 round_seed(play_seed, 20_000, rec["step"]))  # fmt: skip
                 if not rnd.session.startswith("practice"):
-                    robot.learn_step(
-                        rec["step_state"],
-                        joint,
-                        rec["reward"],
-                        rec["next_state_index"],
-                        rec["done"],
-                        cfg.params,
-                        task.n_actions,
-                        all_entries=rnd.test,
-                    )
+                    joint = task.joint_action(*rec["joint_action"])
+                    robot.learn_step(rec["step_state"], joint, rec["reward"],
+                                     rec["next_state_index"], rec["done"], cfg.params,
+                                     task.n_actions, all_entries=rnd.test)  # fmt: skip
                 s = rec["next_state_index"]
                 total += rec["reward"]
+            if (rnd.session, rnd.round) in done_rounds:
+                # Finished before the kill: only its questionnaire may still be due.
+                if rnd.session.startswith("train") and not has_record(
+                    "questionnaire", rnd.session, rnd.round
+                ):
+                    pending = {"team_reward": total, "session": rnd.session, "round": rnd.round}
+                continue
             start_step = steps_logged[-1]["step"] + 1 if steps_logged else 0
             if steps_logged and steps_logged[-1]["done"]:
                 start_step = cfg.horizon_rounds
@@ -379,7 +389,7 @@ def run_session(
                 rnd,
                 cfg,
                 model=model,
-                seed=round_seed(seed, index, -1),
+                seed=play_seed,
                 thresholds=th,
                 start_state=s,
                 start_step=start_step,
