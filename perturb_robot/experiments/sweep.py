@@ -1,12 +1,13 @@
 """§6.2.1: team performance across communication thresholds and partner types (Fig. 10, Tables
 1–4).
 
-For each test task and run the robot adapts its library with AdaPT (K test episodes, as in §5),
-then executes the task once with a simulated partner, communicating every step
-(:func:`~perturb_robot.team.colearning.play_round`; executed steps keep updating the library). Each
-run is played under all 16 threshold conditions ε_sugg, ε_acc ∈ {0, 2, 5, 10} — and under the
-adaptive rule — with the same adapted library and the same random streams (common random numbers),
-so conditions differ only by what the protocol decides. Reported per task: each condition's mean
+For each test task, run and threshold condition (ε_sugg, ε_acc ∈ {0, 2, 5, 10}, and the adaptive
+rule) the robot adapts its library with AdaPT for K test episodes *with the simulated partner in
+the loop* — every learning step is a Human-Robot-Communicate exchange (§6.1; ``learning="alone"``
+learns without the partner, as in §5) — then executes the task once with the partner,
+communicating every step (:func:`~perturb_robot.team.colearning.play_round`). All conditions of a
+run share their random seeds (common random numbers), so they differ only by what the protocol
+decides. Reported per task: each condition's mean
 reward over runs; the mean and standard deviation across the 16 conditions; their coefficient of
 variation (std / |mean|; the paper: 7.4 % averaged over tasks); robot control (0, 0) vs human
 control (10, 10).
@@ -21,15 +22,17 @@ import numpy as np
 
 from perturb_robot.domains import FireTask
 from perturb_robot.domains.fire import TEST_TASKS
-from perturb_robot.errors import check_positive_int
+from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.library import QLibrary
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.team.colearning import CoLearningConfig, Robot, Round, play_round, round_seed
+from perturb_robot.team.compiled import adapt_with_partner
 from perturb_robot.team.partners import PARTNER_TYPES, make_partner
 from perturb_robot.team.protocol import AdaptiveThresholds, FixedThresholds, check_threshold
 
 THRESHOLDS = (0.0, 2.0, 5.0, 10.0)
+LEARNING_MODES = ("with_partner", "alone")
 ROBOT_CONTROL = (0.0, 0.0)
 HUMAN_CONTROL = (10.0, 10.0)
 
@@ -42,6 +45,7 @@ class SweepConfig:
     episodes: int = 2000
     thresholds: tuple[float, ...] = THRESHOLDS
     adaptive: bool = True
+    learning: str = "with_partner"
     start: str = "random"
     seed: int = 0
     params: QParams = field(default_factory=QParams)
@@ -55,6 +59,10 @@ class SweepConfig:
         self.runs = check_positive_int("runs", self.runs)
         self.episodes = check_positive_int("episodes", self.episodes)
         self.thresholds = tuple(check_threshold("threshold", x) for x in self.thresholds)
+        if self.learning not in LEARNING_MODES:
+            raise InvalidParameterError(
+                f"learning={self.learning!r}: expected one of {', '.join(LEARNING_MODES)}"
+            )
 
     def conditions(self) -> list[tuple[float, float]]:
         return [(a, b) for a in self.thresholds for b in self.thresholds]
@@ -71,6 +79,12 @@ def _play(task, Qs, Qrs, active, partner_kind, th, seed, params) -> float:
     return float(sum(s.reward for s in steps))
 
 
+def _init_kwargs(th) -> dict:
+    if isinstance(th, FixedThresholds):
+        return {"eps_sugg": th.eps_sugg, "eps_acc": th.eps_acc}
+    return {"eps_max": th.eps_max, "scale": th.scale, "rate": th.rate}
+
+
 def sweep_comm(
     cfg: SweepConfig, library: QLibrary, *, progress: Callable[[int], None] | None = None
 ) -> dict:
@@ -84,39 +98,53 @@ def sweep_comm(
         vals = np.zeros((cfg.runs, len(conds)))
         adaptive = np.zeros(cfg.runs)
         for r in range(cfg.runs):
-            res = adapt(
-                task,
-                library.Q,
-                cfg.episodes,
-                library_local=library.Q_local,
-                start=cfg.start,
-                params=cfg.params,
-                transfer=cfg.transfer,
-                seed=round_seed(cfg.seed, ti, r),
-            )
+            learn_seed = round_seed(cfg.seed, ti, r)
             play_seed = round_seed(cfg.seed, 1000 + ti, r)
-            for ci, (es, ea) in enumerate(conds):
-                vals[r, ci] = _play(
+            shared = None
+            if cfg.learning == "alone":
+                shared = adapt(
                     task,
-                    res.library,
-                    res.library_local,
-                    res.index,
-                    cfg.partner,
-                    FixedThresholds(es, ea),
-                    play_seed,
-                    cfg.params,
+                    library.Q,
+                    cfg.episodes,
+                    library_local=library.Q_local,
+                    start=cfg.start,
+                    params=cfg.params,
+                    transfer=cfg.transfer,
+                    seed=learn_seed,
                 )
+            ths = [FixedThresholds(es, ea) for es, ea in conds]
             if cfg.adaptive:
-                adaptive[r] = _play(
+                ths.append(AdaptiveThresholds())
+            for ci, th in enumerate(ths):
+                res = shared
+                if res is None:
+                    res = adapt_with_partner(
+                        task,
+                        library.Q,
+                        library.Q_local,
+                        make_partner(cfg.partner),
+                        th,
+                        cfg.episodes,
+                        start=cfg.start,
+                        params=cfg.params,
+                        transfer=cfg.transfer,
+                        seed=learn_seed,
+                    )
+                    th = type(th)(**_init_kwargs(th))  # fresh state for the execution
+                v = _play(
                     task,
                     res.library,
                     res.library_local,
                     res.index,
                     cfg.partner,
-                    AdaptiveThresholds(),
+                    th,
                     play_seed,
                     cfg.params,
                 )
+                if ci < len(conds):
+                    vals[r, ci] = v
+                else:
+                    adaptive[r] = v
             if progress:
                 progress(1)
         means = vals.mean(axis=0)
@@ -155,6 +183,7 @@ def sweep_comm(
             "start": cfg.start,
             "seed": cfg.seed,
             "sources": library.labels(),
+            "learning": cfg.learning,
         },
     }
     if all("robot_control" in t and "human_control" in t for t in out_tasks):

@@ -26,6 +26,7 @@ import numpy as np
 from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.adapt import adapt
+from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import q_learning
 from perturb_robot.team.exchange import Exchange, communicate, next_initiator
@@ -290,6 +291,9 @@ def play_round(
     initiator = first_initiator if start_step % 2 == 0 else next_initiator(first_initiator)
     out = []
     n = task.n_actions
+    kind, (p, cells) = task.kernel_kind, task.kernel_params()
+    work = np.zeros(WORK_SIZE, dtype=np.int64)
+    env_reset(kind, work)
     for step in range(start_step, cfg.horizon_rounds):
         if task.is_goal(s):
             break
@@ -309,7 +313,9 @@ def play_round(
         )
         ex = communicate(initiator, q, robot.Q_local[s], partner, turn, th)
         joint = task.joint_action(ex.human_action, ex.robot_action)
-        s2, r, done = task.step(s, joint, rng)
+        seed_kernel(int(rng.integers(2**31)))
+        s2, r, done = env_step(kind, p, cells, work, s, joint)
+        s2, r, done = int(s2), float(r), bool(done)
         if learn:
             robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test)
         res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec)

@@ -105,7 +105,8 @@ def communicate(
     else:
         opening = partner.initiate(turn)
         if opening is None:
-            a_h, a_r = argmax2(q)
+            a_h, a_r = argmax2(q[list(turn.feasible_h)])
+            a_h = list(turn.feasible_h)[a_h]
             qv = {"case": 2, "timeout": True, "best_joint": [a_h, a_r]}
             ex = Exchange("human", msgs, a_h, a_r, "robot-timeout", True, qv, th_used)
         else:
@@ -122,10 +123,13 @@ def communicate(
             else:
                 msgs.append(Message("robot", "reject", None, rep.robot_action))
             ex = Exchange("human", msgs, a_h, rep.robot_action, "partner", False, qv, th_used)
-    th.observe(turn.q if turn.q is not None else q, ex.human_action, ex.robot_action)
+    if not ex.timed_out:  # grade the partner's own choices, by the robot's values
+        th.observe(q, ex.human_action, ex.robot_action)
     return ex
 
 
 def next_initiator(initiator: str) -> str:
     """Initiation alternates every step."""
+    if initiator not in INITIATORS:
+        raise InvalidParameterError(f"initiator {initiator!r}: expected one of {INITIATORS}")
     return "human" if initiator == "robot" else "robot"

@@ -17,8 +17,9 @@ and builds the rest of the protocol on it (docs/readings.md):
   the joint matrix (rational: the joint argmax; semi-rational: one of the top three; random: any
   feasible pair; noisy: softmax over pairs), otherwise update with the a_h of that pair;
 - **respond** to the robot's suggestion ⟨a*_h, a*_r⟩: accept if a*_h is among the a_h the rule
-  could pick given a*_r (rational: a best response; semi-rational: top three; random: with
-  probability ½; noisy: if its softmax draw equals a*_h), else reject and name its own a_h;
+  could pick given a*_r (rational: a best response; semi-rational: top three; noisy: if its one
+  softmax draw is a*_h), else reject and name its own pick; random: accept with probability ½,
+  else reject naming another feasible action;
 - **choose** after the robot's update a'_r: the rule's a_h.
 
 A method may return None for "no answer in time" (the console does); the exchange then lets the
@@ -188,6 +189,14 @@ class RandomPartner(SimulatedPartner):
     def accepts(self, turn: Turn, a_h: int, a_r: int) -> bool:
         return bool(turn.rng.random() < self.p_accept)
 
+    def respond(self, turn: Turn, suggestion: Message) -> Message | None:
+        """Accept with probability ``p_accept``; else reject, naming another feasible action."""
+        a_h, a_r = suggestion.human_action, suggestion.robot_action
+        others = [h for h in turn.feasible_h if h != a_h]
+        if not others or self.accepts(turn, a_h, a_r):
+            return Message("human", "accept", a_h, a_r)
+        return Message("human", "reject", int(others[turn.rng.integers(len(others))]), None)
+
     def _pick_index(self, vals, rng):
         return int(rng.integers(len(vals)))
 
@@ -218,6 +227,14 @@ class NoisyRationalPartner(SimulatedPartner):
 
     def candidates(self, turn: Turn, a_r: int) -> list[int]:
         return [self.pick(turn, a_r)]
+
+    def respond(self, turn: Turn, suggestion: Message) -> Message | None:
+        """One softmax draw given a*_r: accept if it is a*_h, else reject naming the draw."""
+        a_h, a_r = suggestion.human_action, suggestion.robot_action
+        own = self.pick(turn, a_r)
+        if own == a_h:
+            return Message("human", "accept", a_h, a_r)
+        return Message("human", "reject", own, None)
 
     def _pick_index(self, vals, rng):
         return int(rng.choice(len(vals), p=self._probs(vals)))

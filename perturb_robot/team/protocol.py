@@ -43,10 +43,9 @@ ON_REJECT = ("best_response", "keep")
 
 def check_threshold(name: str, value) -> float:
     """A communication threshold: a finite number ≥ 0."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(f"{name}={value!r} is not a number: expected >= 0") from None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InvalidParameterError(f"{name}={value!r} is not a number: expected a number >= 0")
+    v = float(value)
     if not math.isfinite(v) or v < 0:
         raise InvalidParameterError(f"{name}={value!r} is out of range: expected a number >= 0")
     return v
@@ -60,6 +59,12 @@ def action_phrase(name: str) -> str:
     if len(name) == 1:
         return f"fire {name}"
     return f"move {name.lower()}"
+
+
+def action_verb(name: str) -> str:
+    """What an agent does: 'take fire A', 'wait', 'move up'."""
+    phrase = action_phrase(name)
+    return f"take {phrase}" if phrase.startswith("fire ") else phrase
 
 
 @dataclass(frozen=True)
@@ -82,7 +87,7 @@ class Message:
         """Plain English from the sender's point of view."""
 
         def a(i: int | None) -> str:
-            return action_phrase(action_names[i]) if i is not None else "?"
+            return action_verb(action_names[i]) if i is not None else "do something"
 
         you, me = (
             (self.human_action, self.robot_action)
@@ -91,12 +96,12 @@ class Message:
         )
         own = self.robot_action if self.sender == "robot" else self.human_action
         if self.type == "suggest":
-            return f"I suggest: you take {a(you)}, I take {a(me)}."
+            return f"I suggest: you {a(you)}, I {a(me)}."
         if self.type == "update":
-            return f"I will take {a(own)}."
+            return f"I will {a(own)}."
         if self.type == "accept":
             return "OK, I accept."
-        return f"No, I will take {a(own)} instead." if own is not None else "No."
+        return f"No, I will {a(own)} instead." if own is not None else "No."
 
     def to_dict(self, action_names: Sequence[str]) -> dict:
         d = {"sender": self.sender, "type": self.type, "text": self.text(action_names)}
@@ -145,12 +150,13 @@ def robot_opening(
 ) -> RobotOpening:
     """Fig. 9 lines 1–6 (Case 1): suggest ⟨a*_h, a*_r⟩ or update with a'_r."""
     a_local = int(np.argmax(qr))  # line 2
-    a_h, a_r = argmax2(q)
+    rows = list(range(q.shape[0])) if feasible_h is None else list(feasible_h)
+    a_h, a_r = argmax2(q[rows])
+    a_h = rows[a_h]  # ⟨a*_h, a*_r⟩ among the partner's feasible actions
     if belief_h is not None:
         w = np.asarray(belief_h, dtype=float)
         expected = float(w @ q[:, a_local] / w.sum())
     else:
-        rows = list(range(q.shape[0])) if feasible_h is None else list(feasible_h)
         expected = float(np.mean(q[rows, a_local]))
     best = float(q[a_h, a_r])
     suggest = best - expected > eps_sugg  # line 3
