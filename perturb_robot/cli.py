@@ -266,6 +266,7 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         SweepConfig,
         control_tables,
         format_sweep,
+        format_tables,
         plot_sweep,
         sweep_comm,
     )
@@ -287,6 +288,7 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         docs.append(sweep_comm(c, lib, progress=bar.update))
         bar.close()
         print(format_sweep(docs[-1]))
+    print(format_tables(docs))
     out = docs[0] if len(docs) == 1 else {"partners": docs, "tables": control_tables(docs)}
     _write_json(args.json, out)
     if args.plot:

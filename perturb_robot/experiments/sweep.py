@@ -207,6 +207,37 @@ def control_tables(docs: Sequence[dict]) -> dict:
     return tables
 
 
+def format_tables(docs: Sequence[dict]) -> str:
+    """Tables 1–4 of §6.2.1: control (robot 0/0 vs human 10/10) per partner, partner vs partner."""
+    by = {d["partner"]: d for d in docs}
+    labels = [t["label"] for t in docs[0]["tasks"]]
+    head = f"{'partner':<14} {'control':<7} " + " ".join(f"{x:>7}" for x in labels)
+    lines = []
+
+    def row(p, ctrl):
+        vals = [t.get(f"{ctrl}_control") for t in by[p]["tasks"]]
+        return f"{p:<14} {ctrl:<7} " + " ".join(f"{v:7.0f}" for v in vals)
+
+    n = 1
+    for p in by:
+        d = by[p]
+        k = sum(t["robot_control"] >= t["human_control"] for t in d["tasks"])
+        lines += [
+            f"Table {n}: {p} partner — robot control >= human on {k}/{len(labels)} tasks",
+            head,
+            row(p, "robot"),
+            row(p, "human"),
+            "",
+        ]
+        n += 1
+    if len(by) >= 2:
+        ps = list(by)
+        for ctrl in ("robot", "human"):
+            lines += [f"Table {n}: dominant {ctrl}", head] + [row(p, ctrl) for p in ps] + [""]
+            n += 1
+    return "\n".join(lines)
+
+
 def format_sweep(doc: dict) -> str:
     lines = [
         f"threshold sweep, {doc['partner']} partner ({doc['config']['runs']} runs)",
