@@ -15,6 +15,7 @@ console through a pipe).
 
 from __future__ import annotations
 
+import os
 import select
 import sys
 import threading
@@ -25,7 +26,7 @@ from typing import TextIO
 from perturb_robot.domains.fire import BURNED, HOUSES, FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
-from perturb_robot.team.session import SessionIO
+from perturb_robot.team.session import SessionIO, run_in_thread
 
 LEVEL_NAMES = {0: "out", 1: "low", 2: "medium", 3: "high", BURNED: "BURNED"}
 
@@ -56,10 +57,43 @@ class KeyboardPartner(Partner):
         self.stdin = stdin or sys.stdin
         self.stdout = stdout or sys.stdout
         self.clock = clock
+        self._buf = b""
+        self._eof = False
 
     def _say(self, text: str) -> None:
         self.stdout.write(text + "\n")
         self.stdout.flush()
+
+    def readline(self, timeout: float | None = None) -> str | None:
+        """One line, or None when ``timeout`` passes first; "" at end of input.
+
+        A stream with a file descriptor is read with ``os.read`` into our own buffer, so lines
+        that arrive together are never hidden from ``select`` in a Python buffer.
+        """
+        try:
+            fd = self.stdin.fileno()
+        except (AttributeError, OSError, ValueError):
+            fd = None
+        if fd is None:
+            return self.stdin.readline()
+        deadline = None if timeout is None else self.clock() + timeout
+        while b"\n" not in self._buf:
+            if self._eof:
+                break
+            remaining = None if deadline is None else max(0.0, deadline - self.clock())
+            r, _, _ = select.select([fd], [], [], remaining)
+            if not r:
+                return None
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                self._eof = True
+                break
+            self._buf += chunk
+        if b"\n" in self._buf:
+            line, self._buf = self._buf.split(b"\n", 1)
+            return line.decode(errors="replace") + "\n"
+        line, self._buf = self._buf, b""
+        return line.decode(errors="replace")
 
     def _ask(self, prompt: str, limit: float | None, parse: Callable[[str], object | None]):
         deadline = None if limit is None else self.clock() + limit
@@ -72,16 +106,9 @@ class KeyboardPartner(Partner):
             if remaining is not None:
                 self.stdout.write(f"  {remaining:4.1f} s > ")
                 self.stdout.flush()
-            ready = True
-            if hasattr(self.stdin, "fileno"):
-                try:
-                    r, _, _ = select.select([self.stdin], [], [], remaining)
-                    ready = bool(r)
-                except (OSError, ValueError):
-                    ready = True
-            if not ready:
+            line = self.readline(remaining)
+            if line is None:
                 continue
-            line = self.stdin.readline()
             if line == "":
                 self._say("  (input closed: the robot decides)")
                 return None
@@ -142,7 +169,7 @@ class ConsoleIO(SessionIO):
     def __init__(self, stdin: TextIO | None = None, stdout: TextIO | None = None):
         self.out = stdout or sys.stdout
         self.partner = KeyboardPartner(stdin, self.out)
-        self.inp = self.partner.stdin
+        self.readline = self.partner.readline
 
     def _say(self, text: str = "") -> None:
         self.out.write(text + "\n")
@@ -151,7 +178,7 @@ class ConsoleIO(SessionIO):
     def introduce(self, text: str) -> None:
         self._say(text)
         self._say("Press Enter to begin.")
-        self.inp.readline()
+        self.readline()
 
     def round_started(self, rnd, task: FireTask, state: int) -> None:
         self._say()
@@ -180,7 +207,7 @@ class ConsoleIO(SessionIO):
         for key, text in statements.items():
             while True:
                 self._say(f"  {text} [1-5]")
-                line = self.inp.readline()
+                line = self.readline()
                 if line == "":
                     return out
                 if line.strip() in {"1", "2", "3", "4", "5"}:
@@ -195,10 +222,8 @@ class ConsoleIO(SessionIO):
             if worker.is_alive():
                 self.out.write(f"\r  {label}: {time.monotonic() - t0:4.0f} s")
                 self.out.flush()
-        self._say(f"\r  {label}: done")
+        self._say(f"\r  {label}: finished in {time.monotonic() - t0:.1f} s")
 
     def while_robot_learns(self, work: Callable[[], None], label: str) -> None:
         """The robot simulates in a thread (numba releases the GIL); progress is shown."""
-        t = threading.Thread(target=work, daemon=True)
-        t.start()
-        self.wait_for(t, label)
+        run_in_thread(work, lambda t: self.wait_for(t, label))

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import os
 import threading
+import zipfile
+import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -21,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.errors import InvalidParameterError, LogFileError
+from perturb_robot.learning.params import QParams
 from perturb_robot.team.colearning import (
     BASE_TASK,
     CoLearningConfig,
@@ -81,6 +84,26 @@ def time_limit_for(rnd: Round) -> float:
     return STEP_LIMIT
 
 
+def run_in_thread(work: Callable[[], None], meanwhile: Callable[[threading.Thread], None]) -> None:
+    """Run ``work`` in a thread while ``meanwhile(thread)`` runs here; re-raise its error."""
+    errors: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            work()
+        except BaseException as exc:  # handed to the caller below
+            errors.append(exc)
+
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    try:
+        meanwhile(worker)
+    finally:
+        worker.join()
+    if errors:
+        raise errors[0]
+
+
 class SessionIO(ABC):
     """What the session engine needs from the person and the embodiment."""
 
@@ -108,12 +131,14 @@ class SessionIO(ABC):
         """Ask the questionnaire while ``during`` (the robot's catch-up simulation) runs."""
         if during is None:
             return self.ask(statements, context)
-        box: dict = {}
-        worker = threading.Thread(target=lambda: box.setdefault("r", during()), daemon=True)
-        worker.start()
-        answers = self.ask(statements, context)
-        self.wait_for(worker, label)
-        return answers
+        out: dict = {}
+
+        def ask_then_wait(worker: threading.Thread) -> None:
+            out["answers"] = self.ask(statements, context)
+            self.wait_for(worker, label)
+
+        run_in_thread(during, ask_then_wait)
+        return out["answers"]
 
     def wait_for(self, worker: threading.Thread, label: str) -> None:
         worker.join()
@@ -201,6 +226,35 @@ def _checkpoint_path(log_path: Path) -> Path:
     return log_path.with_name(log_path.name + ".robot.npz")
 
 
+def config_from_dict(d: dict) -> CoLearningConfig:
+    """A CoLearningConfig from its ``to_dict()`` (a log header)."""
+    d = dict(d)
+    params = QParams(**d.pop("params")) if "params" in d else QParams()
+    d["test_tasks"] = tuple(tuple(t) for t in d.get("test_tasks", ()))
+    return CoLearningConfig(params=params, **d)
+
+
+def _load_checkpoint(path: Path, log: SessionLog) -> dict | None:
+    """The robot as it was when its last round started; refuse to guess without one."""
+    started = any(r["kind"] == "round" for r in log.records)
+    if not path.exists():
+        if started:
+            raise LogFileError(
+                f"cannot resume {log.path}: its robot checkpoint {path} is missing, and without "
+                "it the robot's knowledge cannot be rebuilt exactly (restore the file, or start "
+                "a new participant id)"
+            )
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            out = {k: d[k].copy() for k in ("Qs", "Qrs", "active", "index")}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise LogFileError(
+            f"cannot resume {log.path}: checkpoint {path} is unreadable ({exc})"
+        ) from None
+    return out
+
+
 def _save_checkpoint(path: Path, robot: Robot, index: int) -> None:
     tmp = path.with_name(path.name + ".part")
     with open(tmp, "wb") as fh:
@@ -244,20 +298,34 @@ def run_session(
     }
     if resume:
         log = SessionLog.open_for_resume(log_path)
-        if log.condition != condition or log.participant != participant:
-            raise InvalidParameterError(
-                f"{log_path} belongs to participant {log.participant!r} ({log.condition}), "
-                f"not {participant!r} ({condition})"
-            )
-        config = log.header.get("config", config)
-        seed, practice = config.get("seed", seed), config.get("practice", practice)
-        rounds = schedule(condition, cfg, practice)
+        try:
+            if log.condition != condition or log.participant != participant:
+                raise InvalidParameterError(
+                    f"{log_path} belongs to participant {log.participant!r} ({log.condition}), "
+                    f"not {participant!r} ({condition})"
+                )
+            # The session goes on as it started: its seed, practice, thresholds and numbers.
+            config = log.header.get("config", config)
+            seed, practice = config.get("seed", seed), config.get("practice", practice)
+            if "thresholds" in config:
+                th = FixedThresholds(
+                    config["thresholds"]["eps_sugg"], config["thresholds"]["eps_acc"]
+                )
+            if "colearning" in config:
+                cfg = config_from_dict(config["colearning"])
+            rounds = schedule(condition, cfg, practice)
+            robot_state = _load_checkpoint(_checkpoint_path(log_path), log)
+        except BaseException:
+            log.close()
+            raise
     else:
         log = SessionLog.create(
             log_path, participant=participant, condition=condition, config=config
         )
         _checkpoint_path(log_path).unlink(missing_ok=True)  # a stale one from a deleted log
     ckpt = _checkpoint_path(log_path)
+    if not resume:
+        robot_state = None
     if base is None:
         if progress:
             progress(
@@ -278,18 +346,19 @@ def run_session(
     start_index = 0
     pending: dict | None = None  # a questionnaire due after a training round
     loaded = False
-    if resume and ckpt.exists():
-        with np.load(ckpt) as d:
-            robot.load_arrays(d)
-            start_index = int(d["index"])
+    if resume and robot_state is not None:
+        robot.load_arrays(robot_state)
+        start_index = int(robot_state["index"])
         loaded = True
 
     def has_record(kind: str, session: str, rnd_no: int, phase: str | None = None) -> bool:
         return any(
-            r["kind"] == kind and r.get("session") == session and r.get("round") == rnd_no
+            r["kind"] == kind
+            and r.get("session") == session
+            and r.get("round") == rnd_no
             and (phase is None or r.get("phase") == phase)
             for r in log.records
-        )  # fmt: skip
+        )
 
     try:
         for index, rnd in enumerate(rounds):
@@ -305,8 +374,14 @@ def run_session(
                 # The robot is as it was when this round started; the log has what came after.
                 steps_logged = log.completed_steps(rnd.session, rnd.round)
                 if not has_record("round", rnd.session, rnd.round, "start"):
-                    log.round_marker(rnd.session, rnd.round, "start", list(rnd.task),
-                                     model=list(model_key), variant=rnd.variant)  # fmt: skip
+                    log.round_marker(
+                        rnd.session,
+                        rnd.round,
+                        "start",
+                        list(rnd.task),
+                        model=list(model_key),
+                        variant=rnd.variant,
+                    )
             else:
                 work = None
                 if rnd.session.startswith("train"):
@@ -325,21 +400,39 @@ def run_session(
                 elif work is not None:
                     io.while_robot_learns(work, label)
                 _save_checkpoint(ckpt, robot, index)
-                log.round_marker(rnd.session, rnd.round, "start", list(rnd.task),
-                                 model=list(model_key), variant=rnd.variant)  # fmt: skip
+                log.round_marker(
+                    rnd.session,
+                    rnd.round,
+                    "start",
+                    list(rnd.task),
+                    model=list(model_key),
+                    variant=rnd.variant,
+                )
                 steps_logged = []
             # Replay the logged steps of this round (after a kill) to rebuild the robot exactly.
             s = task.initial_states()[0]
             total = 0.0
             for rec in steps_logged:
                 if rnd.test:
-                    robot.decide(model, rec["step_state"], cfg.decision_episodes, cfg,
-                                 round_seed(play_seed, 20_000, rec["step"]))  # fmt: skip
+                    robot.decide(
+                        model,
+                        rec["step_state"],
+                        cfg.decision_episodes,
+                        cfg,
+                        round_seed(play_seed, 20_000, rec["step"]),
+                    )
                 if not rnd.session.startswith("practice"):
                     joint = task.joint_action(*rec["joint_action"])
-                    robot.learn_step(rec["step_state"], joint, rec["reward"],
-                                     rec["next_state_index"], rec["done"], cfg.params,
-                                     task.n_actions, all_entries=rnd.test)  # fmt: skip
+                    robot.learn_step(
+                        rec["step_state"],
+                        joint,
+                        rec["reward"],
+                        rec["next_state_index"],
+                        rec["done"],
+                        cfg.params,
+                        task.n_actions,
+                        all_entries=rnd.test,
+                    )
                 s = rec["next_state_index"]
                 total += rec["reward"]
             if (rnd.session, rnd.round) in done_rounds:

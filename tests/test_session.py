@@ -1,0 +1,873 @@
+"""A participant session end to end (§7.2): the schedule, the log it writes, the checkpoint, and
+``resume`` after a crash at every kind of point — including a real SIGKILL of a session process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from perturb_robot.cli import main
+from perturb_robot.domains.fire import DEFAULT_INITIAL
+from perturb_robot.errors import InvalidParameterError, LogFileError
+from perturb_robot.team import session as session_mod
+from perturb_robot.team.colearning import (
+    TEST_BASE_INITIAL,
+    CoLearningConfig,
+    offline_base,
+    training_schedule,
+)
+from perturb_robot.team.log import read_log
+from perturb_robot.team.partners import make_partner
+from perturb_robot.team.session import (
+    LIKERT,
+    PRACTICE_LIMITS,
+    STEP_LIMIT,
+    SessionIO,
+    SimulatedIO,
+    run_session,
+    schedule,
+    time_limit_for,
+)
+from perturb_robot.team.session import test_rewards as session_test_rewards
+
+SMALL = {"offline_episodes": 3000, "round_episodes": 2000, "decision_episodes": 50}
+VOLATILE = ("seq", "time", "seconds", "decision_seconds", "created")  # differ run to run
+
+
+@pytest.fixture(scope="module")
+def base():
+    """The offline base Q of a session with seed 0 and 3,000 offline episodes."""
+    return offline_base(3000, seed=0)
+
+
+def small_cfg(condition: str = "perturbation-adapt") -> CoLearningConfig:
+    return CoLearningConfig(condition=condition, **SMALL)
+
+
+def run(path, base, condition="perturbation-adapt", partner="random", io=None, **kw):
+    io = io or SimulatedIO(make_partner(partner), seed=0)
+    return run_session("P01", condition, io, path, cfg=small_cfg(condition), base=base, **kw)
+
+
+def strip(rec: dict) -> dict:
+    return {k: v for k, v in rec.items() if k not in VOLATILE}
+
+
+def steps_of(records) -> list[dict]:
+    return [strip(r) for r in records if r["kind"] == "step"]
+
+
+def check_complete_log(path, condition: str, practice: bool = True) -> list[dict]:
+    """The log of a finished session: every round started and ended once, in schedule order,
+    its steps consecutive from 0 between the markers; one questionnaire per training round."""
+    records = read_log(path)
+    header = records[0]
+    assert header["kind"] == "header" and header["condition"] == condition
+    rounds = [(r.session, r.round) for r in schedule(condition, small_cfg(condition), practice)]
+    expected_q = [(r.session, r.round) for r in training_schedule(condition)]
+    order, questionnaires = [], []
+    current, steps, last_end = None, [], None
+    for rec in records[1:]:
+        kind = rec["kind"]
+        if kind == "round":
+            key = (rec["session"], rec["round"])
+            if rec["phase"] == "start":
+                assert current is None, f"{key} starts inside {current}"
+                current, steps = key, []
+            else:
+                assert current == key, f"{key} ends but {current} is open"
+                assert [s["step"] for s in steps] == list(range(len(steps)))
+                assert rec["steps"] == len(steps)
+                assert rec["team_reward"] == pytest.approx(sum(s["reward"] for s in steps))
+                assert (steps and steps[-1]["done"]) or len(steps) == 30
+                order.append(key)
+                current, last_end = None, key
+        elif kind == "step":
+            assert current == (rec["session"], rec["round"]), "a step outside its round"
+            steps.append(rec)
+        elif kind == "questionnaire":
+            assert current is None, "a questionnaire during a round"
+            assert (rec["session"], rec["round"]) == last_end
+            assert set(rec["answers"]) == set(LIKERT)
+            assert all(isinstance(v, int) and 1 <= v <= 5 for v in rec["answers"].values())
+            questionnaires.append((rec["session"], rec["round"]))
+    assert current is None
+    assert order == rounds
+    assert questionnaires == expected_q
+    positions = Counter((r["session"], r["round"], r["step"]) for r in records if "step" in r)
+    assert max(positions.values()) == 1
+    return records
+
+
+# --- the schedule ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("condition", ["perturbation-adapt", "perturbation-q", "procedural-q"])
+def test_schedule_is_practice_training_test(condition):
+    rounds = schedule(condition, small_cfg(condition))
+    assert [(r.session, r.round) for r in rounds] == [
+        ("practice-1", 1),
+        ("practice-2", 1),
+        *((f"train-{i}", k) for i in (1, 2, 3) for k in (1, 2)),
+        ("test-1", 1),
+        ("test-2", 1),
+        ("test-3", 1),
+    ]
+    assert [r.task for r in rounds[:2]] == [(0, 0), (0, 0)]
+    assert rounds[2:8] == training_schedule(condition)
+    assert [r.task for r in rounds[8:]] == [(0, 0), (2, 9), (9, 2)]
+    assert [r.initial for r in rounds[8:]] == [TEST_BASE_INITIAL, DEFAULT_INITIAL, DEFAULT_INITIAL]
+    assert [r.test for r in rounds] == [False] * 8 + [True] * 3
+    without = schedule(condition, small_cfg(condition), practice=False)
+    assert without == rounds[2:]
+
+
+def test_schedule_uses_the_configured_test_tasks():
+    cfg = CoLearningConfig(test_tasks=((4, 4),))
+    rounds = schedule("perturbation-adapt", cfg, practice=False)
+    assert [(r.session, r.task) for r in rounds[6:]] == [("test-1", (4, 4))]
+
+
+def test_time_limits_per_round():
+    rounds = schedule("perturbation-adapt", small_cfg())
+    assert [time_limit_for(r) for r in rounds] == [*PRACTICE_LIMITS] + [STEP_LIMIT] * 9
+    assert PRACTICE_LIMITS == (15.0, 10.0) and STEP_LIMIT == 10.0
+
+
+# --- a whole session ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("partner", ["rational", "semi-rational", "random", "noisy-rational"])
+def test_session_with_each_partner_writes_a_complete_log(tmp_path, base, partner):
+    path = tmp_path / "P01.jsonl"
+    res = run(path, base, partner=partner)
+    records = check_complete_log(path, "perturbation-adapt")
+    header = records[0]
+    assert header["participant"] == "P01"
+    cfg = header["config"]
+    assert cfg["partner"]["type"] == partner
+    assert cfg["seed"] == 0 and cfg["practice"] is True
+    assert cfg["thresholds"]["eps_sugg"] == 5.0 and cfg["thresholds"]["eps_acc"] == 5.0
+    assert cfg["colearning"]["round_episodes"] == 2000
+    # the result's rewards are the sums of the logged step rewards
+    sums: dict[str, float] = {}
+    for r in records:
+        if r["kind"] == "step":
+            key = f"{r['session']}/{r['round']}"
+            sums[key] = sums.get(key, 0.0) + r["reward"]
+    assert res.team_rewards == pytest.approx(sums)
+    assert len(res.team_rewards) == 11
+    assert res.resumed_from is None and res.log_path == path
+    assert set(session_test_rewards(res)) == {"test-1", "test-2", "test-3"}
+
+
+@pytest.mark.parametrize("condition", ["perturbation-adapt", "perturbation-q", "procedural-q"])
+def test_session_per_condition(tmp_path, base, condition):
+    path = tmp_path / "P01.jsonl"
+    run(path, base, condition=condition, partner="semi-rational")
+    records = check_complete_log(path, condition)
+    starts = {
+        (r["session"], r["round"]): r
+        for r in records
+        if r["kind"] == "round" and r["phase"] == "start"
+    }
+    for rnd in schedule(condition, small_cfg(condition)):
+        st = starts[(rnd.session, rnd.round)]
+        assert st["task"] == list(rnd.task) and st["variant"] == rnd.variant
+        # the robot's model is the true task off by at most the noise (1), within 0..9
+        assert all(
+            abs(m - t) <= 1 and 0 <= m <= 9 for m, t in zip(st["model"], rnd.task, strict=True)
+        )
+    steps = [r for r in records if r["kind"] == "step"]
+    for rec in steps:
+        assert rec["task"] == starts[(rec["session"], rec["round"])]["task"]
+        assert rec["initiator"] == ("robot" if rec["step"] % 2 == 0 else "human")
+        assert rec["decided_by"] == "partner" and not rec["timed_out"]
+        assert rec["messages"], "every step has at least one message"
+        assert len(rec["state"]) == len(rec["next_state"]) == 5
+    tests = [r for r in steps if r["session"].startswith("test")]
+    assert tests and all(r["decision_seconds"] > 0 for r in tests)
+    first_test = next(r for r in tests if r["session"] == "test-1")
+    assert first_test["state"] == list(TEST_BASE_INITIAL)
+
+
+def test_session_without_practice(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    res = run(path, base, practice=False)
+    check_complete_log(path, "perturbation-adapt", practice=False)
+    assert read_log(path)[0]["config"]["practice"] is False
+    assert not any(k.startswith("practice") for k in res.team_rewards)
+
+
+def test_session_is_reproducible_from_its_seed(tmp_path, base):
+    a, b, c = (tmp_path / f"{n}.jsonl" for n in "abc")
+    run(a, base, seed=3)
+    run(b, base, seed=3)
+    run(c, base, seed=4)
+    assert steps_of(read_log(a)) == steps_of(read_log(b))
+    assert steps_of(read_log(a)) != steps_of(read_log(c))
+
+
+def test_session_records_the_thresholds(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    run(path, base, thresholds={"eps_sugg": 0.0, "eps_acc": 10.0})
+    records = read_log(path)
+    assert records[0]["config"]["thresholds"]["eps_sugg"] == 0.0
+    steps = [r for r in records if r["kind"] == "step"]
+    assert all(r["thresholds"] == {"eps_sugg": 0.0, "eps_acc": 10.0} for r in steps)
+
+
+def test_session_refuses_to_create_over_an_existing_log(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    run(path, base)
+    before = path.read_bytes()
+    with pytest.raises(LogFileError, match="already exists"):
+        run(path, base)
+    assert path.read_bytes() == before
+
+
+def test_mismatched_cfg_condition_is_refused(tmp_path, base):
+    with pytest.raises(InvalidParameterError, match=r"cfg\.condition"):
+        run_session(
+            "P01",
+            "procedural-q",
+            SimulatedIO(make_partner("random")),
+            tmp_path / "x.jsonl",
+            cfg=small_cfg("perturbation-q"),
+            base=base,
+        )
+    assert not (tmp_path / "x.jsonl").exists()
+
+
+def test_checkpoint_is_written_beside_the_log(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    run(path, base)
+    ckpt = tmp_path / "P01.jsonl.robot.npz"
+    assert ckpt.exists()
+    with np.load(ckpt) as d:
+        assert int(d["index"]) == 10  # the last round started: test-3
+        assert d["Qs"].shape == (3, 3125, 36) and d["Qrs"].shape == (3, 3125, 6)
+        assert 0 <= int(d["active"]) < 3
+
+
+def test_a_new_session_ignores_a_stale_checkpoint(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    (tmp_path / "P01.jsonl.robot.npz").write_bytes(b"junk from a deleted log")
+    run(path, base)
+    check_complete_log(path, "perturbation-adapt")
+
+
+def test_simulated_io_echo_prints_the_session(tmp_path, base):
+    lines: list[str] = []
+    io = SimulatedIO(make_partner("rational"), seed=0, echo=lines.append)
+    run(tmp_path / "P01.jsonl", base, io=io)
+    text = "\n".join(lines)
+    assert "Five houses A-E are on fire" in text
+    assert "== practice-1 round 1" in text and "== test-3 round 1" in text
+    assert "team reward" in text
+
+
+def test_questionnaire_runs_while_the_robot_learns():
+    class IO(SessionIO):
+        partner = make_partner("random")
+        introduce = round_started = step_done = round_finished = lambda *a: None
+
+        def ask(self, statements, context):
+            order.append("ask")
+            return dict.fromkeys(statements, 3)
+
+    order: list[str] = []
+    answers = IO().questionnaire(LIKERT, {}, during=lambda: order.append("work"))
+    assert answers == dict.fromkeys(LIKERT, 3)
+    assert sorted(order) == ["ask", "work"]
+
+
+# --- resume after a crash (emulated: an exception where a kill could land) ------------------
+
+
+class Crash(BaseException):
+    """Stands in for a kill: not an Exception, so nothing on the way catches it."""
+
+
+class CrashingIO(SimulatedIO):
+    """A simulated participant whose IO raises Crash at a chosen point."""
+
+    def __init__(self, where: str, n: int = 1, seed: int = 0, session: str | None = None):
+        super().__init__(make_partner("random"), seed=seed)
+        self.where, self.n, self.count = where, n, 0
+        self.session, self.current = session, None  # count only the steps of ``session``
+
+    def _tick(self, where: str) -> None:
+        if where == self.where:
+            self.count += 1
+            if self.count == self.n:
+                raise Crash(where)
+
+    def step_done(self, task, result, texts):
+        if self.where == "done-step" and result.done:
+            self._tick("done-step")
+        if self.session in (None, self.current):
+            self._tick("step")
+        super().step_done(task, result, texts)
+
+    def ask(self, statements, context):
+        self._tick("ask")
+        return super().ask(statements, context)
+
+    def round_finished(self, rnd, team_reward, steps):
+        self._tick("round_finished")
+        super().round_finished(rnd, team_reward, steps)
+
+    def round_started(self, rnd, task, state):
+        self.current = rnd.session
+        self._tick("round_started")
+        super().round_started(rnd, task, state)
+
+    def while_robot_learns(self, work, label):
+        self._tick("learns")
+        super().while_robot_learns(work, label)
+
+
+@pytest.fixture
+def checkpoints(monkeypatch):
+    """Record the robot at every round start (each checkpoint) by run label."""
+    saved: dict[str, dict[int, dict]] = {}
+    label = {"now": "ref"}
+    real = session_mod._save_checkpoint
+
+    def spy(path, robot, index):
+        arrays = {k: np.array(v, copy=True) for k, v in robot.arrays().items()}
+        saved.setdefault(label["now"], {})[index] = arrays
+        real(path, robot, index)
+
+    monkeypatch.setattr(session_mod, "_save_checkpoint", spy)
+    return saved, label
+
+
+def crash_then_resume(tmp_path, base, io, condition="perturbation-adapt"):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, condition=condition, io=io)
+    before = path.read_bytes()
+    res = run(path, base, condition=condition, resume=True)
+    after = path.read_bytes()
+    assert after.startswith(before), "resume rewrote what was logged before the crash"
+    return path, before, res
+
+
+def same_robot(a: dict, b: dict) -> bool:
+    return all(np.array_equal(a[k], b[k]) for k in ("Qs", "Qrs", "active"))
+
+
+BOUNDARY_CRASHES = [
+    ("learns", 1),  # while the robot simulates before train-1/1 (no questionnaire due)
+    ("ask", 1),  # the questionnaire after train-1/1 (the robot simulates meanwhile)
+    ("ask", 4),  # after train-2/2
+    ("ask", 6),  # the last one, before test-1
+    ("round_finished", 3),  # after the end marker of train-1/1
+    ("round_finished", 8),  # after train-3/2
+    ("round_finished", 11),  # after the last round
+    ("round_started", 5),  # after train-2/1's start marker, before its first step
+    ("done-step", 4),  # the goal step of the 4th round to reach it is logged, its end is not
+]
+
+
+@pytest.mark.parametrize("where, n", BOUNDARY_CRASHES)
+def test_resume_at_a_round_boundary_gives_the_uninterrupted_session(
+    tmp_path, base, checkpoints, where, n
+):
+    saved, label = checkpoints
+    ref = tmp_path / "ref" / "P01.jsonl"
+    run(ref, base)
+    label["now"] = "crash"
+    (tmp_path / "x").mkdir()
+    path, _, res = crash_then_resume(tmp_path / "x", base, CrashingIO(where, n))
+    records = check_complete_log(path, "perturbation-adapt")
+    # The crash came between rounds, so nothing random was cut short: the resumed session
+    # executes exactly the steps of the uninterrupted one, with exactly its robot.
+    assert steps_of(records) == steps_of(read_log(ref))
+    for index, arrays in saved["crash"].items():
+        assert same_robot(arrays, saved["ref"][index]), f"robot differs at round {index}"
+    assert res.team_rewards == pytest.approx(run_rewards(read_log(ref)))
+    events = [r for r in records if r["kind"] == "event"]
+    assert [e["message"] for e in events] == ["session resumed"]
+
+
+def run_rewards(records) -> dict[str, float]:
+    return {
+        f"{r['session']}/{r['round']}": r["team_reward"]
+        for r in records
+        if r["kind"] == "round" and r["phase"] == "end"
+    }
+
+
+def test_resume_after_the_checkpoint_before_the_start_marker(tmp_path, base, monkeypatch):
+    real = session_mod._save_checkpoint
+
+    def crash_at_5(path, robot, index):
+        real(path, robot, index)
+        if index == 5 and not path.with_name("crashed").exists():
+            path.with_name("crashed").touch()
+            raise Crash("after checkpoint 5")
+
+    ref = tmp_path / "ref.jsonl"
+    run(ref, base)
+    monkeypatch.setattr(session_mod, "_save_checkpoint", crash_at_5)
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base)
+    assert run_rewards(read_log(path)).keys() == {
+        "practice-1/1",
+        "practice-2/1",
+        "train-1/1",
+        "train-1/2",
+        "train-2/1",
+    }
+    run(path, base, resume=True)
+    records = check_complete_log(path, "perturbation-adapt")
+    assert steps_of(records) == steps_of(read_log(ref))
+
+
+@pytest.mark.parametrize(
+    "session, offset",
+    [
+        ("practice-1", 1),
+        ("train-1", 1),
+        ("train-2", 3),
+        ("train-3", 1),
+        ("test-1", 1),
+        ("test-3", 1),
+        ("test-3", 2),
+    ],
+)
+def test_resume_in_the_middle_of_a_round_rebuilds_the_robot(tmp_path, base, session, offset):
+    """A crash after a step: the resumed session continues with the next step, with the robot
+    it had. When the robot opens that step its Q-values are the uninterrupted run's (when the
+    partner opens, they depend on what the partner said, drawn from a new random stream)."""
+    ref = tmp_path / "ref.jsonl"
+    run(ref, base)
+    ref_steps = steps_of(read_log(ref))
+    n = next(i for i, s in enumerate(ref_steps) if s["session"] == session) + offset + 1
+    assert len(ref_steps) > n, "the reference session is long enough"
+    path, _, res = crash_then_resume(tmp_path, base, CrashingIO("step", n))
+    records = check_complete_log(path, "perturbation-adapt")
+    steps = steps_of(records)
+    assert steps[:n] == ref_steps[:n]  # what was logged before the crash
+    # the first resumed step: same place, same robot, so the same values compared
+    nxt, want = steps[n], ref_steps[n]
+    for key in ("session", "round", "step", "state", "initiator"):
+        assert nxt[key] == want[key], key
+    if want["initiator"] == "robot":
+        assert nxt["q_values"] == want["q_values"]
+    last = ref_steps[n - 1]
+    assert res.resumed_from == (last["session"], last["round"], last["step"])
+    resumed = next(r for r in records if r["kind"] == "event")
+    assert resumed["message"] == "session resumed"
+    assert resumed["last_position"] == [last["session"], last["round"], last["step"]]
+
+
+def test_resume_repairs_a_partial_last_line(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 20))
+    complete = path.read_bytes()
+    partial = b'{"schema": 1, "kind": "step", "seq": 999, "sess'
+    with open(path, "ab") as fh:
+        fh.write(partial)
+    with pytest.raises(LogFileError, match="incomplete last line"):
+        read_log(path)
+    run(path, base, resume=True)
+    assert path.read_bytes().startswith(complete)
+    records = check_complete_log(path, "perturbation-adapt")
+    dropped = [r for r in records if r["kind"] == "event" and "dropped_bytes" in r]
+    assert len(dropped) == 1 and dropped[0]["dropped_bytes"] == len(partial)
+
+
+def test_resume_twice(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 10))
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 40), resume=True)
+    run(path, base, resume=True)
+    records = check_complete_log(path, "perturbation-adapt")
+    assert [r["message"] for r in records if r["kind"] == "event"] == ["session resumed"] * 2
+
+
+@pytest.mark.parametrize("condition", ["perturbation-q", "procedural-q"])
+def test_resume_in_a_test_round_of_a_q_condition(tmp_path, base, condition):
+    ref = tmp_path / "ref.jsonl"
+    run(ref, base, condition=condition)
+    ref_steps = steps_of(read_log(ref))
+    n = next(i for i, s in enumerate(ref_steps) if s["session"] == "test-2") + 2
+    path, _, _ = crash_then_resume(tmp_path, base, CrashingIO("step", n), condition=condition)
+    steps = steps_of(check_complete_log(path, condition))
+    assert steps[:n] == ref_steps[:n]
+    assert steps[n]["step"] == 2 and steps[n]["initiator"] == "robot"
+    assert steps[n]["q_values"] == ref_steps[n]["q_values"]
+
+
+def test_resume_of_a_finished_session_adds_nothing_but_a_note(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    first = run(path, base)
+    before = read_log(path)
+    res = run(path, base, resume=True)
+    after = read_log(path)
+    assert [strip(r) for r in after[: len(before)]] == [strip(r) for r in before]
+    assert [r["kind"] for r in after[len(before) :]] == ["event"]
+    assert res.team_rewards == first.team_rewards
+
+
+def test_resume_uses_the_seed_and_practice_of_the_header(tmp_path, base):
+    ref = tmp_path / "ref.jsonl"
+    run(ref, base, seed=5, practice=False)
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("ask", 2), seed=5, practice=False)
+    run(path, base, resume=True)  # seed 0 and practice=True by default: the header wins
+    records = check_complete_log(path, "perturbation-adapt", practice=False)
+    assert steps_of(records) == steps_of(read_log(ref))
+
+
+def test_resume_refuses_another_participant_or_condition(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 5))
+    before = path.read_bytes()
+    with pytest.raises(InvalidParameterError, match="belongs to participant 'P01'"):
+        run(path, base, condition="procedural-q", resume=True)
+    with pytest.raises(InvalidParameterError, match="belongs to participant"):
+        run_session(
+            "P02",
+            "perturbation-adapt",
+            SimulatedIO(make_partner("random")),
+            path,
+            cfg=small_cfg(),
+            base=base,
+            resume=True,
+        )
+    assert path.read_bytes() == before
+
+
+def test_resume_without_a_log_is_refused(tmp_path, base):
+    with pytest.raises(LogFileError, match="no such log file to resume"):
+        run(tmp_path / "P01.jsonl", base, resume=True)
+    assert not (tmp_path / "P01.jsonl").exists()
+
+
+def test_resume_without_the_checkpoint_never_duplicates_steps(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 30))
+    (tmp_path / "P01.jsonl.robot.npz").unlink()
+    try:
+        run(path, base, resume=True)
+    except LogFileError:
+        return  # refusing is fine
+    check_complete_log(path, "perturbation-adapt")
+
+
+def test_resume_keeps_the_sessions_thresholds(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    th = {"eps_sugg": 2.0, "eps_acc": 2.0}
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 30), thresholds=th)
+    try:
+        run(path, base, resume=True)  # default thresholds (5, 5)
+    except InvalidParameterError:
+        return  # refusing the mismatch is fine
+    steps = [r for r in read_log(path) if r["kind"] == "step"]
+    assert all(r["thresholds"] == th for r in steps)
+
+
+# --- the CLI --------------------------------------------------------------------------------
+
+
+def session_argv(log_dir, *extra, participant="P1", condition="perturbation-adapt"):
+    return [
+        "session",
+        "--participant",
+        participant,
+        "--condition",
+        condition,
+        "--log-dir",
+        str(log_dir),
+        *extra,
+    ]
+
+
+def test_cli_resume_without_a_log_exits_2(tmp_path, capsys):
+    rc = main(session_argv(tmp_path, "--partner", "random", "--resume"))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "nothing to resume" in err and "P1.jsonl" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "P1.jsonl").exists()
+
+
+def test_cli_refuses_to_start_over_an_existing_log(tmp_path, capsys):
+    path = tmp_path / "P1.jsonl"
+    path.write_text("precious data\n")
+    rc = main(session_argv(tmp_path, "--partner", "random"))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "exists" in err and "--resume" in err
+    assert len(err.strip().splitlines()) == 1
+    assert path.read_text() == "precious data\n"
+
+
+def test_cli_resume_of_another_condition_exits_2(tmp_path, base, capsys):
+    path = tmp_path / "P1.jsonl"
+    with pytest.raises(Crash):
+        run_session(
+            "P1", "perturbation-adapt", CrashingIO("step", 5), path, cfg=small_cfg(), base=base
+        )
+    before = path.read_bytes()
+    rc = main(session_argv(tmp_path, "--partner", "random", "--resume", condition="procedural-q"))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "belongs to participant 'P1'" in err and len(err.strip().splitlines()) == 1
+    assert path.read_bytes() == before
+
+
+def test_cli_bad_condition_is_a_usage_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(session_argv(tmp_path, "--partner", "random", condition="nope"))
+    assert exc.value.code == 2
+    assert "nope" in capsys.readouterr().err
+
+
+def test_cli_session_simulated_end_to_end(tmp_path, capsys):
+    js = tmp_path / "out.json"
+    rc = main(
+        session_argv(
+            tmp_path,
+            "--partner",
+            "rational",
+            "--quick",
+            "--seed",
+            "2",
+            "--json",
+            str(js),
+            condition="procedural-q",
+        )
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "P1 (procedural-q): test-1" in out
+    path = tmp_path / "P1.jsonl"
+    records = read_log(path)
+    header = records[0]
+    assert header["config"]["colearning"]["offline_episodes"] == 100_000
+    assert header["config"]["colearning"]["round_episodes"] == 50_000
+    assert header["config"]["seed"] == 2
+    doc = json.loads(js.read_text())
+    assert doc["log"] == str(path) and len(doc["team_rewards"]) == 11
+    assert doc["team_rewards"] == pytest.approx(run_rewards(records))
+
+
+# --- a real SIGKILL -------------------------------------------------------------------------
+
+# A session process like `perturb-robot session --partner random --quick`, with a partner that
+# takes 10 ms per answer so the kill lands mid-session.
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from perturb_robot.team.colearning import CoLearningConfig
+    from perturb_robot.team.partners import RandomPartner
+    from perturb_robot.team.session import SimulatedIO, run_session
+
+    class SlowRandom(RandomPartner):
+        def initiate(self, turn):
+            time.sleep(0.01)
+            return super().initiate(turn)
+
+        def respond(self, turn, suggestion):
+            time.sleep(0.01)
+            return super().respond(turn, suggestion)
+
+        def choose(self, turn, robot_action):
+            time.sleep(0.01)
+            return super().choose(turn, robot_action)
+
+    participant, condition, path, episodes = sys.argv[1:5]
+    offline, per_round, decision = (int(x) for x in episodes.split(","))
+    cfg = CoLearningConfig(condition=condition, offline_episodes=offline,
+                           round_episodes=per_round, decision_episodes=decision)
+    run_session(participant, condition, SimulatedIO(SlowRandom(), seed=0), path, cfg=cfg,
+                seed=0, thresholds={"eps_sugg": 5.0, "eps_acc": 5.0})
+    """
+)
+
+
+def kill_session_at(path: Path, lines: int, episodes: str, want=None) -> bytes:
+    """Start the child session, SIGKILL it once the log has ``lines`` complete lines (and the
+    last one satisfies ``want``); return the log's bytes after the kill."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, path.stem, "perturbation-adapt", str(path), episodes],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(f"the session exited before the kill: {proc.stderr.read().decode()}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"the session did not write {lines} lines in 60 s")
+            data = path.read_bytes() if path.exists() else b""
+            complete = data[: data.rfind(b"\n") + 1].splitlines()
+            if len(complete) >= lines and (want is None or want(json.loads(complete[-1]))):
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+            time.sleep(0.002)
+        assert proc.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    return path.read_bytes()
+
+
+def check_after_kill(path: Path, before: bytes) -> list[dict]:
+    complete = before[: before.rfind(b"\n") + 1]
+    final = path.read_bytes()
+    # every record complete before the kill is still there, byte for byte
+    assert final.startswith(complete)
+    records = check_complete_log(path, "perturbation-adapt")
+    killed = [json.loads(x) for x in complete.splitlines()]
+    steps_before = [r for r in killed if r["kind"] == "step"]
+    resumed = next(r for r in records if r["kind"] == "event" and r["message"] == "session resumed")
+    if steps_before:
+        last = steps_before[-1]
+        assert resumed["last_position"] == [last["session"], last["round"], last["step"]]
+        # at most the step in progress was lost: the next logged step continues after it
+        later = [r for r in records[resumed["seq"] :] if r["kind"] == "step"]
+        nxt = later[0]
+        if (nxt["session"], nxt["round"]) == (last["session"], last["round"]):
+            assert nxt["step"] == last["step"] + 1
+        else:
+            assert nxt["step"] == 0 and last["done"]
+    return records
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_then_cli_resume(tmp_path, capsys):
+    path = tmp_path / "P1.jsonl"
+    before = kill_session_at(path, 25, "100000,50000,1500")  # the CLI's --quick numbers
+    assert before.count(b"\n") >= 25
+    rc = main(session_argv(tmp_path, "--partner", "random", "--quick", "--resume"))
+    assert rc == 0, capsys.readouterr().err
+    records = check_after_kill(path, before)
+    ends = [r for r in records if r["kind"] == "round" and r["phase"] == "end"]
+    assert len(ends) == 11
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_in_a_test_round_then_resume_rebuilds_the_robot(tmp_path, base):
+    ref = tmp_path / "ref" / "P1.jsonl"
+    run_session(
+        "P1",
+        "perturbation-adapt",
+        SimulatedIO(make_partner("random"), seed=0),
+        ref,
+        cfg=small_cfg(),
+        base=base,
+        seed=0,
+    )
+    ref_steps = steps_of(read_log(ref))
+    path = tmp_path / "P1.jsonl"
+
+    def in_a_test_round(rec):  # a partner-opened step: the robot opens the next one
+        return (
+            rec["kind"] == "step"
+            and rec["session"].startswith("test")
+            and rec["step"] % 2 == 1
+            and not rec["done"]
+        )
+
+    before = kill_session_at(path, 2, "3000,2000,50", want=in_a_test_round)
+    run_session(
+        "P1",
+        "perturbation-adapt",
+        SimulatedIO(make_partner("random"), seed=0),
+        path,
+        cfg=small_cfg(),
+        base=base,
+        resume=True,
+    )
+    records = check_after_kill(path, before)
+    steps = steps_of(records)
+    n = sum(1 for x in before[: before.rfind(b"\n") + 1].splitlines() if b'"kind": "step"' in x)
+    # the killed process ran the same session as the reference up to the kill ...
+    assert steps[:n] == ref_steps[:n]
+    # ... and the resumed one continued with the same robot (test rounds: AdaPT decisions)
+    assert steps[n]["session"].startswith("test")
+    for key in ("state", "step", "initiator"):
+        assert steps[n][key] == ref_steps[n][key], key
+    if steps[n]["initiator"] == "robot":  # nearly always: the kill lands in the next step
+        assert steps[n]["q_values"] == ref_steps[n]["q_values"]
+
+
+def test_a_refused_resume_releases_the_log(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", 5))
+    with pytest.raises(InvalidParameterError) as refused:
+        run(path, base, condition="procedural-q", resume=True)
+    assert refused.value is not None  # the caller keeps the error ...
+    run(path, base, resume=True)  # ... and resumes with the right condition
+    check_complete_log(path, "perturbation-adapt")
+
+
+def test_cli_resume_with_a_corrupt_checkpoint_exits_2(tmp_path, base, capsys):
+    path = tmp_path / "P1.jsonl"
+    with pytest.raises(Crash):
+        run_session(
+            "P1", "perturbation-adapt", CrashingIO("step", 5), path, cfg=small_cfg(), base=base
+        )
+    (tmp_path / "P1.jsonl.robot.npz").write_bytes(b"not a checkpoint")
+    rc = main(session_argv(tmp_path, "--partner", "random", "--quick", "--resume"))
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "robot.npz" in err and len(err.strip().splitlines()) == 1
+
+
+def test_analysis_of_a_resumed_session_counts_each_step_once(tmp_path, base):
+    from perturb_robot.experiments.analysis import participant_summary
+
+    path, _, res = crash_then_resume(tmp_path, base, CrashingIO("step", 2, session="test-2"))
+    records = check_complete_log(path, "perturbation-adapt")
+    summary = participant_summary(records)
+    assert summary["complete"]
+    for session in ("test-1", "test-2", "test-3"):
+        t = summary["tests"][session]
+        assert t["team_reward"] == pytest.approx(res.team_rewards[f"{session}/1"])
+        assert t["steps"] == sum(
+            1 for r in records if r["kind"] == "step" and r["session"] == session
+        )
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_an_error_in_the_simulation_during_the_questionnaire_is_not_swallowed():
+    def failing():
+        raise RuntimeError("simulation failed")
+
+    io = SimulatedIO(make_partner("random"))
+    with pytest.raises(RuntimeError, match="simulation failed"):
+        io.while_robot_learns(failing, "robot simulates")  # no questionnaire: raised
+    with pytest.raises(RuntimeError, match="simulation failed"):
+        io.questionnaire(LIKERT, {"team_reward": -100.0}, during=failing)
