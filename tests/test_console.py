@@ -271,7 +271,7 @@ def test_console_io_shows_the_robot_learning_while_the_questionnaire_is_asked():
     assert answers == dict.fromkeys(LIKERT, 3) and done == [1]
     assert "robot practises: finished in" in out.getvalue()
     c.while_robot_learns(lambda: done.append(2), "simulating")
-    assert done == [1, 2] and "simulating: done" in out.getvalue()
+    assert done == [1, 2] and "simulating: finished in" in out.getvalue()
 
 
 def script_lines(n: int) -> str:
