@@ -36,6 +36,16 @@ PR2_RANGES = (
     (-2.18, 0.0),
     (-np.pi, np.pi),
 )
+# PR2's safety-controller soft limits (tighter than the hard ranges); None: continuous joint.
+PR2_SOFT = (
+    (-2.1354, 0.5646),
+    (-0.3536, 1.2963),
+    (-3.75, 0.65),
+    (-2.1213, -0.15),
+    None,
+    (-2.0, -0.1),
+    None,
+)
 PR2_EFFORT = (30, 30, 30, 30, 30, 10, 10)
 PR2_DAMPING = (10, 10, 0.1, 1, 0.1, 0.1, 0.1)
 PR2_MASS = (25.80, 2.75, 6.02, 1.90, 2.58, 0.61, 0.58)
@@ -183,8 +193,8 @@ def test_arm_tool_and_fingertip(arm) -> None:
 
 def test_arm_home_keyframe(arm) -> None:
     key = arm.key("home")
-    lo, hi = arm.jnt_range[:, 0], arm.jnt_range[:, 1]
-    assert np.all(key.qpos > lo) and np.all(key.qpos < hi)
+    for qi, soft in zip(key.qpos, PR2_SOFT, strict=True):
+        assert soft is None or soft[0] < qi < soft[1]
     np.testing.assert_allclose(key.ctrl, key.qpos)
     d = _at_home(arm)
     assert d.site("tool").xpos[2] > 0.75 + 0.1, "the fingertip hovers above the table"
@@ -320,7 +330,7 @@ def test_button_press_and_release(button) -> None:
     m0 = spec.compile()
     d0 = mujoco.MjData(m0)
     mujoco.mj_forward(m0, d0)
-    top = d0.site(f"{button}_site").xpos + 0.004 * UP  # cap top at rest
+    top = d0.site(f"{button}_site").xpos  # the site is centred on the cap top face
     probe = spec.worldbody.add_body(name="probe", pos=top + 0.03 * UP)
     probe.add_joint(name="probe_z", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])
     probe.add_geom(
@@ -385,7 +395,7 @@ def test_tool_reaches_above_every_robot_button(scene) -> None:
     lo, hi = scene.jnt_range[:7, 0], scene.jnt_range[:7, 1]
     found = {}
     for c in CUPS:
-        target = d.site(f"button_robot_{c}_site").xpos + (0.004 + 0.05) * UP
+        target = d.site(f"button_robot_{c}_site").xpos + 0.05 * UP
         q = _reach(scene, target, home)
         check = mujoco.MjData(scene)
         check.qpos[:7] = q
@@ -393,10 +403,20 @@ def test_tool_reaches_above_every_robot_button(scene) -> None:
         assert np.linalg.norm(check.site("tool").xpos - target) < 1e-3, c
         assert check.site("tool").xmat.reshape(3, 3)[2, 0] < -0.999, "pointing down"
         assert np.all(q >= lo) and np.all(q <= hi)
-        assert np.min(q - lo, initial=np.inf, where=hi - lo < 6) > 0.05, "off the limits"
-        assert np.min(hi - q, initial=np.inf, where=hi - lo < 6) > 0.05, "off the limits"
+        for qi, soft in zip(q, PR2_SOFT, strict=True):
+            assert soft is None or soft[0] < qi < soft[1], "inside PR2's soft limits"
         for con in check.contact[: check.ncon]:
             assert con.dist > -1e-3, (scene.geom(con.geom1).name, scene.geom(con.geom2).name)
         found[c] = np.round(q, 3)
+        # pressing: the fingertip 8 mm into the resting cap touches that cap and nothing else
+        tip = scene.geom_size[scene.geom("fingertip_collision").id, 0]
+        check.qpos[:7] = _reach(scene, target - (0.05 - tip + 0.008) * UP, q)
+        mujoco.mj_forward(scene, check)
+        pairs = {
+            tuple(sorted((scene.geom(con.geom1).name, scene.geom(con.geom2).name)))
+            for con in check.contact[: check.ncon]
+            if con.dist < 0
+        }
+        assert pairs == {(f"button_robot_{c}_cap", "fingertip_collision")}, pairs
     for c, q in found.items():
         print(f"tool 5 cm above button_robot_{c}: {dict(zip(ARM_JOINTS, q.tolist(), strict=True))}")
