@@ -218,23 +218,21 @@ def format_tables(docs: Sequence[dict]) -> str:
         vals = [t.get(f"{ctrl}_control") for t in by[p]["tasks"]]
         return f"{p:<14} {ctrl:<7} " + " ".join(f"{v:7.0f}" for v in vals)
 
-    n = 1
-    for p in by:
+    paper_no = {"random": 1, "rational": 2}
+    for p in sorted(by, key=lambda p: paper_no.get(p, 9)):
         d = by[p]
         k = sum(t["robot_control"] >= t["human_control"] for t in d["tasks"])
+        title = f"Table {paper_no[p]}" if p in paper_no else "Extra table"
         lines += [
-            f"Table {n}: {p} partner — robot control >= human on {k}/{len(labels)} tasks",
+            f"{title}: {p} partner — robot control >= human on {k}/{len(labels)} tasks",
             head,
             row(p, "robot"),
             row(p, "human"),
             "",
         ]
-        n += 1
     if len(by) >= 2:
-        ps = list(by)
-        for ctrl in ("robot", "human"):
-            lines += [f"Table {n}: dominant {ctrl}", head] + [row(p, ctrl) for p in ps] + [""]
-            n += 1
+        for no, ctrl in ((3, "robot"), (4, "human")):
+            lines += [f"Table {no}: dominant {ctrl}", head] + [row(p, ctrl) for p in by] + [""]
     return "\n".join(lines)
 
 

@@ -252,6 +252,7 @@ class StepResult:
     done: bool
     seconds: float
     decision_seconds: float
+    active: int = 0  # the robot's library entry in use
 
 
 def round_seed(seed: int, index: int, step: int = -1) -> int:
@@ -318,7 +319,7 @@ def play_round(
         s2, r, done = int(s2), float(r), bool(done)
         if learn:
             robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test)
-        res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec)
+        res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec, robot.active)
         out.append(res)
         if on_step:
             on_step(res)

@@ -471,6 +471,7 @@ def run_session(
                     q_values=_finite(res.exchange.q_values),
                     timed_out=res.exchange.timed_out,
                     decided_by=res.exchange.decided_by,
+                    robot_q=res.active,
                     task=list(rnd.task),
                 )
                 io.step_done(task, res, texts)
