@@ -337,6 +337,35 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from perturb_robot.domains import parse_task
+
+    task = parse_task("fire", args.task)
+    from tabletop.demo import run_demo  # MuJoCo loads only for this command
+
+    summary = run_demo(
+        args.out,
+        task=task,
+        partner=args.partner,
+        seed=args.seed,
+        progress=lambda msg: print(f"demo: {msg}", file=sys.stderr),
+    )
+    for st in summary["steps"]:
+        print(
+            f"{st['state']} robot {st['robot_action']:>4} (pressed: "
+            f"{st['robot_press_registered']}), partner {st['human_action']:>4} (pressed: "
+            f"{st['human_press_registered']}) -> {st['next_state']} r={st['reward']:g}"
+        )
+    print(
+        f"team reward {summary['team_reward']:g}; {summary['video_frames']} frames; lights "
+        f"matched the MDP after every step: {summary['lights_match_state']}; "
+        f"{summary['seconds']['total']:.1f} s"
+    )
+    print(f"wrote {args.out}/demo.mp4, still.png, summary.json")
+    _write_json(args.json, summary)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="perturb-robot",
@@ -494,6 +523,18 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", metavar="PATH")
     st.add_argument("--plot", metavar="PNG")
     st.set_defaults(func=cmd_study)
+
+    de = sub.add_parser("demo", help="the main job: train, then a test task on the MuJoCo table")
+    de.add_argument("--out", default="out/demo", metavar="DIR")
+    de.add_argument("--task", default="9,2", metavar="W,D", help="the test task (default 9,2)")
+    de.add_argument(
+        "--partner",
+        default="rational",
+        choices=("rational", "semi-rational", "random", "noisy-rational"),
+    )
+    de.add_argument("--seed", type=int, default=0)
+    de.add_argument("--json", metavar="PATH", help="also write the summary here")
+    de.set_defaults(func=cmd_demo)
 
     an = sub.add_parser("analyze", help="reward, Likert and suggestion statistics from logs")
     an.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")

@@ -92,6 +92,17 @@ def build_mjcf() -> mjcf.RootElement:
         conaffinity=1,
         mass=0.1,
     )
+    hand.add(
+        "geom",
+        name="human_palm",
+        type="box",
+        size=[0.04, 0.045, 0.012],
+        pos=[0.03, 0, 0.04],
+        rgba=[0.85, 0.68, 0.55, 1],
+        contype=0,
+        conaffinity=0,
+        group=2,
+    )
     hand.add("site", name="human_tip", pos=[0, 0, -0.039], size=[0.004])
     arena.attach(arm)
     return arena

@@ -253,6 +253,7 @@ class StepResult:
     seconds: float
     decision_seconds: float
     active: int = 0  # the robot's library entry in use
+    embodiment: dict | None = None  # what the embodiment reported (presses), if any
 
 
 def round_seed(seed: int, index: int, step: int = -1) -> int:
@@ -277,11 +278,14 @@ def play_round(
     on_step: Callable[[StepResult], None] | None = None,
     time_limit: float | None = None,
     clock: Callable[[], float] | None = None,
+    execute: Callable[[int, int, int], dict | None] | None = None,
 ) -> list[StepResult]:
     """Execute one round on the *true* task with communication every step; returns its steps.
 
     Test rounds decide each step after ``cfg.decision_episodes`` of learning on ``model`` from the
     current state. ``start_state``/``start_step`` continue a round (``--resume``).
+    ``execute(s, a_h, a_r)`` (optional) performs the joint action in an embodiment before the MDP
+    steps; it raises to stop the round rather than let the MDP step without the presses.
     """
     import time
 
@@ -314,12 +318,13 @@ def play_round(
         )
         ex = communicate(initiator, q, robot.Q_local[s], partner, turn, th)
         joint = task.joint_action(ex.human_action, ex.robot_action)
+        emb = execute(s, ex.human_action, ex.robot_action) if execute else None
         seed_kernel(int(rng.integers(2**31)))
         s2, r, done = env_step(kind, p, cells, work, s, joint)
         s2, r, done = int(s2), float(r), bool(done)
         if learn:
             robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test)
-        res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec, robot.active)
+        res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec, robot.active, emb)
         out.append(res)
         if on_step:
             on_step(res)

@@ -147,6 +147,11 @@ class SessionIO(ABC):
         """Run the robot's catch-up simulation when no questionnaire is due."""
         work()
 
+    def perform(self, state: int, human_action: int, robot_action: int) -> dict | None:
+        """Carry out the joint action in the embodiment before the MDP steps (presses). The
+        abstract task has no embodiment: nothing to do. Raise to refuse the step."""
+        return None
+
 
 def _likert_from(team_reward: float, accepted: int, offered: int, rng) -> dict[str, int]:
     """A synthetic participant's answers: higher for better rounds (documented in readings)."""
@@ -472,6 +477,7 @@ def run_session(
                     timed_out=res.exchange.timed_out,
                     decided_by=res.exchange.decided_by,
                     robot_q=res.active,
+                    **({"embodiment": res.embodiment} if res.embodiment else {}),
                     task=list(rnd.task),
                 )
                 io.step_done(task, res, texts)
@@ -490,6 +496,7 @@ def run_session(
                 learn=not rnd.session.startswith("practice"),
                 on_step=on_step,
                 time_limit=time_limit_for(rnd),
+                execute=io.perform,
             )
             total += sum(x.reward for x in steps)
             n_steps = len(steps_logged) + len(steps)

@@ -1,0 +1,94 @@
+"""The tabletop as a session embodiment: the same session engine as the abstract task, with every
+joint action pressed on the physics table and the lights mirroring each new state.
+
+:class:`TabletopIO` wraps another :class:`~perturb_robot.team.session.SessionIO` (the person or the
+simulated partner, who still decides and answers) and adds the body: ``perform`` presses both
+buttons before the MDP steps (a failed press raises :class:`~tabletop.table.PressError`, so the MDP
+never steps silently), ``step_done`` shows the new state in the lights. Frames can be rendered to a
+video while it runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from perturb_robot.domains.fire import decode_fire
+from perturb_robot.team.session import SessionIO
+from tabletop.render import SceneRenderer, VideoWriter
+from tabletop.table import FireTable
+
+LIGHTS_HOLD = 0.35  # s of simulated time to show the lights after a step
+
+
+class TabletopIO(SessionIO):
+    """SessionIO that embodies each step on the MuJoCo table."""
+
+    def __init__(
+        self,
+        inner: SessionIO,
+        *,
+        video: str | None = None,
+        fps: int = 24,
+        camera: str = "overview",
+        on_frame: Callable[[np.ndarray], None] | None = None,
+    ):
+        self.inner = inner
+        self.partner = inner.partner
+        self.video = None
+        self.renderer = None
+        self.frames = 0
+        self.extra_on_frame = on_frame
+        self.table = FireTable(on_frame=self._frame if (video or on_frame) else None, fps=fps)
+        if video or on_frame:
+            self.renderer = SceneRenderer(self.table.scene.model, camera)
+        if video:
+            self.video = VideoWriter(video, fps=fps)
+        self.reports: list[dict] = []
+        self.lights_checked: list[bool] = []
+
+    def _frame(self, data) -> None:
+        img = self.renderer.frame(data)
+        self.frames += 1
+        if self.video:
+            self.video.write(img)
+        if self.extra_on_frame:
+            self.extra_on_frame(img)
+
+    # SessionIO -------------------------------------------------------------------------------
+    def introduce(self, text: str) -> None:
+        self.inner.introduce(text)
+
+    def round_started(self, rnd, task, state: int) -> None:
+        self.table.show(decode_fire(state))
+        self.table.settle(LIGHTS_HOLD)
+        self.inner.round_started(rnd, task, state)
+
+    def perform(self, state: int, human_action: int, robot_action: int) -> dict:
+        report = self.table.execute(human_action, robot_action).to_dict()
+        self.reports.append(report)
+        return report
+
+    def step_done(self, task, result, texts) -> None:
+        levels = decode_fire(result.next_state)
+        self.table.show(levels)
+        self.table.settle(LIGHTS_HOLD)
+        shown = self.table.scene.lights.read()
+        self.lights_checked.append(
+            shown == tuple(self.table.scene.lights.lit_count(x) for x in levels)
+        )
+        self.inner.step_done(task, result, texts)
+
+    def round_finished(self, rnd, team_reward: float, steps: int) -> None:
+        self.inner.round_finished(rnd, team_reward, steps)
+
+    def ask(self, statements, context):
+        return self.inner.ask(statements, context)
+
+    def close(self) -> int:
+        if self.video:
+            self.video.close()
+        if self.renderer:
+            self.renderer.close()
+        return self.frames
