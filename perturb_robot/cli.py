@@ -161,6 +161,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
+    try:  # the MuJoCo layer adds its measures when it is installed
+        from tabletop.bench import register_all
+
+        register_all()
+    except ImportError:
+        pass
+
     names = args.only or list(CASES)
     from tqdm import tqdm
 

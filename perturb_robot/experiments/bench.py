@@ -34,6 +34,7 @@ class BenchCase:
     paper_note: str = ""
     target_seconds: float | None = None
     repeats: int | None = None
+    warm: bool = True
 
 
 CASES: dict[str, BenchCase] = {}
@@ -290,12 +291,15 @@ def run_bench(
         if progress:
             progress(name)
         fn = case.setup(ctx)
-        fn()  # first call: any lazy compile or allocation outside the timing
-        times = []
+        if case.warm:
+            fn()  # first call: any lazy compile or allocation outside the timing
+        times, metrics = [], {}
         for _ in range(case.repeats or repeats):
             t0 = time.perf_counter()
-            fn()
+            out = fn()
             times.append(time.perf_counter() - t0)
+            if isinstance(out, dict) and "bench_metrics" in out:
+                metrics = out["bench_metrics"]
         sec = float(np.median(times))
         row = {
             "name": name,
@@ -308,6 +312,7 @@ def run_bench(
             "target_seconds": case.target_seconds,
             "meets_target": None if case.target_seconds is None else sec <= case.target_seconds,
             "speedup_vs_paper": None if case.paper_seconds is None else case.paper_seconds / sec,
+            **metrics,
         }
         results.append(row)
     out: dict = {"results": results, "machine": machine_info()}
