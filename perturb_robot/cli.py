@@ -39,6 +39,14 @@ def _write_json(path: str | None, doc: dict) -> None:
         print(f"wrote {p}")
 
 
+def _finish(args: argparse.Namespace, result, plot=None) -> int:
+    """Write ``--json`` and, given a plot function, ``--plot``."""
+    _write_json(args.json, result)
+    if plot is not None and getattr(args, "plot", None):
+        print(f"wrote {plot(result, args.plot)}")
+    return 0
+
+
 def _tasks(domain: str, texts: Sequence[str] | None) -> list[tuple] | None:
     from perturb_robot.domains import parse_task
 
@@ -323,10 +331,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     result = analyze(paths)
     print(format_analysis(result))
     print(f"logs in {args.out}")
-    _write_json(args.json, result)
-    if args.plot:
-        print(f"wrote {plot_analysis(result, args.plot)}")
-    return 0
+    return _finish(args, result, plot_analysis)
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -338,10 +343,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         paths += sorted(q.glob("*.jsonl")) if q.is_dir() else [q]
     result = analyze(paths)
     print(format_analysis(result))
-    _write_json(args.json, result)
-    if args.plot:
-        print(f"wrote {plot_analysis(result, args.plot)}")
-    return 0
+    return _finish(args, result, plot_analysis)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -483,9 +483,6 @@ def plot_analysis(
     ax.axhline(0, color="black", lw=0.6)
     ax.set_title(title or "Test-task reward by training condition (bars: ± 1 std)", fontsize=9)
     ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from perturb_robot.experiments.plots import save_figure
+
+    return save_figure(fig, path)

@@ -20,6 +20,17 @@ def _pyplot():
     return plt
 
 
+def save_figure(fig, path: str | Path) -> Path:
+    """Lay out, write (creating the folder) and close a matplotlib figure."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    fig.clf()
+    _pyplot().close(fig)
+    return path
+
+
 def plot_compare(result: dict, path: str | Path, title: str | None = None) -> Path:
     """Grouped bars per test task; PRQL and PRQL-RBDist carry min–max error bars."""
     plt = _pyplot()
@@ -48,9 +59,4 @@ def plot_compare(result: dict, path: str | Path, title: str | None = None) -> Pa
                  f"{result['config']['runs']} runs (bars: PRQL priors / RBDist hidden units)",
                  fontsize=9)  # fmt: skip
     ax.legend(fontsize=8, ncols=len(algos), loc="lower left")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -264,7 +264,6 @@ def format_sweep(doc: dict) -> str:
 
 def plot_sweep(docs: Sequence[dict], path) -> object:
     """Fig. 10: per task the mean over the 16 conditions, error bars their standard deviation."""
-    from pathlib import Path
 
     import matplotlib
 
@@ -284,12 +283,9 @@ def plot_sweep(docs: Sequence[dict], path) -> object:
     ax.set_ylabel("average accumulated reward")
     ax.set_title("team reward across 16 threshold settings (bars: std across settings)", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from perturb_robot.experiments.plots import save_figure
+
+    return save_figure(fig, path)
 
 
 __all__ = [

@@ -374,19 +374,23 @@ def run_session(
             model_key = approximate_model(rnd.task, cfg.model_noise, mrng)
             model = FireTask(*model_key, initial=rnd.initial)
             play_seed = round_seed(seed, index, -1)
+
+            def mark_start(rnd=rnd, model_key=model_key) -> None:
+                log.round_marker(
+                    rnd.session,
+                    rnd.round,
+                    "start",
+                    list(rnd.task),
+                    model=list(model_key),
+                    variant=rnd.variant,
+                )
+
             from_checkpoint = resume and index == start_index and loaded
             if from_checkpoint:
                 # The robot is as it was when this round started; the log has what came after.
                 steps_logged = log.completed_steps(rnd.session, rnd.round)
                 if not has_record("round", rnd.session, rnd.round, "start"):
-                    log.round_marker(
-                        rnd.session,
-                        rnd.round,
-                        "start",
-                        list(rnd.task),
-                        model=list(model_key),
-                        variant=rnd.variant,
-                    )
+                    mark_start()
             else:
                 work = None
                 if rnd.session.startswith("train"):
@@ -405,14 +409,7 @@ def run_session(
                 elif work is not None:
                     io.while_robot_learns(work, label)
                 _save_checkpoint(ckpt, robot, index)
-                log.round_marker(
-                    rnd.session,
-                    rnd.round,
-                    "start",
-                    list(rnd.task),
-                    model=list(model_key),
-                    variant=rnd.variant,
-                )
+                mark_start()
                 steps_logged = []
             # Replay the logged steps of this round (after a kill) to rebuild the robot exactly.
             s = task.initial_states()[0]
