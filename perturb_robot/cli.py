@@ -244,18 +244,26 @@ def cmd_session(args: argparse.Namespace) -> int:
         from perturb_robot.team.console import ConsoleIO
 
         io = ConsoleIO()
-    res = run_session(
-        args.participant,
-        args.condition,
-        io,
-        path,
-        cfg=cfg,
-        seed=args.seed,
-        thresholds={"eps_sugg": args.eps_sugg, "eps_acc": args.eps_acc},
-        practice=not args.no_practice,
-        resume=args.resume,
-        progress=lambda msg: print(f"robot: {msg}…", file=sys.stderr),
-    )
+    if args.embodiment == "tabletop":
+        from tabletop.embodiment import TabletopIO  # MuJoCo loads only when asked
+
+        io = TabletopIO(io, video=args.video)
+    try:
+        res = run_session(
+            args.participant,
+            args.condition,
+            io,
+            path,
+            cfg=cfg,
+            seed=args.seed,
+            thresholds={"eps_sugg": args.eps_sugg, "eps_acc": args.eps_acc},
+            practice=not args.no_practice,
+            resume=args.resume,
+            progress=lambda msg: print(f"robot: {msg}…", file=sys.stderr),
+        )
+    finally:
+        if hasattr(io, "close"):
+            io.close()
     tests = test_rewards(res)
     print(
         f"{args.participant} ({args.condition}): "
@@ -499,6 +507,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument("--seed", type=int, default=0)
     se.add_argument("--echo", action="store_true", help="print a simulated session's steps")
+    se.add_argument(
+        "--embodiment",
+        choices=("none", "tabletop"),
+        default="none",
+        help="tabletop: every step pressed on the MuJoCo table (lights mirror it)",
+    )
+    se.add_argument("--video", metavar="MP4", help="with --embodiment tabletop: record it")
     se.add_argument("--json", metavar="PATH")
     se.set_defaults(func=cmd_session)
 

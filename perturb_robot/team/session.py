@@ -479,22 +479,33 @@ def run_session(
                 )
                 io.step_done(task, res, texts)
 
-            steps = play_round(
-                task,
-                robot,
-                io.partner,
-                rnd,
-                cfg,
-                model=model,
-                seed=play_seed,
-                thresholds=th,
-                start_state=s,
-                start_step=start_step,
-                learn=not rnd.session.startswith("practice"),
-                on_step=on_step,
-                time_limit=time_limit_for(rnd),
-                execute=io.perform,
-            )
+            try:
+                steps = play_round(
+                    task,
+                    robot,
+                    io.partner,
+                    rnd,
+                    cfg,
+                    model=model,
+                    seed=play_seed,
+                    thresholds=th,
+                    start_state=s,
+                    start_step=start_step,
+                    learn=not rnd.session.startswith("practice"),
+                    on_step=on_step,
+                    time_limit=time_limit_for(rnd),
+                    execute=io.perform,
+                )
+            except Exception as exc:
+                # e.g. a press that did not register: logged, never a silent MDP step
+                log.event(
+                    f"round stopped: {exc}",
+                    session=rnd.session,
+                    round=rnd.round,
+                    error=type(exc).__name__,
+                    report=getattr(exc, "report", None) or {},
+                )
+                raise
             total += sum(x.reward for x in steps)
             n_steps = len(steps_logged) + len(steps)
             log.round_marker(
