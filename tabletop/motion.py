@@ -49,7 +49,7 @@ class ArmIK:
         *,
         arm_geoms: Sequence[str] = (),
         obstacle_geoms: Sequence[str] = (),
-        max_velocity: float = 2.0,
+        max_velocity: float | Sequence[float] = 2.0,
         posture_cost: float = 1e-2,
         orientation_cost: float = 0.2,
         dt: float = 0.01,
@@ -62,11 +62,12 @@ class ArmIK:
             tool_site, "site", position_cost=1.0, orientation_cost=orientation_cost, lm_damping=1e-3
         )
         self.posture_task = mink.PostureTask(model, cost=posture_cost)
-        arm = set(arm_joints)
+        vmax = np.broadcast_to(np.asarray(max_velocity, float), (len(arm_joints),))
+        arm = dict(zip(arm_joints, vmax, strict=True))
         vel = {}
         for j in range(model.njnt):
             name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-            vel[name] = max_velocity if name in arm else 1e-9
+            vel[name] = arm.get(name, 1e-9)  # everything but the arm is held still
         self.limits: list = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, vel)]
         if arm_geoms and obstacle_geoms:
             self.limits.append(
@@ -89,8 +90,11 @@ class ArmIK:
         self.configuration.update(q)
         return self.configuration.data.site_xpos[self.site_id].copy()
 
-    def step(self, q: np.ndarray, target_pos: np.ndarray, target_rot: np.ndarray) -> np.ndarray:
-        """One differential-IK step from q toward the target pose; returns the new q."""
+    def step(
+        self, q: np.ndarray, target_pos: np.ndarray, target_rot: np.ndarray, dt: float | None = None
+    ) -> np.ndarray:
+        """One differential-IK step of duration ``dt`` (the limits scale with it)."""
+        dt = self.dt if dt is None else dt
         self.configuration.update(q)
         self.frame_task.set_target(
             mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(target_rot), target_pos)
@@ -98,25 +102,27 @@ class ArmIK:
         v = mink.solve_ik(
             self.configuration,
             [self.frame_task, self.posture_task],
-            self.dt,
+            dt,
             solver="daqp",
             damping=1e-3,
             limits=self.limits,
         )
-        self.configuration.integrate_inplace(v, self.dt)
+        self.configuration.integrate_inplace(v, dt)
         return self.configuration.q.copy()
 
     def solve(
         self, q0: np.ndarray, target_pos, target_rot, *, tol: float = 1e-3, max_iters: int = 400
     ) -> np.ndarray:
-        """Iterate IK to a target; raises UnreachableTargetError if it stays beyond ``tol``."""
+        """Iterate IK to a target until the tool is within ``tol`` and the posture has settled;
+        raises UnreachableTargetError if it stays beyond ``tol``."""
         q = np.array(q0, dtype=float)
         target_pos = np.asarray(target_pos, float)
         err = np.inf
         for _ in range(max_iters):
+            q_prev = q
             q = self.step(q, target_pos, target_rot)
             err = np.linalg.norm(self.configuration.data.site_xpos[self.site_id] - target_pos)
-            if err < tol:
+            if err < tol and np.abs(q - q_prev).max() < 1e-5:  # converged, null space included
                 return q
         raise UnreachableTargetError(
             f"tool cannot reach {np.round(target_pos, 4).tolist()}: {err * 1000:.1f} mm away "
@@ -124,16 +130,17 @@ class ArmIK:
         )
 
     def follow(self, q0: np.ndarray, seg: Segment, target_rot: np.ndarray, dt: float):
-        """Joint references along a min-jerk Cartesian segment: arrays (q, qd) per tick."""
-        n = max(2, round(seg.duration / dt) + 1)
-        s = min_jerk(np.linspace(0.0, 1.0, n))
+        """Joint references along a min-jerk Cartesian segment, one per dt *after* q0 (the segment
+        lasts ``seg.duration``): arrays (q, qd)."""
+        n = max(1, round(seg.duration / dt))
+        s = min_jerk(np.linspace(0.0, 1.0, n + 1)[1:])
         qs = np.empty((n, self.model.nq))
         q = np.array(q0, dtype=float)
         for i, si in enumerate(s):
             p = seg.start + si * (seg.end - seg.start)
-            for _ in range(3):  # converge on each waypoint (limits scale with the IK dt, not dt)
-                q = self.step(q, p, target_rot)
+            for _ in range(3):  # three sub-steps of dt/3: the velocity limit holds per reference
+                q = self.step(q, p, target_rot, dt / 3)
             qs[i] = q
-        qd = np.gradient(qs, dt, axis=0)
-        qd[0] = qd[-1] = 0.0
+        qd = np.gradient(np.vstack([q0, qs]), dt, axis=0)[1:]
+        qd[-1] = 0.0  # the min-jerk stroke ends at rest
         return qs, qd

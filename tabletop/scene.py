@@ -31,6 +31,8 @@ ARM_JOINTS = (
     "wrist_roll",
 )
 HAND_REST = np.array([0.85, -0.09, 0.95])
+#: PR2's joint velocity limits (rad/s; pr2_common, FACTS.md): MJCF cannot state them.
+ARM_VMAX = np.array([2.088, 2.082, 3.27, 3.3, 3.6, 3.078, 3.6])
 
 
 class SceneError(RuntimeError):
@@ -49,6 +51,8 @@ def arm_home() -> np.ndarray:
 def build_mjcf() -> mjcf.RootElement:
     """Arena + arm + floor + the partner's hand, as a PyMJCF tree."""
     arena = mjcf.from_path(str(TABLE_XML))
+    arena.option.timestep = 0.002
+    arena.option.integrator = "implicitfast"  # as models/scene.xml
     arm = mjcf.from_path(str(ARM_XML))
     for key in list(arm.keyframe.all_children()):
         key.remove()  # the home pose is set by joint name (an attached key maps to the wrong qpos)
@@ -168,8 +172,10 @@ class FireTablePhysics:
 
     def button_top(self, side: str, house: str) -> np.ndarray:
         """World position of a button cap's top at rest."""
-        if house not in HOUSES:
-            raise SceneError(f"unknown fire {house!r}: expected one of {HOUSES}")
+        if house not in HOUSES or side not in ("robot", "human"):
+            raise SceneError(
+                f"no button for side {side!r}, fire {house!r}: sides robot/human, fires {HOUSES}"
+            )
         sid = self.model.site(f"button_{side}_{house}_site").id
         return self.data.site_xpos[sid].copy()
 

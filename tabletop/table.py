@@ -20,11 +20,13 @@ import numpy as np
 from perturb_robot.domains.fire import HOUSES, WAIT
 from tabletop.control import JointController
 from tabletop.motion import HOVER, PRESS_DEPTH, ArmIK, Segment
-from tabletop.scene import HAND_REST, FireTablePhysics
+from tabletop.scene import ARM_VMAX, HAND_REST, FireTablePhysics
 
 DT_REF = 0.01  # s between joint references (the IK rate)
 SEGMENTS = (("hover", 0.6), ("press", 0.25), ("retract", 0.25), ("ready", 0.6))
-CYCLE = sum(d for _, d in SEGMENTS)  # s: one press cycle of simulated time
+CYCLE = sum(d for _, d in SEGMENTS)  # s: the nominal press cycle (and a WAIT's duration)
+MAX_CYCLE = 2.0  # s: the longest a press cycle may take (a far button stretches the big moves)
+SPEED_MARGIN = 0.9  # plan joint speeds at most this fraction of PR2's limits
 
 
 class PressError(RuntimeError):
@@ -59,9 +61,13 @@ class StepReport:
         }
 
 
-def joint_min_jerk(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
-    """n joint references from q0 to q1 along the minimum-jerk time scaling."""
-    u = np.linspace(0.0, 1.0, n)
+def joint_min_jerk(q0: np.ndarray, q1: np.ndarray, duration: float, dt: float) -> np.ndarray:
+    """Joint references after q0 up to q1 on the minimum-jerk time scaling, every dt, lasting
+    ``duration`` or longer where a joint would pass SPEED_MARGIN of PR2's velocity limit (the
+    scaling's peak speed is 1.875 Δ/T)."""
+    need = float(np.max(1.875 * np.abs(q1 - q0) / (SPEED_MARGIN * ARM_VMAX)))
+    n = max(1, int(np.ceil(max(duration, need) / dt)))
+    u = np.linspace(0.0, 1.0, n + 1)[1:]
     u = u**3 * (10 - 15 * u + 6 * u * u)
     return q0 + u[:, None] * (q1 - q0)
 
@@ -91,6 +97,7 @@ class FireTable:
             s.model,
             s.arm_joints,
             "pr2_arm/tool",
+            max_velocity=SPEED_MARGIN * ARM_VMAX,
             arm_geoms=s.arm_geoms,
             obstacle_geoms=s.obstacle_geoms,
             dt=DT_REF,
@@ -103,6 +110,8 @@ class FireTable:
         self.frame_dt = 1.0 / fps
         self._next_frame = 0.0
         self._plans: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        #: per planned house: (segment name, index of its first reference)
+        self.segment_starts: dict[str, list[tuple[str, int]]] = {}
         self.physics_steps = 0
 
     # -- planning --------------------------------------------------------------------------------
@@ -127,22 +136,24 @@ class FireTable:
             tg = self.targets(house)
             s = self.scene
             q_hover = self.ik.solve(self.q_home_full, tg["hover"], self.down, tol=5e-4)
-            parts, q_press = [], q_hover
+            a = s.qadr
+            parts, q = [], q_hover
             for name, dur in SEGMENTS:
-                n = max(2, round(dur / DT_REF) + 1)
                 if name == "hover":
-                    parts.append(joint_min_jerk(s.home, q_hover[s.qadr], n))
+                    parts.append(joint_min_jerk(s.home, q_hover[a], dur, DT_REF))
                 elif name == "ready":
-                    parts.append(joint_min_jerk(q_hover[s.qadr], s.home, n))
+                    parts.append(joint_min_jerk(q[a], s.home, dur, DT_REF))
                 else:
-                    a, b = ("hover", "press") if name == "press" else ("press", "retract")
-                    q0 = q_hover if name == "press" else q_press
-                    q_seg, _ = self.ik.follow(
-                        q0, Segment(tg[a], tg[b], dur, name), self.down, DT_REF
-                    )
-                    if name == "press":
-                        q_press = q_seg[-1]
-                    parts.append(q_seg[:, s.qadr])
+                    start = "hover" if name == "press" else "press"
+                    seg = Segment(tg[start], tg[name], dur, name)
+                    q_seg, _ = self.ik.follow(q, seg, self.down, DT_REF)
+                    parts.append(q_seg[:, a])
+                    q = q_seg[-1]
+            bounds, start = [], 0
+            for (name, _), part in zip(SEGMENTS, parts, strict=True):
+                bounds.append((name, start))
+                start += len(part)
+            self.segment_starts[house] = bounds
             qs = np.vstack(parts)
             qds = np.gradient(qs, DT_REF, axis=0)
             qdd = np.gradient(qds, DT_REF, axis=0)
