@@ -383,6 +383,42 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_hear(args: argparse.Namespace) -> int:
+    from hardware.speech.hear import main as hear_main  # speech loads only for this command
+
+    argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
+    argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
+    argv += ["--json", args.json] if args.json else []
+    return hear_main(argv)
+
+
+def cmd_hardware(args: argparse.Namespace) -> int:
+    from hardware.selftest import selftest
+
+    report = selftest(
+        args.port,
+        buttons=not args.no_buttons,
+        button_timeout=args.button_timeout,
+        prompt=lambda msg: print(msg, flush=True),
+    )
+    hs = report["handshake"]
+    print(
+        f"board at {args.port}: protocol {hs['proto']}, firmware {hs['fw_version']}, "
+        f"{hs['nfires']} fires"
+    )
+    print(
+        f"lights: {report['lights']['patterns']} patterns, "
+        f"{len(report['lights']['mismatched'])} mismatched"
+    )
+    print(f"ping: p50 {report['ping_ms']['p50']:.1f} ms, max {report['ping_ms']['max']:.1f} ms")
+    if report["buttons"]:
+        missing = [k for k, v in report["buttons"].items() if not v]
+        print("buttons: all ten registered" if not missing else f"buttons missing: {missing}")
+    print("self-test passed" if report["ok"] else "self-test FAILED")
+    _write_json(args.json, report)
+    return 0 if report["ok"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="perturb-robot",
@@ -559,6 +595,22 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--seed", type=int, default=0)
     de.add_argument("--json", metavar="PATH", help="also write the summary here")
     de.set_defaults(func=cmd_demo)
+
+    he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")
+    he.add_argument("files", nargs="+", metavar="FILE.wav")
+    he.add_argument("--engine", choices=("pocketsphinx", "vosk"))
+    he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
+    he.add_argument("--json", metavar="PATH")
+    he.set_defaults(func=cmd_hear)
+
+    hw = sub.add_parser("hardware", help="the real table: selftest")
+    hw_sub = hw.add_subparsers(dest="hardware_command", required=True, metavar="ACTION")
+    st_ = hw_sub.add_parser("selftest", help="handshake, every light pattern, ping, each button")
+    st_.add_argument("--port", required=True, metavar="URL", help="any pyserial URL")
+    st_.add_argument("--no-buttons", action="store_true", help="skip the button prompts")
+    st_.add_argument("--button-timeout", type=float, default=10.0, metavar="S")
+    st_.add_argument("--json", metavar="PATH")
+    st_.set_defaults(func=cmd_hardware)
 
     an = sub.add_parser("analyze", help="reward, Likert and suggestion statistics from logs")
     an.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")

@@ -1,0 +1,426 @@
+"""Audio in: one source interface for WAV files, arrays and the microphone, and endpointing.
+
+Every source yields 16 kHz mono int16 chunks (:data:`SAMPLE_RATE`), whatever it reads.
+:class:`UtteranceSplitter` cuts such a stream into utterances with pocketsphinx's
+voice-activity endpointer.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.io.wavfile
+import scipy.signal
+
+from hardware.speech.errors import AudioDeviceError, AudioFileError
+from perturb_robot.errors import InvalidParameterError
+
+SAMPLE_RATE = 16_000
+CHUNK = 1024  # samples per chunk handed to a recognizer (64 ms)
+
+
+def to_mono16k(data: np.ndarray, rate: int) -> np.ndarray:
+    """``data`` (samples × channels, any WAV sample type) as 16 kHz mono int16.
+
+    Integers are scaled by their full range, floats taken as −1…1; channels are averaged;
+    the rate is changed by polyphase resampling."""
+    if isinstance(rate, bool) or not isinstance(rate, int | np.integer) or rate <= 0:
+        raise InvalidParameterError(f"sample rate {rate!r}: expected a positive integer (Hz)")
+    a = np.asarray(data)
+    if a.ndim not in (1, 2):
+        raise InvalidParameterError(
+            f"audio of shape {a.shape}: expected (samples,) or (samples, channels)"
+        )
+    if a.dtype == np.int16 and a.ndim == 1 and rate == SAMPLE_RATE:
+        return a
+    if a.dtype == np.uint8:
+        x = (a.astype(np.float64) - 128.0) / 128.0
+    elif np.issubdtype(a.dtype, np.integer):
+        x = a.astype(np.float64) / float(-np.iinfo(a.dtype).min)
+    elif np.issubdtype(a.dtype, np.floating):
+        x = a.astype(np.float64)
+    else:
+        raise InvalidParameterError(f"audio samples of type {a.dtype}: expected integers or floats")
+    if x.ndim == 2:
+        x = x.mean(axis=1)
+    if len(x) and rate != SAMPLE_RATE:
+        g = math.gcd(SAMPLE_RATE, int(rate))
+        x = scipy.signal.resample_poly(x, SAMPLE_RATE // g, int(rate) // g)
+    return np.clip(np.round(x * 32768.0), -32768, 32767).astype(np.int16)
+
+
+def check_chunk(chunk_samples: int) -> int:
+    if isinstance(chunk_samples, bool) or not isinstance(chunk_samples, int) or chunk_samples < 1:
+        raise InvalidParameterError(f"chunk_samples={chunk_samples!r}: expected an integer >= 1")
+    return chunk_samples
+
+
+class AudioSource(ABC):
+    """Something that yields 16 kHz mono int16 audio in chunks."""
+
+    sample_rate: int = SAMPLE_RATE
+
+    @abstractmethod
+    def chunks(self, chunk_samples: int = CHUNK) -> Iterator[np.ndarray]:
+        """The audio in chunks of ``chunk_samples`` (the last may be shorter)."""
+
+    def read_all(self) -> np.ndarray:
+        parts = list(self.chunks())
+        return np.concatenate(parts) if parts else np.zeros(0, np.int16)
+
+    def close(self) -> None:  # noqa: B027 (optional hook, not abstract)
+        """Release what the source holds (nothing by default)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class ArraySource(AudioSource):
+    """Audio already in memory (any rate and sample type; converted on construction)."""
+
+    def __init__(self, samples: np.ndarray, sample_rate: int = SAMPLE_RATE):
+        self.samples = to_mono16k(samples, sample_rate)
+
+    @property
+    def seconds(self) -> float:
+        return len(self.samples) / SAMPLE_RATE
+
+    def chunks(self, chunk_samples: int = CHUNK) -> Iterator[np.ndarray]:
+        check_chunk(chunk_samples)
+        for i in range(0, len(self.samples), chunk_samples):
+            yield self.samples[i : i + chunk_samples]
+
+
+class WavSource(ArraySource):
+    """A WAV file, resampled to 16 kHz mono int16 if it is not already."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise AudioFileError(f"WAV file {str(self.path)!r} does not exist or is not a file")
+        try:
+            rate, data = scipy.io.wavfile.read(self.path)
+        except (ValueError, OSError, EOFError) as e:
+            raise AudioFileError(
+                f"{str(self.path)!r} is not a readable WAV file ({e}): expected RIFF/WAVE PCM "
+                "or float audio"
+            ) from e
+        if np.asarray(data).ndim == 2 and data.shape[1] == 0:
+            raise AudioFileError(f"{str(self.path)!r} has no audio channels")
+        super().__init__(data, int(rate))
+        self.original_rate = int(rate)
+        self.original_channels = 1 if np.asarray(data).ndim == 1 else int(data.shape[1])
+
+
+def write_wav(path: str | os.PathLike, samples: np.ndarray) -> Path:
+    """Write 16 kHz mono int16 ``samples`` as a WAV file."""
+    path = Path(path)
+    scipy.io.wavfile.write(path, SAMPLE_RATE, to_mono16k(samples, SAMPLE_RATE))
+    return path
+
+
+# -- the microphone ---------------------------------------------------------------------------
+
+
+def import_sounddevice():
+    """``sounddevice``, imported on first use, or :class:`AudioDeviceError` saying what to
+    install."""
+    try:
+        import sounddevice
+    except ImportError as e:
+        raise AudioDeviceError(
+            f"the Python package sounddevice is missing ({e}): pip install sounddevice"
+        ) from e
+    except OSError as e:  # sounddevice raises OSError when libportaudio cannot be loaded
+        raise AudioDeviceError(
+            f"sounddevice cannot load PortAudio ({e}): apt-get install libportaudio2"
+        ) from e
+    return sounddevice
+
+
+def input_devices() -> list[str]:
+    """Names of the sound devices that can record (empty when there are none)."""
+    sd = import_sounddevice()
+    return [d["name"] for d in sd.query_devices() if d["max_input_channels"] > 0]
+
+
+class MicrophoneSource(AudioSource):
+    """The microphone through sounddevice/PortAudio, 16 kHz mono int16.
+
+    ``device`` is a sounddevice device name or index (None: the default input).
+    :meth:`chunks` records until ``max_seconds`` of audio have arrived (None: until
+    :meth:`stop`). A device that cannot record at 16 kHz is opened at its own rate and each
+    block resampled."""
+
+    def __init__(
+        self,
+        device: int | str | None = None,
+        *,
+        max_seconds: float | None = None,
+        timeout: float = 2.0,
+    ):
+        if max_seconds is not None and not (
+            isinstance(max_seconds, int | float) and max_seconds > 0
+        ):
+            raise InvalidParameterError(
+                f"max_seconds={max_seconds!r}: expected a number > 0 or None"
+            )
+        self._sd = import_sounddevice()
+        self.device = device
+        self.max_seconds = max_seconds
+        self.timeout = timeout
+        self.overflows = 0
+        self._stopped = False
+        try:
+            info = self._sd.query_devices(device, kind="input")
+        except (ValueError, self._sd.PortAudioError) as e:
+            names = input_devices()
+            raise AudioDeviceError(
+                f"no input sound device {device!r} ({e}); devices that can record: "
+                f"{names or 'none'}"
+            ) from e
+        self.device_name = str(info["name"])
+        self.device_rate = int(info["default_samplerate"])
+
+    def stop(self) -> None:
+        """End :meth:`chunks` after the block being recorded."""
+        self._stopped = True
+
+    def _open(self, rate: int, chunk_samples: int, blocks: queue.Queue):
+        def callback(indata, frames, time, status) -> None:
+            if status.input_overflow:
+                self.overflows += 1
+            blocks.put(indata[:, 0].copy())
+
+        blocksize = max(1, round(chunk_samples * rate / SAMPLE_RATE))
+        return self._sd.InputStream(
+            samplerate=rate,
+            channels=1,
+            dtype="int16",
+            blocksize=blocksize,
+            device=self.device,
+            callback=callback,
+        )
+
+    def chunks(self, chunk_samples: int = CHUNK) -> Iterator[np.ndarray]:
+        check_chunk(chunk_samples)
+        blocks: queue.Queue = queue.Queue()
+        self._stopped = False
+        rate = SAMPLE_RATE
+        try:
+            stream = self._open(rate, chunk_samples, blocks)
+        except self._sd.PortAudioError:
+            rate = self.device_rate
+            try:
+                stream = self._open(rate, chunk_samples, blocks)
+            except self._sd.PortAudioError as e:
+                raise AudioDeviceError(
+                    f"cannot record from {self.device_name!r} at {SAMPLE_RATE} or "
+                    f"{rate} Hz mono: {e}"
+                ) from e
+        limit = None if self.max_seconds is None else round(self.max_seconds * SAMPLE_RATE)
+        got = 0
+        with stream:
+            while not self._stopped and (limit is None or got < limit):
+                try:
+                    block = blocks.get(timeout=self.timeout)
+                except queue.Empty:
+                    raise AudioDeviceError(
+                        f"no audio from {self.device_name!r} for {self.timeout} s"
+                    ) from None
+                block = to_mono16k(block, rate)
+                if limit is not None:
+                    block = block[: limit - got]
+                got += len(block)
+                yield block
+
+
+# -- is it speech? ---------------------------------------------------------------------------
+
+GATE_FRAME = 400  # 25 ms analysis frames
+GATE_HOP = 160  # every 10 ms
+GATE_RANGE_DB = 30.0  # frames within this of the loudest are "active"
+GATE_FLOOR_RMS = 30.0  # below this (int16 units) a frame is silence
+GATE_MIN_STD_DB = 3.0  # speech rises and falls by syllable; steady noise does not
+GATE_MAX_FLATNESS = 0.35  # white noise is spectrally flat (≈0.53); voiced speech is not
+GATE_MIN_BAND = 0.1  # share of power in 200–4000 Hz; rumble has next to none
+
+
+@dataclass(frozen=True)
+class SpeechCheck:
+    """A noise gate's verdict on one utterance. ``reason`` is None when it may be speech.
+
+    ``level_std_db``: spread of frame levels over the active frames; ``flatness``: the 20th
+    percentile of their spectral flatness; ``band``: the share of their power in 200–4000 Hz."""
+
+    reason: str | None
+    level_std_db: float = 0.0
+    flatness: float = 0.0
+    band: float = 0.0
+
+    @property
+    def speech(self) -> bool:
+        return self.reason is None
+
+
+def check_speech(samples: np.ndarray) -> SpeechCheck:
+    """Whether 16 kHz int16 ``samples`` may hold speech: some frame above the silence floor,
+    and over the active frames a level that varies (≥ 3 dB spread), a spectrum that is not
+    flat and power in the speech band. Steady white, pink or brown noise fails; so does
+    silence. A grammar decoder maps any sound onto some command, so recognizers ask this
+    before they believe one."""
+    x = np.asarray(samples, dtype=np.float64)
+    if len(x) < GATE_FRAME:
+        return SpeechCheck("too short to be speech")
+    frames = np.lib.stride_tricks.sliding_window_view(x, GATE_FRAME)[::GATE_HOP]
+    level = 10.0 * np.log10((frames**2).mean(axis=1) + 1e-3)
+    active = level > max(level.max() - GATE_RANGE_DB, 20.0 * np.log10(GATE_FLOOR_RMS))
+    if active.sum() < 5:
+        return SpeechCheck("silence")
+    power = np.abs(np.fft.rfft(frames[active] * np.hanning(GATE_FRAME), axis=1)) ** 2 + 1e-6
+    flat = np.exp(np.mean(np.log(power), axis=1)) / np.mean(power, axis=1)
+    freqs = np.fft.rfftfreq(GATE_FRAME, 1.0 / SAMPLE_RATE)
+    band = float(power[:, (freqs >= 200) & (freqs <= 4000)].sum() / power.sum())
+    std = float(level[active].std())
+    flatness = float(np.percentile(flat, 20))
+    reason = None
+    if std < GATE_MIN_STD_DB:
+        reason = f"steady sound, not speech (level spread {std:.1f} dB < {GATE_MIN_STD_DB})"
+    elif flatness > GATE_MAX_FLATNESS:
+        reason = f"noise, not speech (spectral flatness {flatness:.2f} > {GATE_MAX_FLATNESS})"
+    elif band < GATE_MIN_BAND:
+        reason = f"rumble, not speech ({band:.2f} of the power in 200-4000 Hz < {GATE_MIN_BAND})"
+    return SpeechCheck(reason, std, flatness, band)
+
+
+COVER_RANGE_DB = 20.0  # frames within this of the loudest count as speech for coverage
+
+
+def uncovered_speech(samples: np.ndarray, words: list[tuple[float, float]]) -> float:
+    """Seconds of loud audio (within 20 dB of the loudest 10 ms frame) that lie outside every
+    word span ``(start, end)`` in seconds. A decoder whose grammar search did not reach its end
+    returns a shorter command and labels the rest silence; this measures that rest."""
+    x = np.asarray(samples, dtype=np.float64)
+    if len(x) < GATE_FRAME:
+        return 0.0
+    padded = np.concatenate([np.zeros(GATE_FRAME // 2 - GATE_HOP // 2), x, np.zeros(GATE_FRAME)])
+    frames = np.lib.stride_tricks.sliding_window_view(padded, GATE_FRAME)[::GATE_HOP]
+    frames = frames[: len(x) // GATE_HOP + 1]
+    level = 10.0 * np.log10((frames**2).mean(axis=1) + 1e-3)
+    loud = level > level.max() - COVER_RANGE_DB
+    covered = np.zeros(len(level), dtype=bool)
+    hop_s = GATE_HOP / SAMPLE_RATE
+    for start, end in words:
+        covered[max(0, int(start / hop_s)) : int(np.ceil(end / hop_s)) + 1] = True
+    return float((loud & ~covered).sum() * hop_s)
+
+
+# -- endpointing ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """One stretch of speech: its samples and where it lies in the stream (seconds)."""
+
+    samples: np.ndarray
+    start: float
+    end: float
+
+    @property
+    def seconds(self) -> float:
+        return len(self.samples) / SAMPLE_RATE
+
+
+class UtteranceSplitter:
+    """Cuts a 16 kHz stream into utterances with ``pocketsphinx.Endpointer``.
+
+    ``window`` seconds of which a fraction ``ratio`` must be speech (or silence) switch state;
+    ``vad_mode`` 0–3 is the voice-activity detector's strictness; an utterance longer than
+    ``max_seconds`` is cut there."""
+
+    def __init__(
+        self,
+        window: float = 0.3,
+        ratio: float = 0.9,
+        vad_mode: int = 0,
+        max_seconds: float = 15.0,
+    ):
+        if vad_mode not in (0, 1, 2, 3):
+            raise InvalidParameterError(f"vad_mode={vad_mode!r}: expected 0, 1, 2 or 3")
+        if not (isinstance(max_seconds, int | float) and max_seconds > 0):
+            raise InvalidParameterError(f"max_seconds={max_seconds!r}: expected a number > 0")
+        self.window, self.ratio, self.vad_mode = window, ratio, vad_mode
+        self.max_seconds = float(max_seconds)
+        self._endpointer()  # check window and ratio now
+
+    def _endpointer(self):
+        from pocketsphinx import Endpointer
+
+        try:
+            return Endpointer(
+                window=self.window,
+                ratio=self.ratio,
+                vad_mode=self.vad_mode,
+                sample_rate=SAMPLE_RATE,
+            )
+        except (ValueError, TypeError) as e:
+            raise InvalidParameterError(
+                f"endpointer window={self.window!r} ratio={self.ratio!r}: {e}; expected a "
+                "window of a few frames (e.g. 0.3 s) and 0 < ratio < 1"
+            ) from e
+
+    def split(self, chunks: Iterable[np.ndarray]) -> Iterator[Utterance]:
+        """The utterances in a stream of int16 chunks of any length."""
+        ep = self._endpointer()
+        n = ep.frame_bytes // 2
+        limit = round(self.max_seconds * SAMPLE_RATE)
+        pending = np.zeros(0, np.int16)
+        parts: list[bytes] = []
+        size = 0
+        start = 0.0
+
+        def cut(end: float) -> Utterance:
+            samples = np.frombuffer(b"".join(parts), dtype=np.int16).copy()
+            parts.clear()
+            return Utterance(samples, start, end)
+
+        for chunk in chunks:
+            chunk = np.asarray(chunk)
+            if chunk.dtype != np.int16 or chunk.ndim != 1:
+                raise InvalidParameterError(
+                    f"audio chunk of {chunk.dtype} {chunk.shape}: expected 1-D int16 at 16 kHz"
+                )
+            pending = np.concatenate([pending, chunk])
+            offset = 0
+            while len(pending) - offset >= n:
+                was_speech = ep.in_speech
+                speech = ep.process(pending[offset : offset + n].tobytes())
+                offset += n
+                if speech is None:
+                    continue
+                if not was_speech:
+                    start, size = ep.speech_start, 0
+                parts.append(speech)
+                size += len(speech) // 2
+                if not ep.in_speech:
+                    yield cut(ep.speech_end)
+                elif size >= limit:
+                    yield cut(start + size / SAMPLE_RATE)
+                    start, size = start + size / SAMPLE_RATE, 0
+            pending = pending[offset:]
+        if ep.in_speech:
+            speech = ep.end_stream(pending.tobytes())
+            if speech is not None:
+                parts.append(speech)
+        if parts:
+            yield cut(ep.speech_end)

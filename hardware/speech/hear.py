@@ -1,0 +1,114 @@
+"""``hear``: recognize WAV files and print each one's parsed command — for checking a microphone
+set-up and for tests.
+
+    python -m hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
+                                   [--vosk-model DIR] [--json [PATH]]
+
+Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
+"suggest|update|accept|reject", "human": "A-E|WAIT|null", "robot": "A-E|WAIT|null"}}``, with
+``"command": null`` when the robot would say "say again".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+from hardware.speech.audio import WavSource
+from hardware.speech.errors import RecognizerFallbackWarning, SpeechError
+from hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
+from perturb_robot.errors import InvalidParameterError
+
+
+def hear_files(
+    paths: Sequence[str | os.PathLike],
+    engine: str = "pocketsphinx",
+    vosk_model: str | os.PathLike | None = None,
+    *,
+    recognizer: Recognizer | None = None,
+) -> list[dict]:
+    """Each file's text and parsed command (None: say again), one recognizer for all files.
+    Raises :class:`~hardware.speech.errors.AudioFileError` for a missing or unreadable file."""
+    if isinstance(paths, str | os.PathLike):
+        raise InvalidParameterError(f"paths={paths!r}: expected a list of WAV file paths")
+    sources = [WavSource(p) for p in paths]  # every file checked before any decoding
+    rec = recognizer if recognizer is not None else make_recognizer(engine, vosk_model)
+    out = []
+    for path, source in zip(paths, sources, strict=True):
+        h = rec.recognize(source.samples)
+        out.append({"file": str(path), "text": h.text, "command": h.result.to_dict()})
+    return out
+
+
+def describe(entry: dict) -> str:
+    """One line for a person: ``file: "text" -> suggest human=D robot=B`` or ``say again``."""
+    cmd = entry["command"]
+    if cmd is None:
+        verdict = "say again"
+    else:
+        verdict = cmd["kind"] + "".join(
+            f" {who}={cmd[who]}" for who in ("human", "robot") if cmd[who] is not None
+        )
+    return f"{entry['file']}: {entry['text']!r} -> {verdict}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hear", description="Recognize spoken commands in WAV files (offline)."
+    )
+    p.add_argument("files", nargs="+", metavar="FILE.wav", help="one utterance per file")
+    p.add_argument(
+        "--engine",
+        choices=[e for e in ENGINES if e != "auto"],
+        default=None,
+        help="recognizer (default: vosk when a model is configured, else pocketsphinx)",
+    )
+    p.add_argument(
+        "--vosk-model",
+        metavar="DIR",
+        default=None,
+        help="vosk model directory (default: $VOSK_MODEL_PATH)",
+    )
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="PATH",
+        help="write the entries as JSON to PATH (or to standard output without PATH)",
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    engine = args.engine or "auto"
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RecognizerFallbackWarning)
+            recognizer = make_recognizer(engine, args.vosk_model)
+        for w in caught:
+            print(f"hear: {w.message}", file=sys.stderr)
+        entries = hear_files(args.files, recognizer=recognizer)
+    except SpeechError as e:
+        print(f"hear: {e}", file=sys.stderr)
+        return 2
+    if args.json is None:
+        for entry in entries:
+            print(describe(entry))
+    elif args.json == "-":
+        print(json.dumps(entries, indent=2))
+    else:
+        Path(args.json).write_text(json.dumps(entries, indent=2) + "\n")
+        for entry in entries:
+            print(describe(entry))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

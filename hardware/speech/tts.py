@@ -1,0 +1,168 @@
+"""Speech out, offline: espeak-ng (default) or flite, as 16 kHz mono int16 audio.
+
+Both are Debian programs (``apt-get install espeak-ng flite``), run as subprocesses writing a WAV
+file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets
+``-s round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``. ``variant`` is
+the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16").
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from hardware.speech.audio import SAMPLE_RATE, WavSource, import_sounddevice
+from hardware.speech.commands import message_sentence
+from hardware.speech.errors import AudioDeviceError, SynthesisError
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.team.protocol import Message
+
+VOICES = ("espeak-ng", "flite")
+PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite"}
+# espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
+# so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
+DEFAULT_VARIANT = {"espeak-ng": "en-us+m3", "flite": "slt"}
+ESPEAK_WPM = 175
+SPEED_RANGE = (0.5, 2.0)
+TIMEOUT_S = 30.0
+# espeak-ng reads a lone capital A before another word as the article ("a#"); a comma after it
+# makes it the letter, as a person would say it
+_LONE_A = re.compile(r"\bA\b(?=\s+\w)")
+
+
+def check_voice(voice: str) -> str:
+    if voice not in VOICES:
+        raise InvalidParameterError(f"voice {voice!r}: expected one of {VOICES}")
+    return voice
+
+
+def check_speed(speed: float) -> float:
+    low, high = SPEED_RANGE
+    if isinstance(speed, bool) or not isinstance(speed, int | float) or not low <= speed <= high:
+        raise InvalidParameterError(f"speed={speed!r}: expected a number in {low}..{high}")
+    return float(speed)
+
+
+def available(voice: str = "espeak-ng") -> bool:
+    """Whether the program behind ``voice`` is installed."""
+    return shutil.which(PROGRAMS[check_voice(voice)]) is not None
+
+
+def _command(
+    text: str, voice: str, variant: str, speed: float, out: Path
+) -> tuple[list[str], str | None]:
+    """The argv and the standard input that synthesize ``text`` into ``out``."""
+    if voice == "espeak-ng":
+        argv = [
+            "espeak-ng",
+            "-v",
+            variant,
+            "-s",
+            str(round(ESPEAK_WPM * speed)),
+            "-w",
+            str(out),
+            "--stdin",
+        ]
+        return argv, _LONE_A.sub("A,", text)
+    argv = [
+        "flite",
+        "-voice",
+        variant,
+        "--setf",
+        f"duration_stretch={1.0 / speed:.4f}",
+        "-t",
+        text,
+        "-o",
+        str(out),
+    ]
+    return argv, None
+
+
+def synthesize(
+    text: str, voice: str = "espeak-ng", speed: float = 1.0, variant: str | None = None
+) -> np.ndarray:
+    """``text`` spoken by ``voice`` at relative ``speed``: 16 kHz mono int16 samples."""
+    check_voice(voice)
+    speed = check_speed(speed)
+    variant = DEFAULT_VARIANT[voice] if variant is None else variant
+    if not isinstance(variant, str) or not re.fullmatch(r"[A-Za-z0-9_+\-.]+", variant):
+        raise InvalidParameterError(
+            f"variant={variant!r}: expected a {voice} voice name such as {DEFAULT_VARIANT[voice]!r}"
+        )
+    if not isinstance(text, str) or not text.strip():
+        raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
+    program = PROGRAMS[voice]
+    if shutil.which(program) is None:
+        raise SynthesisError(f"{program} is not installed: apt-get install {program}")
+    with tempfile.TemporaryDirectory(prefix="tts-") as tmp:
+        out = Path(tmp) / "speech.wav"
+        argv, stdin = _command(text, voice, variant, speed, out)
+        try:
+            done = subprocess.run(
+                argv, input=stdin, capture_output=True, text=True, timeout=TIMEOUT_S, check=False
+            )
+        except subprocess.TimeoutExpired as e:
+            raise SynthesisError(f"{program} took over {TIMEOUT_S} s on {text!r}") from e
+        if done.returncode != 0 or not out.is_file():
+            raise SynthesisError(
+                f"{program} failed on {text!r} (exit {done.returncode}): {done.stderr.strip()}"
+            )
+        return WavSource(out).samples
+
+
+def play(samples: np.ndarray, device: int | str | None = None) -> None:
+    """Play 16 kHz mono audio on the sound device (blocking)."""
+    sd = import_sounddevice()
+    try:
+        sd.play(samples, SAMPLE_RATE, device=device, blocking=True)
+    except (sd.PortAudioError, ValueError) as e:
+        raise AudioDeviceError(f"cannot play audio on device {device!r}: {e}") from e
+
+
+def speak(
+    text: str, voice: str = "espeak-ng", speed: float = 1.0, device: int | str | None = None
+) -> np.ndarray:
+    """Synthesize ``text`` and play it; returns the samples played."""
+    samples = synthesize(text, voice, speed)
+    play(samples, device)
+    return samples
+
+
+class Speaker:
+    """The robot's voice: shows each sentence as text on ``out`` and, with ``play``, speaks it."""
+
+    def __init__(
+        self,
+        voice: str = "espeak-ng",
+        speed: float = 1.0,
+        *,
+        play: bool = True,
+        device: int | str | None = None,
+        out: TextIO | None = None,
+        prefix: str = "robot: ",
+    ):
+        self.voice, self.speed = check_voice(voice), check_speed(speed)
+        self.play, self.device, self.prefix = play, device, prefix
+        self.out = out if out is not None else sys.stdout
+        self.spoken: list[str] = []
+
+    def say(self, text: str) -> np.ndarray | None:
+        """Show and speak ``text``; returns the audio (None when not playing)."""
+        self.out.write(f"{self.prefix}{text}\n")
+        self.out.flush()
+        self.spoken.append(text)
+        if not self.play:
+            return None
+        return speak(text, self.voice, self.speed, self.device)
+
+    def say_message(self, message: Message, action_names: Sequence[str]) -> np.ndarray | None:
+        """Speak a team-protocol message with NATO fire letters."""
+        return self.say(message_sentence(message, action_names))

@@ -1,0 +1,84 @@
+"""``perturb-robot hardware selftest`` and ``hear`` end to end: the emulator on a pty presses
+the buttons the self-test asks for; a synthesized WAV is heard."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+
+import pytest
+
+from hardware.emulator import Emulator
+from hardware.selftest import light_patterns, selftest
+from perturb_robot.cli import main
+
+
+@pytest.fixture()
+def board():
+    emu = Emulator().start()
+    yield emu
+    emu.stop()
+
+
+def test_light_patterns_cover_every_level_of_every_fire():
+    pats = light_patterns()
+    for fire in range(5):
+        assert {p[fire] for p in pats} == {0, 1, 2, 3, 4}
+    assert pats[-1] == (0, 0, 0, 0, 0)
+
+
+def test_selftest_passes_against_the_emulator_pressing_on_prompt(board):
+    order = []
+
+    def prompt(msg: str) -> None:  # a person at the table: press what is asked
+        who = "H" if "human" in msg else "R"
+        fire = "ABCDE".index(msg.rsplit(" ", 1)[-1])
+        order.append((who, fire))
+        threading.Timer(0.05, board.press, (who, fire)).start()
+
+    rep = selftest(board.url, prompt=prompt, button_timeout=3.0)
+    assert rep["ok"], rep
+    assert rep["handshake"]["proto"] == 1 and rep["handshake"]["nfires"] == 5
+    assert rep["lights"]["mismatched"] == [] and rep["lights"]["patterns"] == len(light_patterns())
+    assert len(order) == 10 and all(rep["buttons"].values())
+    assert board.levels == (0, 0, 0, 0, 0)
+
+
+def test_selftest_reports_a_missing_press(board, tmp_path, capsys):
+    path = tmp_path / "st.json"
+    rc = main(
+        [
+            "hardware",
+            "selftest",
+            "--port",
+            board.url,
+            "--button-timeout",
+            "0.2",
+            "--json",
+            str(path),
+        ]
+    )
+    assert rc == 1
+    rep = json.loads(path.read_text())
+    assert not rep["ok"] and not any(rep["buttons"].values())
+    assert "self-test FAILED" in capsys.readouterr().out
+
+
+def test_selftest_without_buttons_cli(board, capsys):
+    assert main(["hardware", "selftest", "--port", board.url, "--no-buttons"]) == 0
+    out = capsys.readouterr().out
+    assert "protocol 1" in out and "self-test passed" in out
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng (Debian) is not installed")
+def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
+    from hardware.speech.audio import write_wav
+    from hardware.speech.tts import synthesize
+
+    wav = tmp_path / "cmd.wav"
+    write_wav(wav, synthesize("you take fire bravo and I take fire delta"))
+    out = tmp_path / "hear.json"
+    assert main(["hear", str(wav), "--json", str(out)]) == 0
+    (entry,) = json.loads(out.read_text())
+    assert entry["command"] == {"kind": "suggest", "human": "D", "robot": "B"}

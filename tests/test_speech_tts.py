@@ -1,0 +1,125 @@
+"""Speech out: espeak-ng and flite synthesis, the Speaker, and their errors."""
+
+from __future__ import annotations
+
+import io
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from hardware.speech import tts
+from hardware.speech.audio import SAMPLE_RATE
+from hardware.speech.errors import AudioDeviceError, SynthesisError
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.team.protocol import Message
+
+FIRE_NAMES = ("A", "B", "C", "D", "E", "WAIT")
+needs_espeak = pytest.mark.skipif(
+    not tts.available("espeak-ng"), reason="espeak-ng is not installed (apt-get install espeak-ng)"
+)
+needs_flite = pytest.mark.skipif(
+    not tts.available("flite"), reason="flite is not installed (apt-get install flite)"
+)
+SENTENCE = "I suggest: you take fire bravo, I take fire delta."
+
+
+def voiced(samples: np.ndarray) -> float:
+    """Seconds of the signal above a tenth of its peak."""
+    return float((np.abs(samples) > 0.1 * np.abs(samples).max()).sum()) / SAMPLE_RATE
+
+
+@pytest.mark.parametrize(
+    "voice",
+    [pytest.param("espeak-ng", marks=needs_espeak), pytest.param("flite", marks=needs_flite)],
+)
+def test_synthesize_gives_16k_mono_int16_speech(voice):
+    samples = tts.synthesize(SENTENCE, voice)
+    assert samples.dtype == np.int16 and samples.ndim == 1
+    assert 1.5 < len(samples) / SAMPLE_RATE < 8
+    assert np.abs(samples).max() > 3000
+    faster = tts.synthesize(SENTENCE, voice, speed=1.5)
+    assert len(faster) < 0.85 * len(samples)
+
+
+@needs_espeak
+def test_espeak_variant_and_errors():
+    other = tts.synthesize("robot, wait", variant="en-us+f2")
+    assert len(other) > 0 and not np.array_equal(other, tts.synthesize("robot, wait"))
+    with pytest.raises(SynthesisError, match="espeak-ng failed on 'robot, wait'"):
+        tts.synthesize("robot, wait", variant="zz-no-such-voice")
+    with pytest.raises(InvalidParameterError, match="variant='en us; rm'"):
+        tts.synthesize("robot, wait", variant="en us; rm")
+
+
+def test_espeak_says_a_lone_capital_a_as_the_letter(tmp_path):
+    argv, stdin = tts._command("you take A and I take E", "espeak-ng", "en-us", 1.0, tmp_path)
+    assert stdin == "you take A, and I take E"
+    assert "--stdin" in argv and "-w" in argv
+    _, stdin = tts._command("I will take fire A", "espeak-ng", "en-us", 1.0, tmp_path)
+    assert stdin == "I will take fire A"
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"voice": "sam"}, "voice 'sam'"),
+        ({"speed": 0.1}, "speed=0.1"),
+        ({"speed": True}, "speed=True"),
+        ({"text": "  "}, "non-empty string"),
+    ],
+)
+def test_synthesize_rejects_bad_arguments(kwargs, match):
+    args = {"text": "accept", **kwargs}
+    with pytest.raises(InvalidParameterError, match=match):
+        tts.synthesize(**args)
+
+
+def test_missing_program_says_what_to_install(monkeypatch):
+    monkeypatch.setattr(tts.shutil, "which", lambda name: None)
+    assert not tts.available("flite")
+    with pytest.raises(SynthesisError, match="flite is not installed: apt-get install flite"):
+        tts.synthesize("accept", "flite")
+
+
+def test_speaker_shows_text_without_playing():
+    out = io.StringIO()
+    speaker = tts.Speaker(play=False, out=out)
+    assert speaker.say_message(Message("robot", "suggest", 1, 3), FIRE_NAMES) is None
+    assert speaker.say("OK, I accept.") is None
+    assert out.getvalue() == f"robot: {SENTENCE}\nrobot: OK, I accept.\n"
+    assert speaker.spoken == [SENTENCE, "OK, I accept."]
+    with pytest.raises(InvalidParameterError, match="voice 'sam'"):
+        tts.Speaker("sam")
+
+
+def fake_sounddevice(monkeypatch, fail: bool) -> list:
+    played: list = []
+    fake = types.ModuleType("sounddevice")
+
+    class PortAudioError(Exception):
+        pass
+
+    def play(samples, rate, device=None, blocking=False):
+        if fail:
+            raise PortAudioError("Error querying device -1")
+        played.append((samples, rate, device, blocking))
+
+    fake.PortAudioError, fake.play = PortAudioError, play
+    monkeypatch.setitem(sys.modules, "sounddevice", fake)
+    return played
+
+
+@needs_espeak
+def test_speaker_plays_through_sounddevice(monkeypatch):
+    played = fake_sounddevice(monkeypatch, fail=False)
+    samples = tts.Speaker(out=io.StringIO()).say("robot, wait")
+    ((got, rate, device, blocking),) = played
+    assert got is samples and rate == SAMPLE_RATE and device is None and blocking
+
+
+def test_playing_without_a_device_is_a_clear_error(monkeypatch):
+    fake_sounddevice(monkeypatch, fail=True)
+    with pytest.raises(AudioDeviceError, match="cannot play audio on device None"):
+        tts.play(np.zeros(100, np.int16))
