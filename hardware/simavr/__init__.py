@@ -1,0 +1,1 @@
+"""The compiled fire-table firmware under simavr (see board.py)."""
