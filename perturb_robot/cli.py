@@ -234,7 +234,10 @@ def cmd_session(args: argparse.Namespace) -> int:
         )
         return EXIT_USAGE
     cfg = CoLearningConfig(condition=args.condition, **_colearning_kw(args))
-    if args.partner:
+    emulator = None
+    if args.io == "hardware":
+        io, emulator = _hardware_io(args)
+    elif args.partner:
         from perturb_robot.team.partners import make_partner
 
         io = SimulatedIO(
@@ -244,7 +247,7 @@ def cmd_session(args: argparse.Namespace) -> int:
         from perturb_robot.team.console import ConsoleIO
 
         io = ConsoleIO()
-    if args.embodiment == "tabletop":
+    if args.embodiment == "tabletop" and args.io != "hardware":
         from tabletop.embodiment import TabletopIO  # MuJoCo loads only when asked
 
         io = TabletopIO(io, video=args.video)
@@ -264,6 +267,8 @@ def cmd_session(args: argparse.Namespace) -> int:
     finally:
         if hasattr(io, "close"):
             io.close()
+        if emulator is not None:
+            emulator.stop()
     tests = test_rewards(res)
     print(
         f"{args.participant} ({args.condition}): "
@@ -280,6 +285,54 @@ def cmd_session(args: argparse.Namespace) -> int:
         },
     )
     return 0
+
+
+def _hardware_io(args: argparse.Namespace):
+    """The board (``--port URL``, or ``emulator`` for one in this process), speech in and out,
+    and, with ``--embodiment tabletop``, the robot's presses on the MuJoCo table."""
+    from hardware.link import BoardLink
+    from hardware.session_io import HardwareIO, SpokenPartner, microphone_voice, scripted_voice
+    from hardware.speech.recognizer import make_recognizer
+    from hardware.speech.tts import Speaker
+
+    if not args.port:
+        raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
+    emulator = None
+    url = args.port
+    if url == "emulator":
+        from hardware.emulator import Emulator
+
+        emulator = Emulator().start()
+        url = emulator.url
+    link = BoardLink(url)
+    link.open()
+    recognizer = make_recognizer("auto", args.vosk_model)
+    speaker = Speaker(play=not args.partner)
+    if args.partner:
+        from perturb_robot.team.partners import make_partner
+
+        voice = scripted_voice(make_partner(args.partner), recognizer)
+    else:
+        voice = microphone_voice(recognizer)
+    press = None
+    if args.partner:
+        if emulator is None:
+            raise PerturbRobotError("a simulated partner presses its buttons on --port emulator")
+        press = lambda fire: emulator.press("H", fire)  # noqa: E731
+    tabletop = None
+    if args.embodiment == "tabletop":
+        from perturb_robot.team.session import SimulatedIO
+        from tabletop.embodiment import TabletopIO
+
+        tabletop = TabletopIO(SimulatedIO(SpokenPartner(voice)), video=args.video)
+    io = HardwareIO(
+        link,
+        SpokenPartner(voice, say=speaker.say),
+        speaker=speaker,
+        tabletop=tabletop,
+        press_hook=press,
+    )
+    return io, emulator
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:
@@ -543,6 +596,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument("--seed", type=int, default=0)
     se.add_argument("--echo", action="store_true", help="print a simulated session's steps")
+    se.add_argument(
+        "--io",
+        choices=("console", "hardware"),
+        default="console",
+        help="hardware: the board's lights and buttons, speech in and out",
+    )
+    se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
+    se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
     se.add_argument(
         "--embodiment",
         choices=("none", "tabletop"),

@@ -1,0 +1,146 @@
+"""The hardware-in-loop session end to end against the emulated board: a scripted partner *says*
+its choices (synthesized speech, recognized by pocketsphinx) and presses its buttons; the board's
+lights follow the MDP; the log is the same crash-safe JSONL."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from hardware.emulator import Emulator
+from hardware.link import BoardLink
+from hardware.session_io import HardwareIO, PressTimeoutError, SpokenPartner, scripted_voice
+from hardware.speech.commands import Command, SayAgain
+from hardware.speech.tts import Speaker
+from perturb_robot.cli import main
+from perturb_robot.domains.fire import decode_fire
+from perturb_robot.team.colearning import CoLearningConfig
+from perturb_robot.team.log import read_log
+from perturb_robot.team.partners import Turn, make_partner
+from perturb_robot.team.protocol import Message
+from perturb_robot.team.session import run_session
+
+needs_espeak = pytest.mark.skipif(
+    shutil.which("espeak-ng") is None, reason="espeak-ng (Debian) is not installed"
+)
+SMALL = {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
+
+
+@pytest.fixture()
+def board():
+    emu = Emulator().start()
+    link = BoardLink(emu.url)
+    link.open()
+    yield emu, link
+    link.close()
+    emu.stop()
+
+
+@needs_espeak
+@pytest.mark.slow
+def test_a_whole_session_with_speech_and_buttons(board, tmp_path):
+    from hardware.speech.recognizer import make_recognizer
+
+    emu, link = board
+    heard = []
+    voice = scripted_voice(make_partner("rational"), make_recognizer("pocketsphinx"), log=heard)
+    partner = SpokenPartner(voice)
+    io = HardwareIO(
+        link, partner, speaker=Speaker(play=False), press_hook=lambda fire: emu.press("H", fire)
+    )
+    path = tmp_path / "P1.jsonl"
+    res = run_session(
+        "P1",
+        "perturbation-adapt",
+        io,
+        path,
+        cfg=CoLearningConfig(condition="perturbation-adapt", **SMALL),
+        practice=False,
+    )
+    records = read_log(path)
+    steps = [r for r in records if r["kind"] == "step"]
+    assert len(res.team_rewards) == 9 and steps
+    # every utterance the partner said was heard as said
+    assert heard and sum(h["said"].lower() == h["heard"].lower() for h in heard) >= 0.95 * len(
+        heard
+    )
+    # each step's human action was pressed on the board (WAIT needs no press)
+    assert all(r["human_press_registered"] in (True, None) for r in io.reports)
+    # the board shows the last MDP state
+    last = steps[-1]["next_state"]
+    assert emu.lights == tuple(x if 1 <= x <= 3 else 0 for x in last)
+    assert link.stats.crc_errors == 0 and link.stats.duplicates_dropped == 0
+
+
+def test_spoken_partner_maps_commands_to_messages():
+    said = iter(
+        [
+            Command("suggest", "B", "D"),
+            SayAgain("mumble", "no parse"),
+            Command("reject", None, None),
+            Command("update", "C", None),
+        ]
+    )
+    p = SpokenPartner(lambda kind, turn, msg: next(said))
+    turn = Turn(0, None, [0, 1, 2, 5], [0, 1, 2, 5], None, ("A", "B", "C", "D", "E", "WAIT"))
+    assert p.initiate(turn) == Message("human", "suggest", 1, 3)
+    # "mumble" → say again; then a reject without an action → asked which fire: C
+    reply = p.respond(turn, Message("robot", "suggest", 0, 0))
+    assert reply == Message("human", "reject", 2, None) and p.say_again == 1
+
+
+def test_no_press_within_the_timeout_stops_the_step(board):
+    _emu, link = board
+    io = HardwareIO(link, SpokenPartner(lambda *a: None), press_timeout=0.2)
+    with pytest.raises(PressTimeoutError, match=r"fire B within 0\.2 s"):
+        io.perform(0, 1, 5)
+    assert io.perform(0, 5, 5) == {"human_press_registered": None}  # WAIT: no press needed
+
+
+def test_step_done_shows_the_state_on_the_board(board):
+    emu, link = board
+    io = HardwareIO(link, SpokenPartner(lambda *a: None))
+
+    class R:
+        exchange = type("E", (), {"messages": []})()
+        next_state = 3 * 125 + 4 * 25 + 2  # fires (0, 3, 4, 0, 2)
+
+    io.step_done(type("T", (), {"action_names": ()})(), R(), [])
+    assert tuple(decode_fire(R.next_state)) == (0, 3, 4, 0, 2)
+    assert emu.lights == (0, 3, 0, 0, 2)
+
+
+@needs_espeak
+@pytest.mark.slow
+def test_cli_rehearsal_against_the_emulator(tmp_path, capsys):
+    rc = main(
+        [
+            "session",
+            "--participant",
+            "R1",
+            "--condition",
+            "procedural-q",
+            "--io",
+            "hardware",
+            "--port",
+            "emulator",
+            "--partner",
+            "rational",
+            "--quick",
+            "--no-practice",
+            "--log-dir",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    assert "R1 (procedural-q): test-1" in capsys.readouterr().out
+    assert [r for r in read_log(tmp_path / "R1.jsonl") if r["kind"] == "step"]
+
+
+def test_hardware_io_needs_a_port(capsys):
+    assert (
+        main(["session", "--participant", "X", "--condition", "procedural-q", "--io", "hardware"])
+        == 2
+    )
+    assert "--port" in capsys.readouterr().err
