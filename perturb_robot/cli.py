@@ -19,6 +19,7 @@ from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
 
 EXIT_USAGE = 2
+PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
 
@@ -581,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument(
         "--partner",
-        choices=("rational", "semi-rational", "random", "noisy-rational"),
+        choices=PARTNER_CHOICES,
         help="replace the person with a simulated partner (a synthetic participant)",
     )
     se.add_argument("--log-dir", default="logs", metavar="DIR", help="where ID.jsonl is written")
@@ -619,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--partner",
         nargs="+",
         default=["random"],
-        choices=("rational", "semi-rational", "random", "noisy-rational"),
+        choices=PARTNER_CHOICES,
     )
     sw.add_argument("--tasks", nargs="+", metavar="W,D", help="test tasks (default: the ten)")
     sw.add_argument("--runs", type=int, default=10, help="runs per condition (paper: 50)")
@@ -635,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--partner",
         default="semi-rational",
-        choices=("rational", "semi-rational", "random", "noisy-rational"),
+        choices=PARTNER_CHOICES,
     )
     st.add_argument("--out", default="out/study", metavar="DIR", help="where the logs go")
     st.add_argument("--quick", action="store_true", help="fewer simulated episodes")
@@ -651,7 +652,7 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument(
         "--partner",
         default="rational",
-        choices=("rational", "semi-rational", "random", "noisy-rational"),
+        choices=PARTNER_CHOICES,
     )
     de.add_argument("--seed", type=int, default=0)
     de.add_argument("--json", metavar="PATH", help="also write the summary here")

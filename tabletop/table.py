@@ -204,13 +204,19 @@ class FireTable:
             for k in range(steps_per_ref):
                 u = k / steps_per_ref
                 self.control.apply(qs[i] + u * (qs[nxt] - qs[i]), qds[i], qdds[i])
-                mujoco.mj_step(s.model, s.data)
-                self.physics_steps += 1
-                presses += [(e.side, e.house) for e in s.buttons.update(s.data)]
-                if self.on_frame and s.data.time >= self._next_frame:
-                    self.on_frame(s.data)
-                    self._next_frame += self.frame_dt
+                presses += self._tick()
         return presses
+
+    def _tick(self) -> list[tuple[str, str]]:
+        """One physics step: buttons read, a frame rendered when due; returns the presses."""
+        s = self.scene
+        mujoco.mj_step(s.model, s.data)
+        self.physics_steps += 1
+        events = s.buttons.update(s.data)
+        if self.on_frame and s.data.time >= self._next_frame:
+            self.on_frame(s.data)
+            self._next_frame += self.frame_dt
+        return [(e.side, e.house) for e in events]
 
     def settle(self, seconds: float) -> None:
         """Hold the ready pose (e.g. while the lights change)."""
@@ -218,12 +224,7 @@ class FireTable:
         for _ in range(round(seconds / s.model.opt.timestep)):
             self.control.hold(s.home)
             s.data.mocap_pos[s.hand_mocap] = HAND_REST
-            mujoco.mj_step(s.model, s.data)
-            self.physics_steps += 1
-            s.buttons.update(s.data)
-            if self.on_frame and s.data.time >= self._next_frame:
-                self.on_frame(s.data)
-                self._next_frame += self.frame_dt
+            self._tick()
 
     def execute(self, human_action: int, robot_action: int) -> StepReport:
         """Both presses of a joint action; retries a failed one once, then raises PressError."""

@@ -202,3 +202,10 @@ def test_help_does_not_import_numba():
 def test_library_keeps_the_seed(fire_lib):
     lib = QLibrary.load(fire_lib)
     assert lib.meta["seed"] == 5 and np.isfinite(lib.Q).all()
+
+
+def test_cli_partner_choices_are_the_team_partners():
+    from perturb_robot.cli import PARTNER_CHOICES
+    from perturb_robot.team.partners import PARTNER_TYPES
+
+    assert PARTNER_CHOICES == PARTNER_TYPES

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
+from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
@@ -333,7 +333,3 @@ def play_round(
         if done:
             break
     return out
-
-
-def state_list(s: int) -> list[int]:
-    return list(decode_fire(s))

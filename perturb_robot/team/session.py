@@ -16,13 +16,13 @@ import threading
 import zipfile
 import zlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
+from perturb_robot.domains.fire import FireTask, decode_fire
 from perturb_robot.errors import InvalidParameterError, LogFileError
 from perturb_robot.learning.params import QParams
 from perturb_robot.team.colearning import (
@@ -339,8 +339,9 @@ def run_session(
         base = offline_base(cfg.offline_episodes, params=cfg.params, seed=seed)
     robot = Robot(condition, *base)
     done_rounds = set(log.completed_rounds()) if resume else set()
+    prior = log.records  # the log as it stood when the session (re)started: one copy
     rewards: dict[str, float] = {}
-    for r in log.records:
+    for r in prior:
         if r["kind"] == "round" and r["phase"] == "end" and r.get("team_reward") is not None:
             rewards[f"{r['session']}/{r['round']}"] = r["team_reward"]
     resumed_from = log.last_position() if resume else None
@@ -362,7 +363,7 @@ def run_session(
             and r.get("session") == session
             and r.get("round") == rnd_no
             and (phase is None or r.get("phase") == phase)
-            for r in log.records
+            for r in prior
         )
 
     try:
@@ -539,7 +540,3 @@ def _finite(d: dict) -> dict:
 def test_rewards(result: SessionResult) -> dict[str, float]:
     """The three test sessions' team rewards."""
     return {k.split("/")[0]: v for k, v in result.team_rewards.items() if k.startswith("test")}
-
-
-def initial_fires(rnd: Round) -> Sequence[int]:
-    return rnd.initial or DEFAULT_INITIAL
