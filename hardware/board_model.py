@@ -5,7 +5,8 @@ frame gets ``0 NAK CRC|CMD|ARG``; each press becomes a BTN event n = 1–255 (wr
 1), up to ``pending_max`` unacknowledged at once, each resent every ``resend_s`` until the host
 answers ``<n> ACK`` (further presses are dropped and counted); no valid frame for ``failsafe_s``
 turns every LED off until the next valid frame, which shows the kept state again (the LEDs are
-also off from boot until the host first speaks). :class:`hardware.emulator.Emulator` puts it on a
+also off from boot until the host first speaks). :class:`perturb_robot.hardware.emulator.Emulator`
+puts it on a
 pty or a socket.
 """
 
@@ -14,8 +15,9 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
-from hardware.lights import dark, led_pattern, lights_of
-from hardware.protocol import (
+from perturb_robot.errors import ProtocolError
+from perturb_robot.hardware.lights import dark, led_pattern, lights_of
+from perturb_robot.hardware.protocol import (
     MAX_MILLIS,
     MAX_SEQ,
     N_FIRES,
@@ -44,7 +46,7 @@ RESEND_S = 0.2
 PENDING_MAX = 16
 
 
-class PressError(ValueError):
+class PressError(ProtocolError):
     """A press of a button the board does not have."""
 
 

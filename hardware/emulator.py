@@ -1,4 +1,5 @@
-"""A Python stand-in for the board: :class:`~hardware.board_model.BoardModel` on a pty (default),
+"""A Python stand-in for the board: :class:`~perturb_robot.hardware.board_model.BoardModel` on a
+pty (default),
 a TCP socket or any fd pair, run by a thread, with fault injection for the reliability tests.
 
 Faults: :meth:`Emulator.corrupt` flips the n-th byte from now in either direction; :meth:`mute`
@@ -9,7 +10,8 @@ sends every BTN frame more than once; :meth:`lose_acks` loses the host's next BT
 acknowledgements; :meth:`reset` restarts the board in place; :meth:`press` and :meth:`burst` press
 buttons; :meth:`inject` writes raw bytes to the host.
 
-Command line: ``python -m hardware.emulator [--tcp PORT]`` prints the URL to open and runs until
+Command line: ``python -m perturb_robot.hardware.emulator [--tcp PORT]`` prints the URL to open and
+runs until
 killed; lines on stdin (``press H 2``, ``mute``, ``unplug``, ``replug``, ``corrupt rx 3``,
 ``leds``, ``help``) drive it by hand.
 """
@@ -24,9 +26,16 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from typing import Literal, Protocol, TypeVar
 
-from hardware.board_model import FAILSAFE_S, FW_VERSION, PENDING_MAX, RESEND_S, BoardModel
-from hardware.emulator_ports import FdPort, PtyPort, TcpPort
-from hardware.protocol import (
+from perturb_robot.errors import HardwareError
+from perturb_robot.hardware.board_model import (
+    FAILSAFE_S,
+    FW_VERSION,
+    PENDING_MAX,
+    RESEND_S,
+    BoardModel,
+)
+from perturb_robot.hardware.emulator_ports import FdPort, PtyPort, TcpPort
+from perturb_robot.hardware.protocol import (
     PROTO_VERSION,
     Ack,
     Btn,
@@ -52,14 +61,14 @@ class Port(Protocol):
     def close(self) -> None: ...
 
 
-class EmulatorError(RuntimeError):
+class EmulatorError(HardwareError):
     """An emulator used out of order (unplugged twice, replugged while plugged in, ...)."""
 
 
 class Emulator:
     """The board on a port, served by a background thread. Use as a context manager or call
     :meth:`start` and :meth:`stop`. ``transport`` is ``"pty"`` or ``"tcp"``; pass ``port`` to run
-    on another :class:`Port` (e.g. an :class:`~hardware.emulator_ports.FdPort`)."""
+    on another :class:`Port` (e.g. an :class:`~perturb_robot.hardware.emulator_ports.FdPort`)."""
 
     def __init__(
         self,
@@ -404,7 +413,7 @@ def _command(emu: Emulator, words: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m hardware.emulator",
+        prog="python -m perturb_robot.hardware.emulator",
         description="Emulate the fire-table board; prints the URL to open and runs until killed.",
     )
     parser.add_argument("--tcp", type=int, metavar="PORT", help="serve socket://127.0.0.1:PORT")

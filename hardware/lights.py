@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from hardware.protocol import BURNED, N_FIRES, N_LEVELS
+from perturb_robot.errors import ProtocolError
+from perturb_robot.hardware.protocol import BURNED, N_FIRES, N_LEVELS
 
 LIGHTS_PER_FIRE = 3
 N_LEDS = N_FIRES * LIGHTS_PER_FIRE
 
 
-class LightsError(ValueError):
+class LightsError(ProtocolError):
     """Intensities or an LED pattern of the wrong size or range."""
 
 

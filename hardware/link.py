@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 
 import serial
 
-from hardware.ports import describe_ports, find_port
-from hardware.protocol import (
+from perturb_robot.errors import HardwareError, ProtocolError
+from perturb_robot.hardware.ports import describe_ports, find_port
+from perturb_robot.hardware.protocol import (
     MAX_SEQ,
     N_FIRES,
     N_LEVELS,
@@ -67,7 +68,7 @@ WRITE_TIMEOUT_S = 1.0
 HOUSES = "ABCDE"
 
 
-class LinkError(RuntimeError):
+class LinkError(HardwareError):
     """The link cannot be used: a background thread failed, or the board is incompatible."""
 
 
@@ -84,7 +85,7 @@ class BoardStateError(LinkError):
     """The board acknowledged a state other than the one asked for."""
 
 
-class LevelsError(ValueError):
+class LevelsError(ProtocolError):
     """Intensities of the wrong count or range."""
 
 

@@ -7,10 +7,12 @@ import re
 
 from serial.tools import list_ports
 
+from perturb_robot.errors import HardwareError
+
 _VID_PID = re.compile(r"([0-9A-Fa-f]{4}):([0-9A-Fa-f]{4})")
 
 
-class VidPidError(ValueError):
+class VidPidError(HardwareError, ValueError):
     """A VID:PID that is not two four-digit hex numbers."""
 
 

@@ -18,6 +18,8 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from perturb_robot.errors import ProtocolError
+
 PROTO_VERSION = 1
 MAX_FRAME = 48  # bytes, including the terminating "\n"
 N_FIRES = 5
@@ -31,7 +33,7 @@ WHO = ("H", "R")  # human, robot
 NAK_REASONS = ("CRC", "CMD", "ARG")
 
 
-class FrameError(ValueError):
+class FrameError(ProtocolError):
     """A line that is not a valid frame. ``nak`` is the reason a board answers with (NAK ...)."""
 
     nak = "CRC"

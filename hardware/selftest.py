@@ -8,7 +8,7 @@ import itertools
 import time
 from collections.abc import Callable
 
-from hardware.link import BoardLink
+from perturb_robot.hardware.link import BoardLink
 
 SIDES = {"H": "human", "R": "robot"}
 

@@ -7,7 +7,7 @@ logs as every other embodiment.
   times), then no answer (the robot decides).
 - :class:`HardwareIO` shows the MDP state on the board after every step, requires the person's
   button press for their action before the MDP steps, speaks the robot's messages, and can hand
-  the robot's own press to a :class:`~tabletop.embodiment.TabletopIO`.
+  the robot's own press to a :class:`~perturb_robot.tabletop.embodiment.TabletopIO`.
 
 For a rehearsal without a person, :func:`scripted_voice` makes a simulated partner *say* its
 choices (synthesized with espeak-ng, then recognized like a person) and press its buttons on an
@@ -19,9 +19,15 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from hardware.link import BoardLink
-from hardware.speech.commands import Command, SayAgain, command_sentence, message_sentence
 from perturb_robot.domains.fire import HOUSES, WAIT, decode_fire
+from perturb_robot.errors import HardwareError
+from perturb_robot.hardware.link import BoardLink
+from perturb_robot.hardware.speech.commands import (
+    Command,
+    SayAgain,
+    command_sentence,
+    message_sentence,
+)
 from perturb_robot.team.partners import Partner, SimulatedPartner, Turn
 from perturb_robot.team.protocol import Message
 from perturb_robot.team.session import SessionIO
@@ -30,7 +36,7 @@ from perturb_robot.team.session import SessionIO
 Voice = Callable[[str, Turn, "Message | None"], "Command | SayAgain | None"]
 
 
-class PressTimeoutError(RuntimeError):
+class PressTimeoutError(HardwareError):
     """The person did not press the button of their action in time."""
 
 
@@ -94,7 +100,7 @@ def scripted_voice(
 ) -> Voice:
     """A rehearsal voice: the simulated partner decides, says it (synthesized speech), and the
     recognizer hears it — speech recognition in the loop, no person needed."""
-    from hardware.speech.tts import synthesize
+    from perturb_robot.hardware.speech.tts import synthesize
 
     def speak(kind: str, turn: Turn, msg: Message | None):
         names = turn.action_names
@@ -116,7 +122,7 @@ def scripted_voice(
 
 def microphone_voice(recognizer, source=None) -> Voice:
     """A person's voice from the microphone: the next utterance (endpointed) per turn."""
-    from hardware.speech.audio import MicrophoneSource
+    from perturb_robot.hardware.speech.audio import MicrophoneSource
 
     hyps = recognizer.listen(source or MicrophoneSource())
 

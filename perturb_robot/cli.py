@@ -171,7 +171,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
     try:  # the MuJoCo layer adds its measures when it is installed
-        from tabletop.bench import register_all
+        from perturb_robot.tabletop.bench import register_all
 
         register_all()
     except ImportError:
@@ -249,7 +249,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
         io = ConsoleIO()
     if args.embodiment == "tabletop" and args.io != "hardware":
-        from tabletop.embodiment import TabletopIO  # MuJoCo loads only when asked
+        from perturb_robot.tabletop.embodiment import TabletopIO  # MuJoCo loads only when asked
 
         io = TabletopIO(io, video=args.video)
     try:
@@ -291,17 +291,22 @@ def cmd_session(args: argparse.Namespace) -> int:
 def _hardware_io(args: argparse.Namespace):
     """The board (``--port URL``, or ``emulator`` for one in this process), speech in and out,
     and, with ``--embodiment tabletop``, the robot's presses on the MuJoCo table."""
-    from hardware.link import BoardLink
-    from hardware.session_io import HardwareIO, SpokenPartner, microphone_voice, scripted_voice
-    from hardware.speech.recognizer import make_recognizer
-    from hardware.speech.tts import Speaker
+    from perturb_robot.hardware.link import BoardLink
+    from perturb_robot.hardware.session_io import (
+        HardwareIO,
+        SpokenPartner,
+        microphone_voice,
+        scripted_voice,
+    )
+    from perturb_robot.hardware.speech.recognizer import make_recognizer
+    from perturb_robot.hardware.speech.tts import Speaker
 
     if not args.port:
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
     emulator = None
     url = args.port
     if url == "emulator":
-        from hardware.emulator import Emulator
+        from perturb_robot.hardware.emulator import Emulator
 
         emulator = Emulator().start()
         url = emulator.url
@@ -322,8 +327,8 @@ def _hardware_io(args: argparse.Namespace):
         press = lambda fire: emulator.press("H", fire)  # noqa: E731
     tabletop = None
     if args.embodiment == "tabletop":
+        from perturb_robot.tabletop.embodiment import TabletopIO
         from perturb_robot.team.session import SimulatedIO
-        from tabletop.embodiment import TabletopIO
 
         tabletop = TabletopIO(SimulatedIO(SpokenPartner(voice)), video=args.video)
     io = HardwareIO(
@@ -412,7 +417,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from perturb_robot.domains import parse_task
 
     task = parse_task("fire", args.task)
-    from tabletop.demo import run_demo  # MuJoCo loads only for this command
+    from perturb_robot.tabletop.demo import run_demo  # MuJoCo loads only for this command
 
     summary = run_demo(
         args.out,
@@ -438,7 +443,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_hear(args: argparse.Namespace) -> int:
-    from hardware.speech.hear import main as hear_main  # speech loads only for this command
+    from perturb_robot.hardware.speech.hear import (
+        main as hear_main,  # speech loads only for this command
+    )
 
     argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
     argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
@@ -447,7 +454,7 @@ def cmd_hear(args: argparse.Namespace) -> int:
 
 
 def cmd_hardware(args: argparse.Namespace) -> int:
-    from hardware.selftest import selftest
+    from perturb_robot.hardware.selftest import selftest
 
     report = selftest(
         args.port,

@@ -1,8 +1,18 @@
-"""Exception types. Each names the bad value and what would be valid."""
+"""Exception types: one root, :class:`PerturbRobotError`, and a few families under it. Each error
+names the bad value and what would be valid; the command line maps every one of them to one line
+on stderr and exit status 2.
+
+- :class:`InvalidParameterError`, :class:`InvalidStateError` — bad input to the engine;
+- :class:`LibraryFileError`, :class:`LogFileError` — data files (Q libraries, participant logs);
+- :class:`EmbodimentError` — the MuJoCo table (scene, reach, presses);
+- :class:`HardwareError` — the board, its link, its firmware build and the emulator;
+- :class:`ProtocolError` — a malformed frame or an argument the board protocol cannot carry;
+- ``SpeechError`` (in :mod:`perturb_robot.hardware.speech.errors`) — audio, recognizer, TTS.
+"""
 
 
 class PerturbRobotError(Exception):
-    """Base class for every error this package raises on purpose."""
+    """Root of every error this project raises on purpose."""
 
 
 class InvalidParameterError(PerturbRobotError, ValueError):
@@ -19,6 +29,18 @@ class LibraryFileError(PerturbRobotError):
 
 class LogFileError(PerturbRobotError):
     """A participant log file or record is missing, malformed, interrupted or would be clobbered."""
+
+
+class EmbodimentError(PerturbRobotError, RuntimeError):
+    """The embodied table cannot do what was asked (scene, reach, a press)."""
+
+
+class HardwareError(PerturbRobotError, RuntimeError):
+    """The board, its serial link, the firmware build or the emulator failed."""
+
+
+class ProtocolError(PerturbRobotError, ValueError):
+    """A frame or argument that the board protocol cannot carry."""
 
 
 def check_range(name: str, value, low, high) -> None:

@@ -9,8 +9,8 @@ from perturb_robot.experiments.bench import CASES, BenchCase, register
 
 
 def _press_cycle(ctx):
-    import tabletop  # noqa: F401  (headless GL choice)
-    from tabletop.table import CYCLE, FireTable
+    import perturb_robot.tabletop  # noqa: F401  (headless GL choice)
+    from perturb_robot.tabletop.table import CYCLE, FireTable
 
     table = FireTable()
     houses = iter("ABCDE" * 1000)
@@ -40,7 +40,7 @@ def _press_cycle(ctx):
 
 
 def _demo(ctx):
-    from tabletop.demo import run_demo
+    from perturb_robot.tabletop.demo import run_demo
 
     def run():
         with tempfile.TemporaryDirectory(prefix="perturb-robot-demo-") as tmp:

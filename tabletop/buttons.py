@@ -14,13 +14,14 @@ import mujoco
 import numpy as np
 
 from perturb_robot.domains.fire import HOUSES
+from perturb_robot.errors import EmbodimentError
 
 SIDES = ("robot", "human")
 PRESS_TRAVEL = 0.006  # m: pressed beyond 6 mm of the 10 mm travel
 RELEASE_TRAVEL = 0.003  # m: re-armed when back within 3 mm
 
 
-class UnknownButtonError(KeyError):
+class UnknownButtonError(EmbodimentError, KeyError):
     """A button name that the scene does not have."""
 
 

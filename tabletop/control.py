@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tabletop.dynamics import ArmDynamics
-from tabletop.scene import FireTablePhysics
+from perturb_robot.tabletop.dynamics import ArmDynamics
+from perturb_robot.tabletop.scene import FireTablePhysics
 
 
 class JointController:

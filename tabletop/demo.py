@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
+from perturb_robot.tabletop.embodiment import TabletopIO
+from perturb_robot.tabletop.render import count_frames, save_png
 from perturb_robot.team.colearning import (
     CoLearningConfig,
     Robot,
@@ -26,8 +28,6 @@ from perturb_robot.team.colearning import (
 from perturb_robot.team.partners import make_partner
 from perturb_robot.team.protocol import FixedThresholds
 from perturb_robot.team.session import SimulatedIO
-from tabletop.embodiment import TabletopIO
-from tabletop.render import count_frames, save_png
 
 
 def train_robot(cfg: CoLearningConfig, partner_kind: str, seed: int, progress=None) -> Robot:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from tabletop.scene import ARM_XML
+from perturb_robot.tabletop.scene import ARM_XML
 
 
 class ArmDynamics:

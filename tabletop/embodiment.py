@@ -3,7 +3,8 @@ joint action pressed on the physics table and the lights mirroring each new stat
 
 :class:`TabletopIO` wraps another :class:`~perturb_robot.team.session.SessionIO` (the person or the
 simulated partner, who still decides and answers) and adds the body: ``perform`` presses both
-buttons before the MDP steps (a failed press raises :class:`~tabletop.table.PressError`, so the MDP
+buttons before the MDP steps (a failed press raises
+:class:`~perturb_robot.tabletop.table.PressError`, so the MDP
 never steps silently), ``step_done`` shows the new state in the lights. Frames can be rendered to a
 video while it runs.
 """
@@ -15,9 +16,9 @@ from collections.abc import Callable
 import numpy as np
 
 from perturb_robot.domains.fire import decode_fire
+from perturb_robot.tabletop.render import SceneRenderer, VideoWriter
+from perturb_robot.tabletop.table import FireTable
 from perturb_robot.team.session import SessionIO
-from tabletop.render import SceneRenderer, VideoWriter
-from tabletop.table import FireTable
 
 LIGHTS_HOLD = 0.35  # s of simulated time to show the lights after a step
 

@@ -1,5 +1,5 @@
 """A ``dm_env`` environment of the embodied fire task for RL users, split dm_control-style into
-Physics (:class:`~tabletop.table.FireTable`: arm, buttons, lights) and Task
+Physics (:class:`~perturb_robot.tabletop.table.FireTable`: arm, buttons, lights) and Task
 (:class:`FireTableTask`: the fire MDP, which owns the state, and what is observed).
 
 An action is a joint action index (a_h · 6 + a_r, as in the engine); ``step`` presses both
@@ -15,7 +15,7 @@ from dm_env import specs
 
 from perturb_robot.domains.fire import N_HOUSES, FireTask, decode_fire
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
-from tabletop.table import FireTable
+from perturb_robot.tabletop.table import FireTable
 
 
 class FireTableTask:

@@ -15,11 +15,13 @@ import mink
 import mujoco
 import numpy as np
 
+from perturb_robot.errors import EmbodimentError
+
 HOVER = 0.06  # m above a button's cap
 PRESS_DEPTH = 0.009  # m below the cap's top at rest (travel is 10 mm, registers past 6 mm)
 
 
-class UnreachableTargetError(RuntimeError):
+class UnreachableTargetError(EmbodimentError):
     """The IK could not bring the tool within tolerance of a target."""
 
 

@@ -13,8 +13,9 @@ import numpy as np
 from dm_control import mjcf
 
 from perturb_robot.domains.fire import HOUSES
-from tabletop.buttons import ButtonBank
-from tabletop.mirror import LightsMirror
+from perturb_robot.errors import EmbodimentError
+from perturb_robot.tabletop.buttons import ButtonBank
+from perturb_robot.tabletop.mirror import LightsMirror
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 ARM_XML = MODELS / "pr2_arm.xml"
@@ -35,7 +36,7 @@ HAND_REST = np.array([0.85, -0.09, 0.95])
 ARM_VMAX = np.array([2.088, 2.082, 3.27, 3.3, 3.6, 3.078, 3.6])
 
 
-class SceneError(RuntimeError):
+class SceneError(EmbodimentError):
     """The models do not provide what the tabletop needs."""
 
 

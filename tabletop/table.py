@@ -18,9 +18,10 @@ import mujoco
 import numpy as np
 
 from perturb_robot.domains.fire import HOUSES, WAIT
-from tabletop.control import JointController
-from tabletop.motion import HOVER, PRESS_DEPTH, ArmIK, Segment
-from tabletop.scene import ARM_VMAX, HAND_REST, FireTablePhysics
+from perturb_robot.errors import EmbodimentError
+from perturb_robot.tabletop.control import JointController
+from perturb_robot.tabletop.motion import HOVER, PRESS_DEPTH, ArmIK, Segment
+from perturb_robot.tabletop.scene import ARM_VMAX, HAND_REST, FireTablePhysics
 
 DT_REF = 0.01  # s between joint references (the IK rate)
 SEGMENTS = (("hover", 0.6), ("press", 0.25), ("retract", 0.25), ("ready", 0.6))
@@ -29,7 +30,7 @@ MAX_CYCLE = 2.0  # s: the longest a press cycle may take (a far button stretches
 SPEED_MARGIN = 0.9  # plan joint speeds at most this fraction of PR2's limits
 
 
-class PressError(RuntimeError):
+class PressError(EmbodimentError):
     """A press did not register after its retry."""
 
     def __init__(self, message: str, report: dict) -> None:

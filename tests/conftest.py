@@ -8,7 +8,7 @@ from importlib import resources
 
 import pytest
 
-import tabletop  # noqa: F401  (chooses the headless GL backend before any test loads MuJoCo)
+import perturb_robot.tabletop  # noqa: F401  (chooses the headless GL backend before any test loads MuJoCo)
 from perturb_robot.domains import FireTask, GridTask
 
 

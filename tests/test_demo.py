@@ -1,4 +1,5 @@
-"""The main job end to end (tabletop.demo.run_demo and the ``demo`` command): train a small robot,
+"""The main job end to end (perturb_robot.tabletop.demo.run_demo and the ``demo`` command): train a
+small robot,
 run one embodied test round on the MuJoCo table, and write a decodable MP4 whose frame count
 matches the simulated time, a PNG still and a summary of every step."""
 
@@ -10,7 +11,7 @@ import struct
 
 import pytest
 
-import tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
+import perturb_robot.tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
 from perturb_robot.cli import main
 
 FPS = 12
@@ -31,8 +32,8 @@ def demo(tmp_path_factory):
     pytest.importorskip("mink")
     pytest.importorskip("pinocchio")
     pytest.importorskip("imageio_ffmpeg")
+    from perturb_robot.tabletop.demo import run_demo
     from perturb_robot.team.colearning import CoLearningConfig
-    from tabletop.demo import run_demo
 
     out = tmp_path_factory.mktemp("demo")
     cfg = CoLearningConfig(
@@ -47,7 +48,7 @@ def demo(tmp_path_factory):
 
 @pytest.mark.slow
 def test_demo_writes_a_valid_mp4_with_the_expected_frames(demo) -> None:
-    from tabletop.render import count_frames
+    from perturb_robot.tabletop.render import count_frames
 
     out, summary = demo
     mp4 = out / "demo.mp4"

@@ -22,7 +22,7 @@ import serial
 ROOT = Path(__file__).resolve().parents[1]
 
 try:
-    from hardware.simavr import board as simboard
+    from perturb_robot.hardware.simavr import board as simboard
 except ImportError:  # `hardware` not importable as a package here: load the module by path
     _spec = importlib.util.spec_from_file_location(
         "hardware_simavr_board", ROOT / "hardware" / "simavr" / "board.py"

@@ -13,11 +13,11 @@ import time
 import pytest
 import serial
 
-from hardware.board_model import BoardModel, PressError
-from hardware.emulator import Emulator, EmulatorError
-from hardware.emulator_ports import FdPort
-from hardware.lights import led_pattern, lights_from_leds, lights_of
-from hardware.protocol import (
+from perturb_robot.hardware.board_model import BoardModel, PressError
+from perturb_robot.hardware.emulator import Emulator, EmulatorError
+from perturb_robot.hardware.emulator_ports import FdPort
+from perturb_robot.hardware.lights import led_pattern, lights_from_leds, lights_of
+from perturb_robot.hardware.protocol import (
     Ack,
     All,
     Boot,
@@ -31,7 +31,7 @@ from hardware.protocol import (
     decode,
     encode,
 )
-from hardware.protocol import Hello as HelloFrame
+from perturb_robot.hardware.protocol import Hello as HelloFrame
 
 # --- the model -----------------------------------------------------------------------------
 
@@ -294,7 +294,7 @@ def test_bad_fault_arguments_are_named() -> None:
 
 def test_command_line_prints_its_pty_and_serves_until_killed() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hardware.emulator", "--fw-version", "cli-1"],
+        [sys.executable, "-m", "perturb_robot.hardware.emulator", "--fw-version", "cli-1"],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,

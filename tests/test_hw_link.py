@@ -1,4 +1,5 @@
-"""The host link (hardware.link.BoardLink) against a board over a pty: handshake, lights, buttons,
+"""The host link (perturb_robot.hardware.link.BoardLink) against a board over a pty: handshake,
+lights, buttons,
 heartbeat, and the reliability cases of issue 5 §8 — each checks that nothing is lost, nothing
 doubled, and the lights are back in step with the last state shown.
 
@@ -41,11 +42,11 @@ from collections.abc import Callable
 import pytest
 import serial
 
-from hardware import link as link_module
-from hardware.board_model import BoardModel
-from hardware.emulator import Emulator
-from hardware.lights import lights_of
-from hardware.link import (
+from perturb_robot.hardware import link as link_module
+from perturb_robot.hardware.board_model import BoardModel
+from perturb_robot.hardware.emulator import Emulator
+from perturb_robot.hardware.lights import lights_of
+from perturb_robot.hardware.link import (
     BoardLink,
     BoardStateError,
     ButtonPress,
@@ -54,8 +55,8 @@ from hardware.link import (
     LinkError,
     ProtocolMismatchError,
 )
-from hardware.ports import VidPidError, parse_vid_pid
-from hardware.protocol import Ack, All
+from perturb_robot.hardware.ports import VidPidError, parse_vid_pid
+from perturb_robot.hardware.protocol import Ack, All
 
 HANDSHAKE_S = 1.0  # the default 3 s waits out an Uno's reset; no board here needs that long
 RECONNECT_S = 0.1
@@ -63,7 +64,7 @@ FIGURES: dict[str, object] = {}  # fault figures, written to $HW_FIGURES (JSON) 
 
 
 class EmulatorBoard:
-    """The controller for :class:`hardware.emulator.Emulator` (every fault)."""
+    """The controller for :class:`perturb_robot.hardware.emulator.Emulator` (every fault)."""
 
     faults = frozenset(
         {"corrupt", "mute", "unplug", "duplicate", "lose_acks", "reset", "inject", "burst"}
@@ -98,7 +99,7 @@ def _emulator(failsafe_s: float = 3.0) -> tuple[str, EmulatorBoard]:
 
 
 def _simavr(failsafe_s: float = 3.0):
-    from hardware.simavr.board import missing_packages, simavr_table
+    from perturb_robot.hardware.simavr.board import missing_packages, simavr_table
 
     missing = missing_packages()
     if missing:

@@ -1,4 +1,5 @@
-"""The frame codec (hardware.protocol): the issue's examples byte for byte, round trips of every
+"""The frame codec (perturb_robot.hardware.protocol): the issue's examples byte for byte, round
+trips of every
 frame type, every single-byte corruption detected, named errors, and the stream splitter."""
 
 from __future__ import annotations
@@ -9,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hardware import protocol as p
-from hardware.protocol import (
+from perturb_robot.domains import fire
+from perturb_robot.hardware import protocol as p
+from perturb_robot.hardware.protocol import (
     Ack,
     All,
     BadArgumentError,
@@ -32,7 +34,6 @@ from hardware.protocol import (
     decode,
     encode,
 )
-from perturb_robot.domains import fire
 
 # --- strategies ----------------------------------------------------------------------------
 

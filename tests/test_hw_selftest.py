@@ -9,9 +9,9 @@ import threading
 
 import pytest
 
-from hardware.emulator import Emulator
-from hardware.selftest import light_patterns, selftest
 from perturb_robot.cli import main
+from perturb_robot.hardware.emulator import Emulator
+from perturb_robot.hardware.selftest import light_patterns, selftest
 
 
 @pytest.fixture()
@@ -73,8 +73,8 @@ def test_selftest_without_buttons_cli(board, capsys):
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng (Debian) is not installed")
 def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
-    from hardware.speech.audio import write_wav
-    from hardware.speech.tts import synthesize
+    from perturb_robot.hardware.speech.audio import write_wav
+    from perturb_robot.hardware.speech.tts import synthesize
 
     wav = tmp_path / "cmd.wav"
     write_wav(wav, synthesize("you take fire bravo and I take fire delta"))

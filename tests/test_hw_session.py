@@ -8,13 +8,18 @@ import shutil
 
 import pytest
 
-from hardware.emulator import Emulator
-from hardware.link import BoardLink
-from hardware.session_io import HardwareIO, PressTimeoutError, SpokenPartner, scripted_voice
-from hardware.speech.commands import Command, SayAgain
-from hardware.speech.tts import Speaker
 from perturb_robot.cli import main
 from perturb_robot.domains.fire import decode_fire
+from perturb_robot.hardware.emulator import Emulator
+from perturb_robot.hardware.link import BoardLink
+from perturb_robot.hardware.session_io import (
+    HardwareIO,
+    PressTimeoutError,
+    SpokenPartner,
+    scripted_voice,
+)
+from perturb_robot.hardware.speech.commands import Command, SayAgain
+from perturb_robot.hardware.speech.tts import Speaker
 from perturb_robot.team.colearning import CoLearningConfig
 from perturb_robot.team.log import read_log
 from perturb_robot.team.partners import Turn, make_partner
@@ -40,7 +45,7 @@ def board():
 @needs_espeak
 @pytest.mark.slow
 def test_a_whole_session_with_speech_and_buttons(board, tmp_path):
-    from hardware.speech.recognizer import make_recognizer
+    from perturb_robot.hardware.speech.recognizer import make_recognizer
 
     emu, link = board
     heard = []

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import scipy.io.wavfile
 
-from hardware.speech import audio as A
-from hardware.speech import tts
-from hardware.speech.audio import (
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import audio as A
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import (
     SAMPLE_RATE,
     ArraySource,
     UtteranceSplitter,
@@ -26,8 +27,7 @@ from hardware.speech.audio import (
     uncovered_speech,
     write_wav,
 )
-from hardware.speech.errors import AudioDeviceError, AudioFileError
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileError
 
 REPO = Path(__file__).resolve().parents[1]
 needs_espeak = pytest.mark.skipif(
@@ -236,8 +236,8 @@ try:
     import sounddevice
 except OSError as e:
     print("PortAudio missing:", e); sys.exit(77)
-from hardware.speech.audio import MicrophoneSource
-from hardware.speech.errors import AudioDeviceError
+from perturb_robot.hardware.speech.audio import MicrophoneSource
+from perturb_robot.hardware.speech.errors import AudioDeviceError
 try:
     got = np.concatenate(list(MicrophoneSource(max_seconds={seconds}).chunks(1024)))
 except AudioDeviceError as e:
@@ -245,7 +245,7 @@ except AudioDeviceError as e:
 np.save(sys.argv[1], got)
 mic = MicrophoneSource(max_seconds={seconds})
 if {recognize}:
-    from hardware.speech.recognizer import PocketsphinxRecognizer
+    from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
     for h in PocketsphinxRecognizer().listen(mic):
         print("HEARD", h.command.to_dict() if h.command else None)
 """

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hardware.speech import commands as C
-from hardware.speech.commands import (
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import commands as C
+from perturb_robot.hardware.speech.commands import (
     ACTIONS,
     FIRES,
     NATO,
@@ -23,8 +24,7 @@ from hardware.speech.commands import (
     parse,
     utterances,
 )
-from hardware.speech.grammar import jsgf, phrases, vocabulary
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.grammar import jsgf, phrases, vocabulary
 from perturb_robot.team.protocol import Message
 
 FIRE_NAMES = ("A", "B", "C", "D", "E", "WAIT")  # the fire task's action names

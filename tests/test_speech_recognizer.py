@@ -10,18 +10,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware.speech import accuracy, hear, tts
-from hardware.speech.audio import SAMPLE_RATE, ArraySource, write_wav
-from hardware.speech.commands import WAIT, Command, SayAgain
-from hardware.speech.errors import RecognizerFallbackWarning
-from hardware.speech.recognizer import (
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import accuracy, hear, tts
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, ArraySource, write_wav
+from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain
+from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning
+from perturb_robot.hardware.speech.recognizer import (
     VOSK_MODEL_ENV,
     Hypothesis,
     PocketsphinxRecognizer,
     VoskRecognizer,
     make_recognizer,
 )
-from perturb_robot.errors import InvalidParameterError
 
 pytest.importorskip(
     "pocketsphinx", reason="pocketsphinx is not installed (pip install pocketsphinx)"

@@ -9,10 +9,10 @@ import types
 import numpy as np
 import pytest
 
-from hardware.speech import tts
-from hardware.speech.audio import SAMPLE_RATE
-from hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE
+from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
 FIRE_NAMES = ("A", "B", "C", "D", "E", "WAIT")

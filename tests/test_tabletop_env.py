@@ -6,9 +6,9 @@ import dm_env
 import numpy as np
 import pytest
 
-import tabletop  # noqa: F401  (headless GL)
+import perturb_robot.tabletop  # noqa: F401  (headless GL)
 from perturb_robot.domains import FireTask
-from tabletop.env import FireTableEnv
+from perturb_robot.tabletop.env import FireTableEnv
 
 
 @pytest.fixture(scope="module")

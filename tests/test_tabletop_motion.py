@@ -1,6 +1,9 @@
-"""Reaching and control of the arm under real physics: mink IK (tabletop.motion), pinocchio's
-dynamics of models/pr2_arm.xml (tabletop.dynamics) cross-checked against MuJoCo on the same file,
-and the joint controller (tabletop.control) holding the arm with and without its gravity
+"""Reaching and control of the arm under real physics: mink IK (perturb_robot.tabletop.motion),
+pinocchio's
+dynamics of models/pr2_arm.xml (perturb_robot.tabletop.dynamics) cross-checked against MuJoCo on
+the same file,
+and the joint controller (perturb_robot.tabletop.control) holding the arm with and without its
+gravity
 feed-forward."""
 
 from __future__ import annotations
@@ -8,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
+import perturb_robot.tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
 
 mujoco = pytest.importorskip("mujoco")
 pin = pytest.importorskip("pinocchio")
@@ -16,10 +19,10 @@ pytest.importorskip("mink")
 pytest.importorskip("dm_control")
 
 from perturb_robot.domains.fire import HOUSES  # noqa: E402
-from tabletop.control import JointController  # noqa: E402
-from tabletop.dynamics import ArmDynamics  # noqa: E402
-from tabletop.motion import HOVER, ArmIK, Segment, UnreachableTargetError, min_jerk  # noqa: E402
-from tabletop.scene import ARM, ARM_JOINTS, ARM_XML, FireTablePhysics  # noqa: E402
+from perturb_robot.tabletop.control import JointController  # noqa: E402
+from perturb_robot.tabletop.dynamics import ArmDynamics  # noqa: E402
+from perturb_robot.tabletop.motion import HOVER, ArmIK, Segment, UnreachableTargetError, min_jerk  # noqa: E402
+from perturb_robot.tabletop.scene import ARM, ARM_JOINTS, ARM_XML, FireTablePhysics  # noqa: E402
 
 TOL = 1e-9
 N_RANDOM = 25

@@ -1,4 +1,5 @@
-"""Offscreen rendering of the table (tabletop.render): the overview camera shows the lights the
+"""Offscreen rendering of the table (perturb_robot.tabletop.render): the overview camera shows the
+lights the
 state asks for where SceneRenderer.project says they are, a burned house's cup is dark, and the
 MP4/PNG writers produce files that decode."""
 
@@ -10,14 +11,14 @@ import struct
 import numpy as np
 import pytest
 
-import tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
+import perturb_robot.tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
 
 mujoco = pytest.importorskip("mujoco")
 pytest.importorskip("dm_control")
 pytest.importorskip("imageio_ffmpeg")
 
 from perturb_robot.domains.fire import HOUSES  # noqa: E402
-from tabletop.render import (  # noqa: E402
+from perturb_robot.tabletop.render import (  # noqa: E402
     HEIGHT,
     WIDTH,
     SceneRenderer,
@@ -25,7 +26,7 @@ from tabletop.render import (  # noqa: E402
     count_frames,
     save_png,
 )
-from tabletop.scene import FireTablePhysics  # noqa: E402
+from perturb_robot.tabletop.scene import FireTablePhysics  # noqa: E402
 
 if not os.environ.get("MUJOCO_GL"):  # MuJoCo was imported before tabletop could choose
     pytest.skip(

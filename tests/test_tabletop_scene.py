@@ -1,5 +1,7 @@
-"""The composed MuJoCo scene (tabletop.scene), its physics buttons (tabletop.buttons) and the lights
-mirror (tabletop.mirror), under real physics: the PyMJCF composition carries what the tabletop
+"""The composed MuJoCo scene (perturb_robot.tabletop.scene), its physics buttons
+(perturb_robot.tabletop.buttons) and the lights
+mirror (perturb_robot.tabletop.mirror), under real physics: the PyMJCF composition carries what the
+tabletop
 needs and matches models/scene.xml, the partner's mocap hand presses buttons with hysteresis, and
 the lights show exactly the MDP state they are given."""
 
@@ -8,23 +10,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
+import perturb_robot.tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
 
 mujoco = pytest.importorskip("mujoco")
 pytest.importorskip("dm_control")
 pytest.importorskip("pinocchio")
 
 from perturb_robot.domains.fire import BURNED, HOUSES  # noqa: E402
-from tabletop.buttons import (  # noqa: E402
+from perturb_robot.tabletop.buttons import (  # noqa: E402
     PRESS_TRAVEL,
     RELEASE_TRAVEL,
     ButtonBank,
     UnknownButtonError,
     button_name,
 )
-from tabletop.control import JointController  # noqa: E402
-from tabletop.mirror import LIGHT_OFF, LIGHT_ON, LightsMirror  # noqa: E402
-from tabletop.scene import (  # noqa: E402
+from perturb_robot.tabletop.control import JointController  # noqa: E402
+from perturb_robot.tabletop.mirror import LIGHT_OFF, LIGHT_ON, LightsMirror  # noqa: E402
+from perturb_robot.tabletop.scene import (  # noqa: E402
     ARM,
     ARM_JOINTS,
     HAND_REST,

@@ -1,4 +1,5 @@
-"""The embodied fire table (tabletop.table, tabletop.embodiment) under real physics: the arm reaches
+"""The embodied fire table (perturb_robot.tabletop.table, perturb_robot.tabletop.embodiment) under
+real physics: the arm reaches
 and presses exactly its own button for each robot action, the partner's mocap hand presses its
 own, a joint action presses both, WAIT presses nothing, the tool never comes near the table top,
 a press cycle fits its simulated time, failed presses raise, and through a whole episode of
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-import tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
+import perturb_robot.tabletop  # noqa: F401  (chooses MUJOCO_GL before MuJoCo loads)
 
 mujoco = pytest.importorskip("mujoco")
 pytest.importorskip("mink")
@@ -26,17 +27,9 @@ pytest.importorskip("dm_control")
 
 from perturb_robot.domains.fire import BURNED, HOUSES, WAIT, FireTask, decode_fire  # noqa: E402
 from perturb_robot.learning.q_learning import q_learning  # noqa: E402
-from perturb_robot.team.colearning import (  # noqa: E402
-    CoLearningConfig,
-    Robot,
-    Round,
-    play_round,
-)
-from perturb_robot.team.partners import make_partner  # noqa: E402
-from perturb_robot.team.session import SimulatedIO  # noqa: E402
-from tabletop.buttons import PRESS_TRAVEL  # noqa: E402
-from tabletop.embodiment import TabletopIO  # noqa: E402
-from tabletop.table import (  # noqa: E402
+from perturb_robot.tabletop.buttons import PRESS_TRAVEL  # noqa: E402
+from perturb_robot.tabletop.embodiment import TabletopIO  # noqa: E402
+from perturb_robot.tabletop.table import (  # noqa: E402
     CYCLE,
     DT_REF,
     MAX_CYCLE,
@@ -45,6 +38,14 @@ from tabletop.table import (  # noqa: E402
     StepReport,
     action_house,
 )
+from perturb_robot.team.colearning import (  # noqa: E402
+    CoLearningConfig,
+    Robot,
+    Round,
+    play_round,
+)
+from perturb_robot.team.partners import make_partner  # noqa: E402
+from perturb_robot.team.session import SimulatedIO  # noqa: E402
 
 ROBOT_ACTIONS = list(range(len(HOUSES)))
 TABLE_TOP_Z = 0.75

@@ -30,6 +30,8 @@ import threading
 import time
 from pathlib import Path
 
+from perturb_robot.errors import HardwareError
+
 HARDWARE_DIR = Path(__file__).resolve().parents[1]
 FIRMWARE_DIR = HARDWARE_DIR / "firmware"
 SIMAVR_DIR = HARDWARE_DIR / "simavr"
@@ -46,11 +48,11 @@ BOOT_SETTLE_S = 0.05  # simulated seconds: setup() and the BOOT line are done by
 ARDUINO_CORE = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h")
 
 
-class BuildError(RuntimeError):
+class BuildError(HardwareError):
     """The firmware or the harness could not be built (message names the missing package)."""
 
 
-class HarnessError(RuntimeError):
+class HarnessError(HardwareError):
     """The harness process failed, died or did not answer."""
 
 

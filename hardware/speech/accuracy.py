@@ -2,7 +2,7 @@
 by espeak-ng and flite at two speeds, with NATO and with plain fire letters, recognized by one
 recognizer kept for the whole run, parsed, and compared with the command that was said.
 
-    python -m hardware.speech.accuracy [--speeds 1.0 1.3] [--voices espeak-ng flite]
+    python -m perturb_robot.hardware.speech.accuracy [--speeds 1.0 1.3] [--voices espeak-ng flite]
         [--letters nato plain] [--engine pocketsphinx|vosk] [--json PATH] [--check 0.95]
 
 Per voice, speed and letter style it reports how many commands came out right, how many as
@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.speech import tts
-from hardware.speech.commands import LETTER_STYLES, Command, utterances
-from hardware.speech.errors import SpeechError
-from hardware.speech.recognizer import Recognizer, make_recognizer
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.commands import LETTER_STYLES, Command, utterances
+from perturb_robot.hardware.speech.errors import SpeechError
+from perturb_robot.hardware.speech.recognizer import Recognizer, make_recognizer
 
 SPEEDS = (1.0, 1.3)
 TARGET = 0.95  # share of commands right with NATO letters (issue 5 §8)

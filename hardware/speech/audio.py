@@ -19,8 +19,8 @@ import numpy as np
 import scipy.io.wavfile
 import scipy.signal
 
-from hardware.speech.errors import AudioDeviceError, AudioFileError
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileError
 
 SAMPLE_RATE = 16_000
 CHUNK = 1024  # samples per chunk handed to a recognizer (64 ms)

@@ -2,7 +2,8 @@
 
 The language is a small tree of words, sequences, alternatives and optional parts
 (:data:`RULES`, :data:`FORMS`). The same tree compiles to the parser's regular expressions here
-and to the JSGF grammar of :mod:`hardware.speech.grammar`, so what the recognizer may hear and
+and to the JSGF grammar of :mod:`perturb_robot.hardware.speech.grammar`, so what the recognizer may
+hear and
 what the parser accepts cannot drift apart.
 
 Who means what. The speaker is the human partner; "you" and "robot" address the robot:

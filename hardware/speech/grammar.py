@@ -1,9 +1,10 @@
 """The JSGF grammar (pocketsphinx) and the phrase list (vosk), generated from the command
-language of :mod:`hardware.speech.commands` — the same tree the parser is compiled from."""
+language of :mod:`perturb_robot.hardware.speech.commands` — the same tree the parser is compiled
+from."""
 
 from __future__ import annotations
 
-from hardware.speech.commands import (
+from perturb_robot.hardware.speech.commands import (
     FORMS,
     LETTER_STYLES,
     RULES,

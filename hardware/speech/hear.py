@@ -1,7 +1,7 @@
 """``hear``: recognize WAV files and print each one's parsed command — for checking a microphone
 set-up and for tests.
 
-    python -m hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
+    python -m perturb_robot.hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
                                    [--vosk-model DIR] [--json [PATH]]
 
 Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
@@ -19,10 +19,10 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from hardware.speech.audio import WavSource
-from hardware.speech.errors import RecognizerFallbackWarning, SpeechError
-from hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.audio import WavSource
+from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, SpeechError
+from perturb_robot.hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
 
 
 def hear_files(
@@ -33,7 +33,8 @@ def hear_files(
     recognizer: Recognizer | None = None,
 ) -> list[dict]:
     """Each file's text and parsed command (None: say again), one recognizer for all files.
-    Raises :class:`~hardware.speech.errors.AudioFileError` for a missing or unreadable file."""
+    Raises :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or
+    unreadable file."""
     if isinstance(paths, str | os.PathLike):
         raise InvalidParameterError(f"paths={paths!r}: expected a list of WAV file paths")
     sources = [WavSource(p) for p in paths]  # every file checked before any decoding

@@ -4,12 +4,14 @@ A recognizer takes 16 kHz mono int16 audio — a whole utterance (:meth:`Recogni
 chunks of one (:meth:`~Recognizer.start_utterance`, :meth:`~Recognizer.feed`,
 :meth:`~Recognizer.end_utterance`), or a whole source cut into utterances
 (:meth:`~Recognizer.listen`) — and returns a :class:`Hypothesis` whose ``result`` is the
-parser's verdict: a :class:`~hardware.speech.commands.Command` or a ``SayAgain``. Every
+parser's verdict: a :class:`~perturb_robot.hardware.speech.commands.Command` or a ``SayAgain``.
+Every
 hypothesis goes through the parser, whatever the engine.
 
 A grammar-constrained decoder maps any sound onto *some* command (white noise often decodes as
 "accept" or "no"), so a command is believed only when the utterance also passes the noise gate
-:func:`~hardware.speech.audio.check_speech` and, where the engine says where its words lie, the
+:func:`~perturb_robot.hardware.speech.audio.check_speech` and, where the engine says where its
+words lie, the
 words cover the loud part of the audio (a pocketsphinx grammar search that does not reach its
 end returns a shorter, valid-looking command such as "you take b." for "you take D and I take
 A"). Otherwise the result is a say-again naming why.
@@ -21,7 +23,7 @@ confidence (``None``): without a lattice pass pocketsphinx has no posterior to g
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
 list; its confidence is the mean of its word confidences. :func:`make_recognizer` picks the
 engine; a missing or broken vosk model gives a
-:class:`~hardware.speech.errors.RecognizerFallbackWarning` naming the problem and the
+:class:`~perturb_robot.hardware.speech.errors.RecognizerFallbackWarning` naming the problem and the
 pocketsphinx recognizer instead.
 """
 
@@ -38,7 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.speech.audio import (
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.audio import (
     SAMPLE_RATE,
     AudioSource,
     UtteranceSplitter,
@@ -46,10 +49,9 @@ from hardware.speech.audio import (
     check_speech,
     uncovered_speech,
 )
-from hardware.speech.commands import Command, SayAgain, parse
-from hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
-from hardware.speech.grammar import jsgf, phrases
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
+from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
+from perturb_robot.hardware.speech.grammar import jsgf, phrases
 
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
@@ -94,7 +96,7 @@ def check_audio(audio: np.ndarray) -> np.ndarray:
     if a.dtype != np.int16 or a.ndim != 1:
         raise InvalidParameterError(
             f"audio of {a.dtype} {a.shape}: expected 1-D int16 samples at {SAMPLE_RATE} Hz "
-            "(see hardware.speech.audio.to_mono16k)"
+            "(see perturb_robot.hardware.speech.audio.to_mono16k)"
         )
     return a
 
@@ -103,7 +105,8 @@ class Recognizer(ABC):
     """Speech to a parsed :class:`Hypothesis`. Subclasses implement ``_start``, ``_feed`` and
     ``_end`` (returning the text heard and a confidence or None), and may tell where the words
     lay (``_word_spans``). ``noise_gate``: believe a command only in an utterance that
-    :func:`~hardware.speech.audio.check_speech` passes and whose loud audio the words cover
+    :func:`~perturb_robot.hardware.speech.audio.check_speech` passes and whose loud audio the words
+    cover
     (less than :data:`MAX_UNCOVERED_S` outside them)."""
 
     engine = ""

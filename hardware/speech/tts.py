@@ -19,10 +19,10 @@ from typing import TextIO
 
 import numpy as np
 
-from hardware.speech.audio import SAMPLE_RATE, WavSource, import_sounddevice
-from hardware.speech.commands import message_sentence
-from hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, WavSource, import_sounddevice
+from perturb_robot.hardware.speech.commands import message_sentence
+from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
 VOICES = ("espeak-ng", "flite")
