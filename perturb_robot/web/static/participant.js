@@ -1,0 +1,224 @@
+// The participant's page: renders the station's snapshots and sends answers that name the
+// prompt they answer. The page holds no state of the task: the server's snapshot is the truth.
+"use strict";
+
+const LEVELS = ["out", "low", "medium", "high", "burned down"];
+const $ = (id) => document.getElementById(id);
+const secret = location.pathname.split("/").pop();
+let ws = null;
+let snap = null; // the last snapshot
+let prompt = null; // the open prompt, with its local deadline
+let pick = { human: null, robot: null };
+let spokenFor = null;
+
+function connect() {
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  ws = new WebSocket(`${proto}://${location.host}/ws/p/${secret}`);
+  ws.onopen = () => setConnection(true);
+  ws.onclose = () => { setConnection(false); setTimeout(connect, 1000); };
+  ws.onmessage = (ev) => {
+    const msg = JSON.parse(ev.data);
+    if (msg.type === "snapshot") render(msg);
+    else if (msg.error) $("feedback").textContent = msg.error;
+  };
+}
+
+function setConnection(up) {
+  const el = $("connection");
+  el.textContent = up ? "connected" : "connection lost: reconnecting…";
+  el.classList.toggle("down", !up);
+}
+
+function send(value) {
+  if (!prompt || !ws || ws.readyState !== WebSocket.OPEN) return;
+  ws.send(JSON.stringify({ type: "answer", prompt: prompt.id, value }));
+  $("feedback").textContent = "";
+}
+
+function show(id) {
+  for (const s of ["intro", "round", "questionnaire", "message"]) $(s).hidden = s !== id;
+}
+
+function render(msg) {
+  const samePrompt = prompt && msg.prompt && msg.prompt.id === prompt.id;
+  snap = msg;
+  const screen = msg.screen;
+  if (msg.prompt) {
+    const deadline = msg.prompt.remaining == null ? null : performance.now() + msg.prompt.remaining * 1000;
+    prompt = { ...msg.prompt, deadline };
+  } else {
+    prompt = null;
+  }
+  if (!samePrompt) pick = { human: null, robot: null };
+  const rnd = screen.round;
+  $("where").textContent = rnd
+    ? `${rnd.session}, round ${rnd.round} — ${rnd.label} — step ${(screen.step || 0) + (screen.phase === "round" ? 1 : 0)} — team reward ${fmt(screen.team_reward)}`
+    : "";
+  if (msg.stopped || screen.phase === "stopped") return message(`The session was stopped: ${msg.stopped || screen.message}`);
+  if (screen.phase === "error") return message(`The session stopped on an error; please call the experimenter. (${screen.message})`);
+  if (screen.phase === "done") return message("The study is complete. Thank you!");
+  if (prompt && prompt.kind === "continue") {
+    show("intro");
+    $("intro-text").textContent = prompt.text;
+    return;
+  }
+  if (prompt && prompt.kind === "likert") return renderLikert(prompt, samePrompt);
+  if (screen.phase === "robot-learning") {
+    const l = screen.learning || {};
+    return message(`The robot is practising (${l.label || ""}): ${Math.round(l.seconds || 0)} s`);
+  }
+  if (screen.phase === "waiting" || !screen.fires) return message("Waiting for the session to start…");
+  show("round");
+  renderFires(prompt && prompt.fires ? prompt.fires : screen.fires);
+  renderTurn(screen);
+  renderLast(screen);
+}
+
+function message(text) {
+  show("message");
+  $("message-text").textContent = text;
+}
+
+function fmt(x) { return x == null ? "—" : (Math.round(x * 10) / 10).toString(); }
+
+function renderFires(levels) {
+  const box = $("fires");
+  box.replaceChildren();
+  levels.forEach((v, i) => {
+    const d = document.createElement("div");
+    d.className = `fire l${v}`;
+    d.dataset.fire = "ABCDE"[i];
+    d.dataset.level = v;
+    const flames = v === 4 ? "▇▇▇" : "🔥".repeat(v);
+    d.innerHTML = `<div class="name">${"ABCDE"[i]}</div><div class="flames">${flames}</div>` +
+      `<div class="level">${v === 4 ? "burned down" : `intensity ${v} (${LEVELS[v]})`}</div>`;
+    box.appendChild(d);
+  });
+}
+
+function choiceButtons(row, actions, onPick, selected) {
+  const span = document.querySelector(`.choices[data-row="${row}"]`);
+  span.replaceChildren();
+  actions.forEach((name, i) => {
+    const b = document.createElement("button");
+    b.textContent = name === "WAIT" ? "Wait" : name;
+    b.dataset.action = i;
+    if (selected === i) b.classList.add("selected");
+    b.onclick = () => onPick(i);
+    span.appendChild(b);
+  });
+}
+
+function renderTurn(screen) {
+  for (const k of ["initiate", "respond", "choose"]) $(`controls-${k}`).hidden = !(prompt && prompt.kind === k);
+  const bubble = $("robot-message");
+  const text = prompt && prompt.robot_message;
+  bubble.hidden = !text;
+  bubble.textContent = text ? `Robot: ${text}` : "";
+  if (text && spokenFor !== prompt.id) { spokenFor = prompt.id; speak(text); }
+  $("opener").textContent = !prompt ? "" : prompt.kind === "initiate"
+    ? "You open this step: suggest actions for both of you, or tell the robot your own action."
+    : "The robot opened this step.";
+  $("countdown").hidden = !(prompt && prompt.deadline != null);
+  if (!prompt) return;
+  const actions = prompt.actions;
+  if (prompt.kind === "initiate") {
+    choiceButtons("human", actions, (i) => { pick.human = i; renderTurn(screen); }, pick.human);
+    choiceButtons("robot", actions, (i) => { pick.robot = i; renderTurn(screen); }, pick.robot);
+    $("do-suggest").disabled = pick.human == null || pick.robot == null;
+    $("do-update").disabled = pick.human == null;
+  } else if (prompt.kind === "respond") {
+    choiceButtons("reject", actions, (i) => send({ type: "reject", human: i }));
+  } else if (prompt.kind === "choose") {
+    choiceButtons("choose", actions, (i) => send({ type: "choose", human: i }));
+  }
+}
+
+function renderLast(screen) {
+  const l = screen.last;
+  if (!l) { $("last").textContent = ""; return; }
+  const said = l.messages.map((m) => `${m.from === "robot" ? "Robot" : "You"}: ${m.text}`).join(" · ");
+  $("last").textContent = `Last step — ${said} → you: ${l.you}, robot: ${l.robot}` +
+    `${l.timed_out ? " (time was up: the robot decided)" : ""}; reward ${fmt(l.reward)}`;
+}
+
+function renderLikert(p, same) {
+  show("questionnaire");
+  const form = $("likert");
+  if (!same || !form.children.length) {
+    form.replaceChildren();
+    for (const s of p.statements) {
+      const div = document.createElement("div");
+      div.className = "statement";
+      div.dataset.key = s.key;
+      div.append(Object.assign(document.createElement("p"), { textContent: s.text }));
+      for (let v = 1; v <= 5; v++) {
+        const label = document.createElement("label");
+        const input = Object.assign(document.createElement("input"), { type: "radio", name: s.key, value: v });
+        input.onchange = likertReady;
+        label.append(input, ` ${v}`);
+        div.append(label);
+      }
+      form.append(div);
+    }
+  }
+  likertReady();
+}
+
+function likertAnswers() {
+  const out = {};
+  for (const s of prompt.statements) {
+    const c = document.querySelector(`input[name="${s.key}"]:checked`);
+    if (!c) return null;
+    out[s.key] = Number(c.value);
+  }
+  return out;
+}
+
+function likertReady() { $("do-likert").disabled = !(prompt && prompt.kind === "likert" && likertAnswers()); }
+
+function speak(text) {
+  if ("speechSynthesis" in window) {
+    try { speechSynthesis.cancel(); speechSynthesis.speak(new SpeechSynthesisUtterance(text)); } catch (e) { /* no voice */ }
+  }
+}
+
+function tick() {
+  if (prompt && prompt.deadline != null) {
+    const left = Math.max(0, (prompt.deadline - performance.now()) / 1000);
+    $("countdown-text").textContent = `${left.toFixed(1)} s`;
+    $("countdown-bar").style.width = `${prompt.time_limit ? (100 * left) / prompt.time_limit : 0}%`;
+  }
+  requestAnimationFrame(tick);
+}
+
+function keyAction(key) {
+  const k = key.toUpperCase();
+  if ("ABCDE".includes(k) && k.length === 1) return "ABCDE".indexOf(k);
+  if (k === "W") return 5;
+  return null;
+}
+
+document.addEventListener("keydown", (ev) => {
+  if (!prompt) return;
+  if (prompt.kind === "continue" && ev.key === "Enter") return send({ type: "continue" });
+  const a = keyAction(ev.key);
+  if (prompt.kind === "initiate") {
+    if (a != null) { if (ev.shiftKey) pick.robot = a; else pick.human = a; renderTurn(snap.screen); }
+    else if (ev.key === "Enter" && pick.human != null && pick.robot != null) send({ type: "suggest", human: pick.human, robot: pick.robot });
+    else if ((ev.key === "u" || ev.key === "U") && pick.human != null) send({ type: "update", human: pick.human });
+  } else if (prompt.kind === "respond") {
+    if (ev.key === "y" || ev.key === "Y") send({ type: "accept" });
+    else if (a != null) send({ type: "reject", human: a });
+  } else if (prompt.kind === "choose" && a != null) {
+    send({ type: "choose", human: a });
+  }
+});
+
+$("begin").onclick = () => send({ type: "continue" });
+$("do-suggest").onclick = () => send({ type: "suggest", human: pick.human, robot: pick.robot });
+$("do-update").onclick = () => send({ type: "update", human: pick.human });
+$("do-accept").onclick = () => send({ type: "accept" });
+$("do-likert").onclick = () => { const a = likertAnswers(); if (a) send({ answers: a }); };
+connect();
+tick();

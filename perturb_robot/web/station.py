@@ -1,0 +1,309 @@
+"""The study station: participants, their conditions, their running sessions and their logs.
+
+One :class:`Station` per log directory. The experimenter creates participants (a validated id,
+a condition by counterbalanced assignment or by hand); each gets an unguessable page link. A
+participant's session runs the same engine as ``perturb-robot session``
+(:func:`~perturb_robot.team.session.run_session`) in its own thread, with the browser as the
+participant, and writes the same log, ``LOG_DIR/ID.jsonl``. The log is the truth: starting a
+participant whose log exists resumes it, and a station started on a directory with unfinished
+logs resumes each of them (each waits, at the step it was on, until its page reconnects).
+
+The registry ``LOG_DIR/station.json`` holds only what the station itself made: ids, conditions,
+link secrets, seeds. Nothing a participant types ever becomes a path.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import threading
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
+from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
+from perturb_robot.team.log import read_log
+from perturb_robot.team.session import config_from_dict, run_session, schedule
+from perturb_robot.web.channel import Channel, SessionStopped
+from perturb_robot.web.participant import BrowserIO
+
+#: Participant ids: letters, digits, ``-`` and ``_``, 1 to 64 characters.
+ID_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
+REGISTRY = "station.json"
+#: What the registry keeps of each participant (made by the station, never typed by them).
+PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment")
+
+
+def check_participant_id(pid: Any) -> str:
+    if not isinstance(pid, str) or not ID_PATTERN.fullmatch(pid):
+        raise InvalidParameterError(
+            f"participant id {pid!r} is not valid: expected 1-64 letters, digits, '-' or '_'"
+        )
+    return pid
+
+
+@dataclass
+class Entry:
+    """One participant as the station knows them."""
+
+    participant: str
+    condition: str
+    secret: str
+    seed: int
+    created: str
+    assignment: str  # "counterbalanced" or "manual"
+    state: str = "created"  # created | running | complete | stopped | error
+    error: str | None = None
+    channel: Channel = field(default_factory=Channel, repr=False)
+    thread: threading.Thread | None = field(default=None, repr=False)
+
+    def record(self) -> dict:
+        return {k: getattr(self, k) for k in PERSISTED}
+
+
+def log_complete(path: Path) -> bool:
+    """Whether a participant log holds the end of every round of its schedule."""
+    recs = read_log(path)
+    header = recs[0]
+    cfg = header.get("config", {})
+    colearning = config_from_dict(cfg["colearning"]) if "colearning" in cfg else None
+    rounds = schedule(header["condition"], colearning or CoLearningConfig(header["condition"]),
+                      cfg.get("practice", True))  # fmt: skip
+    ended = {
+        (r["session"], r["round"]) for r in recs if r["kind"] == "round" and r["phase"] == "end"
+    }
+    return all((r.session, r.round) in ended for r in rounds)
+
+
+class Station:
+    """Participants, sessions and logs under one log directory (see module docstring)."""
+
+    def __init__(
+        self,
+        log_dir: str | os.PathLike,
+        *,
+        cfg: dict[str, Any] | None = None,
+        practice: bool = True,
+        make_io=None,
+    ) -> None:
+        self.log_dir = Path(log_dir)
+        if self.log_dir.exists() and not self.log_dir.is_dir():
+            raise InvalidParameterError(f"--log-dir {self.log_dir} is a file: expected a directory")
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.cfg = dict(cfg or {})
+        CoLearningConfig(**self.cfg)  # refuse bad numbers now, not when a participant starts
+        self.practice = practice
+        self.make_io = make_io or (lambda entry: BrowserIO(entry.channel))
+        self._lock = threading.RLock()
+        self.entries: dict[str, Entry] = {}
+        self._by_secret: dict[str, Entry] = {}
+        self._load_registry()
+
+    # -- registry -----------------------------------------------------------------------------
+    def _registry_path(self) -> Path:
+        return self.log_dir / REGISTRY
+
+    def _load_registry(self) -> None:
+        path = self._registry_path()
+        if not path.exists():
+            return
+        try:
+            doc = json.loads(path.read_text())
+            rows = doc["participants"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise LogFileError(f"station registry {path} is unreadable ({exc})") from None
+        for row in rows:
+            entry = Entry(**{k: row[k] for k in PERSISTED})
+            check_participant_id(entry.participant)
+            self._add(entry)
+            log = self.log_path(entry.participant)
+            if log.exists():
+                entry.state = "complete" if self._complete(log) else "created"
+
+    def _save_registry(self) -> None:
+        path = self._registry_path()
+        doc = {"participants": [e.record() for e in self.entries.values()]}
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.part")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                json.dump(doc, fh, indent=1)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    def _add(self, entry: Entry) -> None:
+        self.entries[entry.participant] = entry
+        self._by_secret[entry.secret] = entry
+
+    @staticmethod
+    def _complete(log: Path) -> bool:
+        try:
+            return log_complete(log)
+        except (PerturbRobotError, KeyError, IndexError):
+            return False
+
+    # -- the experimenter's actions -------------------------------------------------------------
+    def log_path(self, participant: str) -> Path:
+        path = (self.log_dir / f"{check_participant_id(participant)}.jsonl").resolve()
+        if path.parent != self.log_dir.resolve():
+            raise InvalidParameterError(f"participant {participant!r} escapes {self.log_dir}")
+        return path
+
+    def next_condition(self) -> str:
+        """Counterbalanced: the condition with the fewest participants so far (ties in order)."""
+        counts = {c: 0 for c in CONDITIONS}
+        for e in self.entries.values():
+            counts[e.condition] = counts.get(e.condition, 0) + 1
+        return min(CONDITIONS, key=lambda c: counts[c])
+
+    def create(self, participant: str, condition: str | None = None) -> Entry:
+        check_participant_id(participant)
+        with self._lock:
+            if participant in self.entries:
+                raise InvalidParameterError(f"participant {participant!r} exists already")
+            if self.log_path(participant).exists():
+                raise InvalidParameterError(
+                    f"a log for {participant!r} exists in {self.log_dir} but the station does "
+                    "not know it: choose another id (the log is left as it is)"
+                )
+            if condition in (None, "", "auto"):
+                condition, how = self.next_condition(), "counterbalanced"
+            elif condition in CONDITIONS:
+                how = "manual"
+            else:
+                raise InvalidParameterError(
+                    f"condition {condition!r} is not valid: expected auto or one of "
+                    + ", ".join(CONDITIONS)
+                )
+            entry = Entry(
+                participant=participant,
+                condition=condition,
+                secret=secrets.token_urlsafe(18),
+                seed=zlib.crc32(participant.encode()) % 1_000_000,
+                created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                assignment=how,
+            )
+            self._add(entry)
+            self._save_registry()
+            return entry
+
+    def start(self, participant: str) -> Entry:
+        """Start (or, when its log exists, resume) a participant's session."""
+        with self._lock:
+            entry = self.get(participant)
+            if entry.thread is not None and entry.thread.is_alive():
+                raise InvalidParameterError(f"participant {participant!r} is running already")
+            log = self.log_path(participant)
+            if log.exists() and self._complete(log):
+                entry.state = "complete"
+                raise InvalidParameterError(f"participant {participant!r} has completed the study")
+            entry.channel.restart()
+            entry.state, entry.error = "running", None
+            resume = log.exists()
+            entry.thread = threading.Thread(
+                target=self._run, args=(entry, resume), name=f"session-{participant}", daemon=True
+            )
+            entry.thread.start()
+            return entry
+
+    def stop(self, participant: str, reason: str = "stopped by the experimenter") -> Entry:
+        entry = self.get(participant)
+        entry.channel.stop(reason)
+        if entry.thread is not None:
+            entry.thread.join(5.0)
+        return entry
+
+    def resume_unfinished(self) -> list[str]:
+        """Resume every registered participant whose log exists and is not complete."""
+        started = []
+        for pid, entry in list(self.entries.items()):
+            log = self.log_path(pid)
+            if entry.state == "created" and log.exists() and not self._complete(log):
+                self.start(pid)
+                started.append(pid)
+        return started
+
+    def shutdown(self) -> None:
+        for entry in self.entries.values():
+            if entry.thread is not None and entry.thread.is_alive():
+                entry.channel.stop("the station shut down")
+        for entry in self.entries.values():
+            if entry.thread is not None:
+                entry.thread.join(5.0)
+
+    # -- lookups ---------------------------------------------------------------------------------
+    def get(self, participant: str) -> Entry:
+        check_participant_id(participant)
+        try:
+            return self.entries[participant]
+        except KeyError:
+            raise InvalidParameterError(f"no participant {participant!r} at this station") from None
+
+    def by_secret(self, secret: str) -> Entry | None:
+        return self._by_secret.get(secret)
+
+    def status(self) -> list[dict]:
+        rows = []
+        for e in self.entries.values():
+            snap = e.channel.snapshot()
+            screen, prompt = snap["screen"], snap["prompt"]
+            rnd = screen.get("round") or {}
+            log = self.log_path(e.participant)
+            rows.append(
+                {
+                    "participant": e.participant,
+                    "condition": e.condition,
+                    "assignment": e.assignment,
+                    "state": e.state,
+                    "error": e.error,
+                    "phase": screen.get("phase"),
+                    "session": rnd.get("session"),
+                    "round": rnd.get("round"),
+                    "step": screen.get("step"),
+                    "team_reward": screen.get("team_reward"),
+                    "time_left": None if prompt is None else prompt.get("remaining"),
+                    "waiting_for": None if prompt is None else prompt.get("kind"),
+                    "connected": snap["pages"] > 0,
+                    "log": log.name if log.exists() else None,
+                    "log_bytes": log.stat().st_size if log.exists() else 0,
+                    "link": f"/p/{e.secret}",
+                }
+            )
+        return rows
+
+    # -- the session thread ----------------------------------------------------------------------
+    def _run(self, entry: Entry, resume: bool) -> None:
+        io = self.make_io(entry)
+        cfg = CoLearningConfig(condition=entry.condition, **self.cfg)
+        try:
+            run_session(
+                entry.participant,
+                entry.condition,
+                io,
+                self.log_path(entry.participant),
+                cfg=cfg,
+                seed=entry.seed,
+                practice=self.practice,
+                resume=resume,
+            )
+            entry.state = "complete"
+            entry.channel.show(phase="done")
+        except SessionStopped as exc:
+            entry.state = "stopped"
+            entry.error = str(exc)
+            entry.channel.show(phase="stopped", message=str(exc))
+        except PerturbRobotError as exc:
+            entry.state, entry.error = "error", str(exc)
+            entry.channel.show(phase="error", message=str(exc))
+        except Exception as exc:  # shown to the experimenter; the log stays as it was
+            entry.state, entry.error = "error", f"{type(exc).__name__}: {exc}"
+            entry.channel.show(phase="error", message=entry.error)

@@ -1,0 +1,114 @@
+"""Write the README's result lines from result files — never by hand.
+
+The README marks each generated block::
+
+    <!-- results:KIND FILE -->
+    ...generated lines...
+    <!-- /results -->
+
+where KIND is ``reproduce`` (a ``reproduce.json``), ``bench`` (``bench --json``) or ``sweep``
+(``sweep-comm --json``) and FILE is relative to the repository root. ``python
+scripts/readme_results.py`` rewrites every block from its file; ``--check`` only reports blocks that
+differ (exit 1), which the test suite runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(
+    r"(<!-- results:(?P<kind>\w+) (?P<file>\S+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S
+)
+
+
+def _seconds(x: float | None) -> str:
+    if x is None:
+        return "—"
+    return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
+
+
+def render_bench(doc: dict) -> str:
+    rows = [
+        "| name | measured (median) | paper | target | meets |",
+        "|---|---|---|---|---|",
+    ]
+    for r in doc["results"]:
+        ok = {None: "report", True: "yes", False: "**no**"}[r["meets_target"]]
+        target = "—" if r["target_seconds"] is None else f"≤ {_seconds(r['target_seconds'])}"
+        paper = r.get("paper_note") or _seconds(r["paper_seconds"])
+        rows.append(
+            f"| `{r['name']}` | {_seconds(r['seconds'])} (of {r['repeats']}) | {paper} | "
+            f"{target} | {ok} |"
+        )
+    m = doc.get("machine", {})
+    rows.append("")
+    rows.append(f"Measured on {m.get('cpus', '?')} cores, numpy {m.get('numpy', '?')}, "
+                f"numba {m.get('numba', '?')}.")  # fmt: skip
+    return "\n".join(rows)
+
+
+def render_reproduce(doc: dict) -> str:
+    from perturb_robot.experiments.reproduce import _claims
+
+    lines = []
+    for domain, res in doc["domains"].items():
+        cfg = res["config"]
+        lines.append(
+            f"- **{domain}** ({cfg['runs']} runs × {len(res['tasks'])} test tasks, "
+            f"{doc['profile']} profile, seed {doc['seed']}):"
+        )
+        for claim, got, ok in _claims(domain, res, doc["domains"]):
+            lines.append(f"  - {claim}: {got} — {'holds' if ok else '**does not hold**'}")
+    lines.append(f"\nWhole run: {doc['seconds']:.0f} s on this machine.")
+    return "\n".join(lines)
+
+
+RENDER: dict[str, Callable[[dict], str]] = {"bench": render_bench, "reproduce": render_reproduce}
+
+
+def regenerate(text: str, root: Path = ROOT) -> tuple[str, list[str]]:
+    """The README with every block rewritten, and the names of the blocks that changed."""
+    changed: list[str] = []
+
+    def sub(m: re.Match) -> str:
+        kind, file = m["kind"], m["file"]
+        if kind not in RENDER:
+            raise SystemExit(
+                f"readme_results: unknown block kind {kind!r}: expected {list(RENDER)}"
+            )
+        path = root / file
+        if not path.is_file():
+            raise SystemExit(f"readme_results: {file} (block {kind}) does not exist")
+        body = RENDER[kind](json.loads(path.read_text())) + "\n"
+        if body != m["body"]:
+            changed.append(f"{kind} {file}")
+        return m.group(1) + body + m.group(5)
+
+    return BLOCK.sub(sub, text), changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="report stale blocks, change nothing")
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    args = ap.parse_args(argv)
+    readme = Path(args.readme)
+    new, changed = regenerate(readme.read_text(), readme.resolve().parent)
+    if args.check:
+        for c in changed:
+            print(f"stale README block: {c} (run python scripts/readme_results.py)")
+        return 1 if changed else 0
+    if changed:
+        readme.write_text(new)
+    print(f"{len(changed)} block(s) rewritten" if changed else "README results are current")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
