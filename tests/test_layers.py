@@ -26,13 +26,14 @@ LAYERS: dict[str, int] = {
     "experiments": 4,
     "tabletop": 5,
     "hardware": 5,
+    "web": 5,
     "cli": 7,
 }
 ALIASES = {"__main__": "cli"}
 FOUNDATION = 0
-# Embodiments are peers; the hardware session may drive the tabletop arm, but only lazily and
-# never the reverse.
-PEER_EDGES = {("hardware", "tabletop")}
+# Embodiments and the browser front end are peers; the hardware session may drive the tabletop
+# arm and the browser may show either, never the reverse.
+PEER_EDGES = {("hardware", "tabletop"), ("web", "tabletop"), ("web", "hardware")}
 
 
 def _layer_of(module: str) -> tuple[str, int]:

@@ -50,6 +50,9 @@ function render(msg) {
     prompt = null;
   }
   if (!samePrompt) pick = { human: null, robot: null };
+  document.body.dataset.prompt = prompt ? prompt.id : "";
+  document.body.dataset.kind = prompt ? prompt.kind : "";
+  document.body.dataset.phase = screen.phase;
   const rnd = screen.round;
   $("where").textContent = rnd
     ? `${rnd.session}, round ${rnd.round} — ${rnd.label} — step ${(screen.step || 0) + (screen.phase === "round" ? 1 : 0)} — team reward ${fmt(screen.team_reward)}`

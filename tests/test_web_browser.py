@@ -1,0 +1,268 @@
+"""The study station in a real browser: Playwright drives Debian's Chromium against
+``perturb-robot serve``'s app on localhost. A scripted participant clicks through a quick
+session; its log validates and ``analyze`` reads it; the Likert answers are the ones clicked; a
+reload mid-round loses and duplicates nothing; two participants play at once; the dashboard and
+its API refuse a missing token."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("playwright.sync_api")
+uvicorn = pytest.importorskip("uvicorn")
+
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+from perturb_robot.team.log import read_log  # noqa: E402
+from perturb_robot.web.app import StationApp  # noqa: E402
+from perturb_robot.web.station import Station  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+if not Path(CHROMIUM).exists():
+    pytest.skip("no Chromium here (apt-get install chromium)", allow_module_level=True)
+
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+QUICK = {
+    "offline_episodes": 2000,
+    "round_episodes": 200,
+    "decision_episodes": 20,
+    "horizon_rounds": 2,
+    "test_tasks": ((9, 2),),
+}
+TOKEN = "test-token-123"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, log_dir: Path) -> None:
+        self.station = Station(log_dir, cfg=QUICK)
+        self.web = StationApp(self.station, token=TOKEN)
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        cfg = uvicorn.Config(self.web.app, host="127.0.0.1", port=self.port, log_level="warning")
+        self.server = uvicorn.Server(cfg)
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            assert time.monotonic() < deadline, "server did not start"
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(10)
+
+
+@pytest.fixture
+def server(tmp_path):
+    s = Server(tmp_path / "logs")
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+def _dashboard(browser, server):
+    ctx = browser.new_context()
+    page = ctx.new_page()
+    page.goto(f"{server.url}/?token={TOKEN}")
+    page.wait_for_selector("#connection:text('live')")
+    return ctx, page
+
+
+def _create_and_start(page, pid: str, condition: str = "auto") -> str:
+    page.fill("#pid", pid)
+    page.select_option("#condition", condition)
+    page.click("#create button[type=submit]")
+    row = page.locator(f"tr[data-participant='{pid}']")
+    row.wait_for()
+    row.locator("button.start").click()
+    page.wait_for_selector(f"tr[data-participant='{pid}'][data-state='running']")
+    return row.locator("a.plink").get_attribute("href")
+
+
+LIKERT_PATTERN = [5, 4, 2, 1, 3]
+
+
+def _play(page, *, stop_after: int | None = None, reload_at: int | None = None) -> dict:
+    """Answer every prompt by clicking until the study is complete; returns what was clicked."""
+    clicked: dict = {"likert": [], "prompts": 0, "reloaded": False}
+    seen = set()
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        body = page.locator("body")
+        phase, pid, kind = (
+            body.get_attribute(a) for a in ("data-phase", "data-prompt", "data-kind")
+        )
+        if phase == "done":
+            return clicked
+        if not pid or pid in seen:
+            page.wait_for_timeout(50)
+            continue
+        if reload_at is not None and not clicked["reloaded"] and clicked["prompts"] == reload_at:
+            clicked["reloaded"] = True
+            page.reload()
+            page.wait_for_selector("body[data-prompt]:not([data-prompt=''])")
+            after = page.locator("body").get_attribute("data-prompt")
+            clicked["prompt_before_reload"], clicked["prompt_after_reload"] = pid, after
+            continue
+        seen.add(pid)
+        clicked["prompts"] += 1
+        n = clicked["prompts"]
+        if kind == "continue":
+            page.click("#begin")
+        elif kind == "initiate":
+            page.click(".choices[data-row='human'] button[data-action='1']")
+            if n % 2:
+                page.click(".choices[data-row='robot'] button[data-action='3']")
+                page.click("#do-suggest")
+            else:
+                page.keyboard.press("u")
+        elif kind == "respond":
+            if n % 3:
+                page.keyboard.press("y")
+            else:
+                page.click(".choices[data-row='reject'] button[data-action='2']")
+        elif kind == "choose":
+            page.keyboard.press("c")
+        elif kind == "likert":
+            statements = page.locator("form#likert .statement")
+            answers = {}
+            for i in range(statements.count()):
+                st = statements.nth(i)
+                v = LIKERT_PATTERN[i % len(LIKERT_PATTERN)]
+                st.locator(f"input[value='{v}']").check()
+                answers[st.get_attribute("data-key")] = v
+            page.click("#do-likert")
+            clicked["likert"].append(answers)
+        if stop_after is not None and n >= stop_after:
+            return clicked
+    raise AssertionError(f"the session did not finish; last phase {phase!r}, prompt {pid!r}")
+
+
+def _steps(log: Path) -> list[tuple]:
+    return [(r["session"], r["round"], r["step"]) for r in read_log(log) if r["kind"] == "step"]
+
+
+def test_dashboard_refuses_a_missing_token(browser, server):
+    page = browser.new_page()
+    resp = page.goto(server.url + "/")
+    assert resp.status == 401
+    assert "token" in page.content().lower()
+    api = page.request.get(server.url + "/api/status")
+    assert api.status == 401
+    wrong = page.request.get(server.url + "/api/status", headers={"Authorization": "token nope"})
+    assert wrong.status == 401
+    closed = page.evaluate(
+        """(url) => new Promise((done) => {
+            const ws = new WebSocket(url);
+            ws.onopen = () => done("open");
+            ws.onclose = (e) => done("closed");
+        })""",
+        server.url.replace("http", "ws") + "/ws/dashboard",
+    )
+    assert closed == "closed"
+    assert page.request.get(server.url + "/p/not-a-secret").status == 404
+    page.close()
+
+
+def test_scripted_participant_plays_a_session_end_to_end(browser, server, tmp_path):
+    ctx, dash = _dashboard(browser, server)
+    link = _create_and_start(dash, "P01", "perturbation-adapt")
+    page = ctx.new_page()
+    page.goto(link)
+    clicked = _play(page)
+    page.wait_for_selector("#message-text:text('complete')")
+    log = server.station.log_path("P01")
+    records = read_log(log)  # validates every record against the schema
+    assert records[0]["kind"] == "header" and records[0]["participant"] == "P01"
+    steps = _steps(log)
+    assert len(steps) == len(set(steps)) > 0
+    logged = [r["answers"] for r in records if r["kind"] == "questionnaire"]
+    assert logged == clicked["likert"] and len(logged) == 6
+    assert not any(r["timed_out"] for r in records if r["kind"] == "step")
+    cmd = [sys.executable, "-m", "perturb_robot", "analyze", str(log)]
+    out = subprocess.run([*cmd, "--json", str(tmp_path / "a.json")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "a.json").read_text())
+    assert doc["participants"] == 1
+    assert doc["conditions"]["perturbation-adapt"]["tests"]["test-1"]["rewards"]
+    # The dashboard shows the finished session and offers its log.
+    dash.wait_for_selector("tr[data-participant='P01'][data-state='complete']")
+    assert dash.locator("tr[data-participant='P01'] a[href$='/log']").count() == 1
+    ctx.close()
+
+
+def test_reload_mid_round_loses_and_duplicates_nothing(browser, server):
+    ctx, dash = _dashboard(browser, server)
+    link = _create_and_start(dash, "P02")
+    page = ctx.new_page()
+    page.goto(link)
+    clicked = _play(page, reload_at=5)
+    assert clicked["reloaded"]
+    assert clicked["prompt_before_reload"] == clicked["prompt_after_reload"]
+    steps = _steps(server.station.log_path("P02"))
+    assert len(steps) == len(set(steps))
+    by_round: dict = {}
+    for s, r, k in steps:
+        by_round.setdefault((s, r), []).append(k)
+    for ks in by_round.values():
+        assert ks == list(range(len(ks)))  # no gaps, no repeats
+    ctx.close()
+
+
+def test_two_participants_at_once(browser, server):
+    ctx, dash = _dashboard(browser, server)
+    links = [_create_and_start(dash, pid) for pid in ("P03", "P04")]
+    conditions = {r["participant"]: r["condition"] for r in server.station.status()}
+    assert conditions["P03"] != conditions["P04"]  # counterbalanced
+    pages = [ctx.new_page() for _ in links]
+    for p, link in zip(pages, links, strict=True):
+        p.goto(link)
+    results: dict = {}
+    # Interleave: a few prompts each, in turn, until both finish.
+    done = set()
+    while len(done) < 2:
+        for i, p in enumerate(pages):
+            if i in done:
+                continue
+            if p.locator("body").get_attribute("data-phase") == "done":
+                done.add(i)
+                continue
+            results[i] = _play(p, stop_after=2)
+    for pid in ("P03", "P04"):
+        records = read_log(server.station.log_path(pid))
+        assert records[0]["participant"] == pid
+        ends = [r for r in records if r["kind"] == "round" and r["phase"] == "end"]
+        assert ends[-1]["session"] == "test-1"
+    ctx.close()
