@@ -58,8 +58,8 @@ def _free_port() -> int:
 
 
 class Server:
-    def __init__(self, log_dir: Path) -> None:
-        self.station = Station(log_dir, cfg=QUICK)
+    def __init__(self, log_dir: Path, embodiment: str = "none") -> None:
+        self.station = Station(log_dir, cfg=QUICK, embodiment=embodiment)
         self.web = StationApp(self.station, token=TOKEN)
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -266,3 +266,25 @@ def test_two_participants_at_once(browser, server):
         ends = [r for r in records if r["kind"] == "round" and r["phase"] == "end"]
         assert ends[-1]["session"] == "test-1"
     ctx.close()
+
+
+def test_live_table_view_delivers_frames(browser, tmp_path):
+    server = Server(tmp_path / "logs", embodiment="tabletop")
+    try:
+        ctx, dash = _dashboard(browser, server)
+        link = _create_and_start(dash, "P05")
+        page = ctx.new_page()
+        page.goto(link)
+        _play(page, stop_after=4)  # the introduction, then the first practice steps (presses)
+        page.wait_for_function("window.liveFrames > 5", timeout=120_000)
+        entry = server.station.get("P05")
+        assert entry.live is not None and entry.live.count > 5
+        img = page.locator("#live")
+        assert img.is_visible()
+        assert page.evaluate("document.getElementById('live').naturalWidth") == 640
+        fps = entry.live.fps()
+        print(f"live view: {entry.live.count} frames rendered, {fps:.1f} fps in the last burst")
+        server.station.stop("P05")
+        ctx.close()
+    finally:
+        server.close()

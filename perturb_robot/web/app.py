@@ -63,6 +63,7 @@ class StationApp:
                 Route("/api/analysis.png", self.api_analysis_png),
                 WebSocketRoute("/ws/p/{secret}", self.ws_participant),
                 WebSocketRoute("/ws/dashboard", self.ws_dashboard),
+                WebSocketRoute("/ws/live/{secret}", self.ws_live),
                 Mount("/static", StaticFiles(directory=STATIC), name="static"),
             ],
             lifespan=self._lifespan,
@@ -282,6 +283,40 @@ class StationApp:
             await self._stream(ws, [channel], make, on_message)
         finally:
             channel.disconnect()
+
+    async def ws_live(self, ws: WebSocket) -> None:
+        """The live table view: each new JPEG frame as one binary message (newest only)."""
+        entry = self.station.by_secret(ws.path_params["secret"])
+        if entry is None or not self._same_origin(ws):
+            await ws.close(code=4403)
+            return
+        await ws.accept()
+        loop = asyncio.get_running_loop()
+        fresh = asyncio.Event()
+        closed = asyncio.create_task(ws.receive())  # the page sends nothing: this ends on close
+        unsub = None
+        sent = 0
+        try:
+            while not closed.done():
+                fresh.clear()
+                live = entry.live
+                if live is not None and unsub is None:
+                    unsub = live.subscribe(lambda: loop.call_soon_threadsafe(fresh.set))
+                if live is not None:
+                    count, jpeg = live.latest()
+                    if jpeg is not None and count != sent:
+                        sent = count
+                        await ws.send_bytes(jpeg)
+                        continue
+                waiter = asyncio.create_task(fresh.wait())
+                await asyncio.wait({waiter, closed}, timeout=1.0, return_when="FIRST_COMPLETED")
+                waiter.cancel()
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        finally:
+            closed.cancel()
+            if unsub is not None:
+                unsub()
 
     async def ws_dashboard(self, ws: WebSocket) -> None:
         if not self._authorized(ws) or not self._same_origin(ws):

@@ -30,11 +30,14 @@ from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
 from perturb_robot.team.log import read_log
 from perturb_robot.team.session import config_from_dict, run_session, schedule
 from perturb_robot.web.channel import Channel, SessionStopped
+from perturb_robot.web.live import LiveFrames
 from perturb_robot.web.participant import BrowserIO
 
 #: Participant ids: letters, digits, ``-`` and ``_``, 1 to 64 characters.
 ID_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
 REGISTRY = "station.json"
+#: What can embody a browser session: nothing (the abstract task) or the MuJoCo table.
+EMBODIMENTS = ("none", "tabletop")
 #: What the registry keeps of each participant (made by the station, never typed by them).
 PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment")
 
@@ -60,6 +63,7 @@ class Entry:
     state: str = "created"  # created | running | complete | stopped | error
     error: str | None = None
     channel: Channel = field(default_factory=Channel, repr=False)
+    live: LiveFrames | None = field(default=None, repr=False)
     thread: threading.Thread | None = field(default=None, repr=False)
 
     def record(self) -> dict:
@@ -89,6 +93,7 @@ class Station:
         *,
         cfg: dict[str, Any] | None = None,
         practice: bool = True,
+        embodiment: str = "none",
         make_io=None,
     ) -> None:
         self.log_dir = Path(log_dir)
@@ -98,7 +103,12 @@ class Station:
         self.cfg = dict(cfg or {})
         CoLearningConfig(**self.cfg)  # refuse bad numbers now, not when a participant starts
         self.practice = practice
-        self.make_io = make_io or (lambda entry: BrowserIO(entry.channel))
+        if embodiment not in EMBODIMENTS:
+            raise InvalidParameterError(
+                f"embodiment {embodiment!r} is not valid: expected one of {', '.join(EMBODIMENTS)}"
+            )
+        self.embodiment = embodiment
+        self.make_io = make_io or self._make_io
         self._lock = threading.RLock()
         self.entries: dict[str, Entry] = {}
         self._by_secret: dict[str, Entry] = {}
@@ -279,6 +289,18 @@ class Station:
                 }
             )
         return rows
+
+    def _make_io(self, entry: Entry):
+        """The participant's page, embodied on the MuJoCo table when asked (built in the
+        session's thread, where its GL context then lives)."""
+        io = BrowserIO(entry.channel)
+        if self.embodiment == "tabletop":
+            from perturb_robot.tabletop.embodiment import TabletopIO
+
+            entry.live = entry.live or LiveFrames()
+            entry.channel.show(live=True)
+            return TabletopIO(io, on_frame=entry.live.push)
+        return io
 
     # -- the session thread ----------------------------------------------------------------------
     def _run(self, entry: Entry, resume: bool) -> None:

@@ -72,9 +72,28 @@ function render(msg) {
   }
   if (screen.phase === "waiting" || !screen.fires) return message("Waiting for the session to start…");
   show("round");
+  if (screen.live) watchTable();
   renderFires(prompt && prompt.fires ? prompt.fires : screen.fires);
   renderTurn(screen);
   renderLast(screen);
+}
+
+let liveSocket = null;
+window.liveFrames = 0;
+function watchTable() {
+  if (liveSocket) return;
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  liveSocket = new WebSocket(`${proto}://${location.host}/ws/live/${secret}`);
+  liveSocket.binaryType = "blob";
+  const img = $("live");
+  img.hidden = false;
+  liveSocket.onmessage = (ev) => {
+    const old = img.src;
+    img.src = URL.createObjectURL(ev.data);
+    if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+    window.liveFrames += 1;
+  };
+  liveSocket.onclose = () => { liveSocket = null; };
 }
 
 function message(text) {
