@@ -480,6 +480,26 @@ def cmd_hardware(args: argparse.Namespace) -> int:
     return 0 if report["ok"] else 1
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    from perturb_robot.web.app import serve
+
+    quick = (
+        {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
+        if args.quick
+        else None
+    )
+    serve(
+        host=args.host,
+        port=args.port,
+        log_dir=args.log_dir,
+        token=args.token,
+        cfg=quick,
+        embodiment=args.embodiment,
+        announce=lambda m: print(m, flush=True),
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="perturb-robot",
@@ -664,6 +684,17 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--seed", type=int, default=0)
     de.add_argument("--json", metavar="PATH", help="also write the summary here")
     de.set_defaults(func=cmd_demo)
+
+    sv = sub.add_parser("serve", help="the study station in the browser: dashboard and pages")
+    sv.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
+    sv.add_argument("--port", type=int, default=8000)
+    sv.add_argument("--log-dir", default="logs", metavar="DIR")
+    sv.add_argument("--embodiment", choices=("none", "tabletop"), default="none")
+    sv.add_argument("--token", help="the dashboard token (default: a new random one, printed)")
+    sv.add_argument(
+        "--quick", action="store_true", help="fewer simulated episodes (rehearsals, not studies)"
+    )
+    sv.set_defaults(func=cmd_serve)
 
     he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")
     he.add_argument("files", nargs="+", metavar="FILE.wav")

@@ -342,12 +342,13 @@ def serve(
     token: str | None = None,
     cfg: dict[str, Any] | None = None,
     practice: bool = True,
+    embodiment: str = "none",
     announce=print,
 ) -> None:
     """Run the station until interrupted; prints the dashboard's link with its token."""
     import uvicorn
 
-    station = Station(log_dir, cfg=cfg, practice=practice)
+    station = Station(log_dir, cfg=cfg, practice=practice, embodiment=embodiment)
     web = StationApp(station, token)
     resumed = station.resume_unfinished()
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host

@@ -8,6 +8,7 @@ the page keeps the last one. A slow page gets the newest frame, never a backlog.
 from __future__ import annotations
 
 import io
+import itertools
 import threading
 import time
 from collections import deque
@@ -51,7 +52,7 @@ class LiveFrames:
         intervals shorter than ``gap`` (longer ones are pauses between presses)."""
         with self._lock:
             t = list(self._times)
-        moving = [b - a for a, b in zip(t, t[1:], strict=False) if 0 < b - a < gap]
+        moving = [b - a for a, b in itertools.pairwise(t) if 0 < b - a < gap]
         return len(moving) / sum(moving) if moving else None
 
     def subscribe(self, listener: Callable[[], None]) -> Callable[[], None]:
