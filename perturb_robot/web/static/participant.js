@@ -111,8 +111,9 @@ function renderFires(levels) {
     d.className = `fire l${v}`;
     d.dataset.fire = "ABCDE"[i];
     d.dataset.level = v;
-    const flames = v === 4 ? "▇▇▇" : "🔥".repeat(v);
-    d.innerHTML = `<div class="name">${"ABCDE"[i]}</div><div class="flames">${flames}</div>` +
+    // Intensity as a meter of three segments (as the table's three lights per cup).
+    const meter = [1, 2, 3].map((k) => `<span class="seg${v !== 4 && k <= v ? " on" : ""}"></span>`).join("");
+    d.innerHTML = `<div class="name">${"ABCDE"[i]}</div><div class="meter">${meter}</div>` +
       `<div class="level">${v === 4 ? "burned down" : `intensity ${v} (${LEVELS[v]})`}</div>`;
     box.appendChild(d);
   });
