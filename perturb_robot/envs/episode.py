@@ -93,14 +93,14 @@ def render_state(mdp: TeamMDP, s: int) -> str:
 class Episode:
     """One episode of ``mdp``: state, step count, and the MDP's own step.
 
-    ``start`` is a start mode of :meth:`TeamMDP.start_states` (``"task"``, ``"random"`` or a list
-    of state indices); ``horizon`` is the most steps before the episode is truncated.
+    ``start_mode`` is a start mode of :meth:`TeamMDP.start_states` (``"task"``, ``"random"`` or a
+    list of state indices); ``horizon`` is the most steps before the episode is truncated.
     """
 
-    def __init__(self, mdp: TeamMDP, *, horizon: int = HORIZON, start="task") -> None:
+    def __init__(self, mdp: TeamMDP, *, horizon: int = HORIZON, start_mode="task") -> None:
         self.mdp = check_mdp(mdp)
         self.horizon = check_positive_int("horizon", horizon)
-        self.starts = mdp.start_states(start)
+        self.starts = mdp.start_states(start_mode)
         self.kind, (self.p, self.cells) = mdp.kernel_kind, mdp.kernel_params()
         self.work = np.zeros(WORK_SIZE, dtype=np.int64)
         self.state = int(self.starts[0])

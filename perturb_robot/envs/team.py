@@ -58,7 +58,7 @@ class TeamParallelEnv(ParallelEnv):
         mdp: the task (:class:`~perturb_robot.domains.FireTask`, :class:`GridTask`).
         communication: run Fig. 9's exchange before each MDP step (two agents only).
         horizon: most MDP steps per episode.
-        start: where episodes start (``"task"``, ``"random"`` or a list of state indices).
+        start_mode: where episodes start (``"task"``, ``"random"`` or a list of state indices).
         on_reject: after the robot's suggestion is rejected, ``"best_response"`` (the robot names
             its action again) or ``"keep"`` (it keeps its suggested action).
         render_mode: None or ``"ansi"``.
@@ -79,7 +79,7 @@ class TeamParallelEnv(ParallelEnv):
         *,
         communication: bool = False,
         horizon: int = HORIZON,
-        start="task",
+        start_mode="task",
         on_reject: str = "best_response",
         render_mode: str | None = None,
     ) -> None:
@@ -94,7 +94,7 @@ class TeamParallelEnv(ParallelEnv):
             )
         self.render_mode = render_mode
         self.communication = bool(communication)
-        self.episode = Episode(mdp, horizon=horizon, start=start)
+        self.episode = Episode(mdp, horizon=horizon, start_mode=start_mode)
         self.dialogue = Dialogue(mdp.n_actions, on_reject=on_reject)
         self.possible_agents = list(mdp.agent_names)
         self.agents: list[str] = []
@@ -239,7 +239,7 @@ def parallel_env(
     goal: Sequence[int] | None = None,
     communication: bool = False,
     horizon: int = HORIZON,
-    start="task",
+    start_mode="task",
     on_reject: str = "best_response",
     render_mode: str | None = None,
     **task_options,
@@ -247,7 +247,7 @@ def parallel_env(
     """The fire task (``wind``, ``dryness``) or the GridWorld (``goal``) as a ``ParallelEnv``;
     ``task_options`` (``initial``, ``start`` cells, costs, …) go to the task."""
     mdp = make_mdp(domain, wind=wind, dryness=dryness, goal=goal, **task_options)
-    return TeamParallelEnv(mdp, communication=communication, horizon=horizon, start=start,
+    return TeamParallelEnv(mdp, communication=communication, horizon=horizon, start_mode=start_mode,
                            on_reject=on_reject, render_mode=render_mode)  # fmt: skip
 
 
