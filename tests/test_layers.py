@@ -24,6 +24,7 @@ LAYERS: dict[str, int] = {
     "learning": 2,
     "team": 3,
     "experiments": 4,
+    "envs": 4,
     "tabletop": 5,
     "hardware": 5,
     "cli": 7,
