@@ -60,7 +60,7 @@ class RobotEnv(gymnasium.Env):
             :class:`~perturb_robot.envs.team.TeamParallelEnv`.
     """
 
-    metadata: ClassVar[dict] = {"render_modes": ["ansi"]}
+    metadata: ClassVar[dict] = {"render_modes": ["ansi"], "render_fps": 4}
 
     def __init__(
         self,

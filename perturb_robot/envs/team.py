@@ -71,6 +71,7 @@ class TeamParallelEnv(ParallelEnv):
         "name": "perturb_robot_team_v0",
         "render_modes": list(RENDER_MODES),
         "is_parallelizable": True,
+        "render_fps": 4,
     }
 
     def __init__(
