@@ -145,8 +145,10 @@ class Dialogue:
             raise InvalidStateError(
                 f"a {msg.type!r} message in phase {self.phase!r}: expected {' or '.join(allowed)}"
             )
-        need = ("human_action", "robot_action") if msg.type == "suggest" else ()
-        if msg.type in ("update", "reject"):
+        need: tuple[str, ...] = ()
+        if msg.type == "suggest":
+            need = ("human_action", "robot_action")
+        elif msg.type in ("update", "reject"):
             need = ("human_action",) if msg.sender == "human" else ("robot_action",)
         for field in need:
             value = getattr(msg, field)

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from perturb_robot.domains import DOMAINS, FireTask, GridTask, TeamMDP, check_domain
-from perturb_robot.domains.fire import N_HOUSES, N_LEVELS, decode_fire
+from perturb_robot.domains.fire import HOUSES, N_HOUSES, N_LEVELS, decode_fire
 from perturb_robot.errors import InvalidParameterError, InvalidStateError, check_positive_int
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
 from perturb_robot.learning.params import QParams
@@ -70,23 +70,30 @@ def state_observation(mdp: TeamMDP, s: int) -> np.ndarray:
     """The state index ``s`` as the vector :func:`state_space` describes."""
     if isinstance(mdp, FireTask):
         return np.array(decode_fire(s), dtype=np.int64)
-    cells = mdp.decode(s)
-    return np.array([x for cell in cells for x in cell], dtype=np.int64)
+    if isinstance(mdp, GridTask):
+        return np.array([x for cell in mdp.decode(s) for x in cell], dtype=np.int64)
+    raise InvalidParameterError(f"no observation of the state of {mdp!r}")
 
 
 def render_state(mdp: TeamMDP, s: int) -> str:
     """A short text picture of the state (the environments' ``ansi`` render)."""
     if isinstance(mdp, FireTask):
         names = ("none", "low", "medium", "high", "burned")
-        return "  ".join(f"{h}:{names[x]}" for h, x in zip("ABCDE", decode_fire(s), strict=True))
+        return "  ".join(f"{h}:{names[x]}" for h, x in zip(HOUSES, decode_fire(s), strict=True))
+    if not isinstance(mdp, GridTask):
+        raise InvalidParameterError(f"no picture of the state of {mdp!r}")
+    # . empty, t token, x pit, G goal; agents by initial (H human, R robot), * when they share
     grid = [["." for _ in range(mdp.cols)] for _ in range(mdp.rows)]
     for r, c in mdp.tokens:
         grid[r][c] = "t"
     for r, c in mdp.pits:
         grid[r][c] = "x"
     grid[mdp.goal[0]][mdp.goal[1]] = "G"
-    for name, (r, c) in zip(mdp.agent_names, mdp.decode(s), strict=True):
-        grid[r][c] = name[0].upper() if grid[r][c] != name[0].upper() else grid[r][c]
+    agents: dict = {}
+    for name, cell in zip(mdp.agent_names, mdp.decode(s), strict=True):
+        agents[cell] = "*" if cell in agents else name[0].upper()
+    for (r, c), glyph in agents.items():
+        grid[r][c] = glyph
     return "\n".join("".join(row) for row in grid)
 
 

@@ -20,7 +20,7 @@ environment step has reward 0.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
@@ -60,7 +60,7 @@ class RobotEnv(gymnasium.Env):
             :class:`~perturb_robot.envs.team.TeamParallelEnv`.
     """
 
-    metadata: ClassVar[dict] = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata: dict[str, Any] = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012 (as Env)
 
     def __init__(
         self,
@@ -125,7 +125,7 @@ class RobotEnv(gymnasium.Env):
         elif d.messages[0].type == "suggest":
             msg = self.partner.respond(turn, d.messages[0])
         else:
-            a_h = self.partner.choose(turn, int(d.messages[0].robot_action))
+            a_h = self.partner.choose(turn, cast(int, d.messages[0].robot_action))
             msg = None if a_h is None else Message("human", "update", int(a_h))
         if msg is None:
             raise InvalidStateError(f"the partner {self.partner.kind!r} gave no answer")

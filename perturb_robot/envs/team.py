@@ -101,9 +101,11 @@ class TeamParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self.np_random, self.np_random_seed = seeding.np_random()
         n = mdp.n_actions
+        obs: spaces.Space
+        act: spaces.Space
         if self.communication:
             obs = spaces.Dict({"observation": state_space(mdp), **dialogue_spaces(n)})
-            act: spaces.Space = speaker_action_space(n)
+            act = speaker_action_space(n)
         else:
             obs, act = state_space(mdp), spaces.Discrete(n)
         # One space object per agent, built once (PettingZoo's seeding relies on it).
