@@ -60,6 +60,7 @@ class TablePhysics(mujoco.Physics):
         if keyframe_id is not None:
             raise InvalidParameterError("the table has no keyframes: reset() takes none")
         self.table.scene.reset()
+        self.table._next_frame = 0.0  # the clock restarts: render frames from t = 0 again
 
     def step(self, nstep: int = 1) -> None:
         """``nstep`` physics steps holding the ready pose (the settle after a press)."""

@@ -6,9 +6,11 @@ from __future__ import annotations
 import dm_env
 import numpy as np
 import pytest
+from absl.testing import absltest
 from dm_control.mujoco import Physics
 from dm_control.rl import control
 from dm_control.suite import base
+from dm_env import test_utils
 
 import perturb_robot.tabletop  # noqa: F401  (headless GL)
 from perturb_robot.domains import FireTask
@@ -120,3 +122,14 @@ def test_only_the_fire_task():
 
     with pytest.raises(InvalidParameterError, match="fire task only"):
         FireTableTask(GridTask((9, 9)))
+
+
+class TestDmEnvContract(test_utils.EnvironmentTestMixin, absltest.TestCase):
+    """dm_env's own contract tests (reset, step on a fresh env, FIRST after LAST, specs)."""
+
+    def make_object_under_test(self):
+        return load(FireTask(0, 0), horizon=2, seed=3)
+
+    def make_action_sequence(self):
+        for a in (1, 4, 3, 0, 2):  # both teammates on one fire; horizon 2 ends episodes
+            yield np.int64(a * 6 + a)
