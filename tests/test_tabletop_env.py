@@ -18,7 +18,7 @@ from perturb_robot.domains.fire import decode_fire
 from perturb_robot.envs.episode import Episode, draw_seed
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
 from perturb_robot.tabletop.env import FireTableTask, TablePhysics, load
-from perturb_robot.tabletop.table import SEGMENTS
+from perturb_robot.tabletop.table import SEGMENTS, FireTable
 
 
 @pytest.fixture(scope="module")
@@ -133,3 +133,16 @@ class TestDmEnvContract(test_utils.EnvironmentTestMixin, absltest.TestCase):
     def make_action_sequence(self):
         for a in (1, 4, 3, 0, 2):  # both teammates on one fire; horizon 2 ends episodes
             yield np.int64(a * 6 + a)
+
+
+def test_frames_come_in_every_episode():
+    times: list[float] = []
+    table = FireTable(on_frame=lambda d: times.append(d.time), fps=10)
+    env = load(FireTask(0, 0), horizon=1, seed=0, table=table)
+    counts = []
+    for _ in range(2):
+        env.reset()
+        before = len(times)
+        env.step(1 * 6 + 1)
+        counts.append(len(times) - before)
+    assert counts[0] > 10 and counts[1] == counts[0]  # a press cycle at 10 fps, both episodes
