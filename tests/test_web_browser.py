@@ -288,3 +288,37 @@ def test_live_table_view_delivers_frames(browser, tmp_path):
         ctx.close()
     finally:
         server.close()
+
+
+def test_server_restart_resumes_from_the_log(browser, tmp_path):
+    logs = tmp_path / "logs"
+    first = Server(logs)
+    ctx, dash = _dashboard(browser, first)
+    link = _create_and_start(dash, "P06")
+    page = ctx.new_page()
+    page.goto(link)
+    _play(page, stop_after=7)
+    page.wait_for_timeout(300)
+    before = _steps(first.station.log_path("P06"))
+    assert before
+    ctx.close()
+    first.close()  # the station shuts down: the session stops where it was
+    second = Server(logs)
+    try:
+        assert second.station.resume_unfinished() == ["P06"]
+        ctx = browser.new_context()
+        page = ctx.new_page()
+        page.goto(second.url + link.split(first.url, 1)[-1])  # the same participant link
+        _play(page)
+        records = read_log(second.station.log_path("P06"))
+        steps = [(r["session"], r["round"], r["step"]) for r in records if r["kind"] == "step"]
+        assert steps[: len(before)] == before
+        assert len(steps) == len(set(steps))
+        starts = [(r["session"], r["round"]) for r in records
+                  if r["kind"] == "round" and r["phase"] == "start"]  # fmt: skip
+        assert len(starts) == len(set(starts)), "a round was started twice"
+        assert records[-1]["kind"] in ("round", "questionnaire", "event")
+        assert [r["kind"] for r in records].count("header") == 1
+        ctx.close()
+    finally:
+        second.close()
