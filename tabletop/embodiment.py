@@ -34,6 +34,7 @@ class TabletopIO(SessionIO):
         fps: int = 24,
         camera: str = "overview",
         on_frame: Callable[[np.ndarray], None] | None = None,
+        shadows: bool = True,
     ):
         self.inner = inner
         self.partner = inner.partner
@@ -43,7 +44,7 @@ class TabletopIO(SessionIO):
         self.extra_on_frame = on_frame
         self.table = FireTable(on_frame=self._frame if (video or on_frame) else None, fps=fps)
         if video or on_frame:
-            self.renderer = SceneRenderer(self.table.scene.model, camera)
+            self.renderer = SceneRenderer(self.table.scene.model, camera, shadows=shadows)
         if video:
             self.video = VideoWriter(video, fps=fps)
         self.reports: list[dict] = []

@@ -20,6 +20,7 @@ class SceneRenderer:
         camera: str = "overview",
         width: int = WIDTH,
         height: int = HEIGHT,
+        shadows: bool = True,
     ) -> None:
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise KeyError(f"the scene has no camera {camera!r}")
@@ -29,9 +30,11 @@ class SceneRenderer:
         self.renderer = mujoco.Renderer(model, height, width)
         self.camera = camera
         self.width, self.height = width, height
+        self.shadows = shadows  # off: about 2.5x faster on the CPU (live views)
 
     def frame(self, data: mujoco.MjData) -> np.ndarray:
         self.renderer.update_scene(data, camera=self.camera)
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
         return self.renderer.render().copy()
 
     def project(self, data: mujoco.MjData, point: np.ndarray) -> tuple[int, int]:

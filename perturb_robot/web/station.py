@@ -299,7 +299,7 @@ class Station:
 
             entry.live = entry.live or LiveFrames()
             entry.channel.show(live=True)
-            return TabletopIO(io, on_frame=entry.live.push)
+            return TabletopIO(io, on_frame=entry.live.push, shadows=False)
         return io
 
     # -- the session thread ----------------------------------------------------------------------
