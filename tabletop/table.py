@@ -20,7 +20,7 @@ import numpy as np
 from perturb_robot.domains.fire import HOUSES, WAIT
 from perturb_robot.errors import EmbodimentError
 from perturb_robot.tabletop.control import JointController
-from perturb_robot.tabletop.motion import HOVER, PRESS_DEPTH, ArmIK, Segment
+from perturb_robot.tabletop.motion import HOVER, PRESS_DEPTH, ArmIK, Segment, min_jerk
 from perturb_robot.tabletop.scene import ARM_VMAX, HAND_REST, FireTablePhysics
 
 DT_REF = 0.01  # s between joint references (the IK rate)
@@ -68,8 +68,7 @@ def joint_min_jerk(q0: np.ndarray, q1: np.ndarray, duration: float, dt: float) -
     scaling's peak speed is 1.875 Δ/T)."""
     need = float(np.max(1.875 * np.abs(q1 - q0) / (SPEED_MARGIN * ARM_VMAX)))
     n = max(1, int(np.ceil(max(duration, need) / dt)))
-    u = np.linspace(0.0, 1.0, n + 1)[1:]
-    u = u**3 * (10 - 15 * u + 6 * u * u)
+    u = min_jerk(np.linspace(0.0, 1.0, n + 1)[1:])
     return q0 + u[:, None] * (q1 - q0)
 
 
@@ -180,8 +179,7 @@ class FireTable:
         s = np.linspace(0.0, 1.0, n)
         for (s0, p0), (s1, p1) in itertools.pairwise(keys):
             m = (s >= s0) & (s <= s1)
-            u = (s[m] - s0) / (s1 - s0)
-            u = u**3 * (10 - 15 * u + 6 * u * u)
+            u = min_jerk((s[m] - s0) / (s1 - s0))
             path[m] = p0 + u[:, None] * (p1 - p0)
         return path
 
