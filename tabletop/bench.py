@@ -6,6 +6,7 @@ import tempfile
 import time
 
 from perturb_robot.experiments.bench import CASES, BenchCase, register
+from perturb_robot.vocabulary import FIRES
 
 
 def _press_cycle(ctx):
@@ -13,17 +14,17 @@ def _press_cycle(ctx):
     from perturb_robot.tabletop.table import CYCLE, FireTable
 
     table = FireTable()
-    houses = iter("ABCDE" * 1000)
+    houses = iter(FIRES * 1000)
 
     def run():
         h = next(houses)
         table.scene.reset()
         table._plans.pop(h, None)  # plan afresh: the IK is part of the measure
         t0 = table.scene.data.time
-        rep = table.execute(2, "ABCDE".index(h))
+        rep = table.execute(2, FIRES.index(h))
         sim = table.scene.data.time - t0
         w0 = time.perf_counter()
-        table.execute(2, "ABCDE".index(h))  # again with the plan cached: physics + control only
+        table.execute(2, FIRES.index(h))  # again with the plan cached: physics + control only
         physics_rt = sim / (time.perf_counter() - w0)
         return {
             "bench_metrics": {

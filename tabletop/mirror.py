@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from perturb_robot.domains.fire import BURNED, HOUSES, N_HOUSES
+from perturb_robot.vocabulary import lit_lights
 
 LIGHT_ON = np.array([1.0, 0.55, 0.05, 1.0])
 LIGHT_OFF = np.array([0.18, 0.16, 0.14, 1.0])
@@ -35,9 +36,7 @@ class LightsMirror:
         self.charred = np.array([0.08, 0.07, 0.06, 1.0])
         self.state: tuple[int, ...] | None = None
 
-    @staticmethod
-    def lit_count(intensity: int) -> int:
-        return intensity if 1 <= intensity <= 3 else 0
+    lit_count = staticmethod(lit_lights)
 
     def show(self, intensities: Sequence[int]) -> None:
         levels = tuple(int(x) for x in intensities)

@@ -32,12 +32,10 @@ import numpy as np
 from perturb_robot._jit import njit
 from perturb_robot.domains.base import KIND_FIRE, TeamMDP, check_n_agents
 from perturb_robot.errors import InvalidParameterError, InvalidStateError, check_range
+from perturb_robot.vocabulary import BURNED, N_LEVELS, WAIT
+from perturb_robot.vocabulary import FIRES as HOUSES
+from perturb_robot.vocabulary import N_FIRES as N_HOUSES
 
-N_HOUSES = 5
-N_LEVELS = 5
-BURNED = 4
-HOUSES = ("A", "B", "C", "D", "E")
-WAIT = 5
 N_FIRE_STATES = N_LEVELS**N_HOUSES
 
 #: Initial fire state of every task unless told otherwise (the paper does not give one).
