@@ -8,17 +8,19 @@ hangs the firmware (input discarded, nothing sent, LEDs frozen) until :meth:`unm
 pty path or TCP port), rebooting the board unless it stayed powered; :meth:`duplicate_buttons`
 sends every BTN frame more than once; :meth:`lose_acks` loses the host's next BTN
 acknowledgements; :meth:`reset` restarts the board in place; :meth:`press` and :meth:`burst` press
-buttons; :meth:`inject` writes raw bytes to the host.
+buttons; :meth:`inject` writes raw bytes to the host. Every boot (start, :meth:`reset`, a replug
+after power loss) draws a new boot id (:attr:`boot_id`, protocol version 2).
 
 Command line: ``python -m perturb_robot.hardware.emulator [--tcp PORT]`` prints the URL to open and
 runs until
 killed; lines on stdin (``press H 2``, ``mute``, ``unplug``, ``replug``, ``corrupt rx 3``,
-``leds``, ``help``) drive it by hand.
+``leds``, ``help``) drive it by hand. Bad arguments are refused with one line and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import time
@@ -26,16 +28,20 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from typing import Literal, Protocol, TypeVar
 
-from perturb_robot.errors import HardwareError
+from perturb_robot.errors import HardwareError, PerturbRobotError
 from perturb_robot.hardware.board_model import (
     FAILSAFE_S,
     FW_VERSION,
+    MAX_FAILSAFE_S,
     PENDING_MAX,
     RESEND_S,
     BoardModel,
 )
 from perturb_robot.hardware.emulator_ports import FdPort, PtyPort, TcpPort
 from perturb_robot.hardware.protocol import (
+    MAX_FW_VERSION,
+    N_FIRES,
+    PROTO_MIN,
     PROTO_VERSION,
     Ack,
     Btn,
@@ -81,6 +87,8 @@ class Emulator:
         failsafe_s: float = FAILSAFE_S,
         resend_s: float = RESEND_S,
         pending_max: int = PENDING_MAX,
+        nfires: int = N_FIRES,
+        seed: int | None = None,
         trace: int = 500,
     ) -> None:
         if transport not in ("pty", "tcp"):
@@ -92,7 +100,9 @@ class Emulator:
             failsafe_s=failsafe_s,
             resend_s=resend_s,
             pending_max=pending_max,
+            nfires=nfires,
             now=time.monotonic(),
+            seed=seed,
         )
         self._lock = threading.RLock()  # model, faults, outbox; the port is the thread's alone
         self._calls: deque[tuple[Callable[[], object], threading.Event, list[object]]] = deque()
@@ -248,6 +258,12 @@ class Emulator:
     def levels(self) -> tuple[int, ...]:
         with self._lock:
             return tuple(self.model.levels)
+
+    @property
+    def boot_id(self) -> int | None:
+        """This boot's id (None for a version-1 board)."""
+        with self._lock:
+            return self.model.boot_id
 
     @property
     def failsafe(self) -> bool:
@@ -411,24 +427,70 @@ def _command(emu: Emulator, words: list[str]) -> str:
     return _HELP
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line on stderr and exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or not 0 < value <= MAX_FAILSAFE_S:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a number of seconds in (0, {MAX_FAILSAFE_S:g}]"
+        )
+    return value
+
+
+def _bounded(low: int, high: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer {low}..{high}")
+        return value
+
+    parse.__name__ = f"integer {low}..{high}"
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m perturb_robot.hardware.emulator",
         description="Emulate the fire-table board; prints the URL to open and runs until killed.",
     )
-    parser.add_argument("--tcp", type=int, metavar="PORT", help="serve socket://127.0.0.1:PORT")
-    parser.add_argument("--fw-version", default=FW_VERSION)
-    parser.add_argument("--proto", type=int, default=PROTO_VERSION)
-    parser.add_argument("--failsafe-s", type=float, default=FAILSAFE_S)
-    args = parser.parse_args(argv)
-    emu = Emulator(
-        transport="pty" if args.tcp is None else "tcp",
-        tcp_port=args.tcp or 0,
-        proto=args.proto,
-        fw_version=args.fw_version,
-        failsafe_s=args.failsafe_s,
+    parser.add_argument(
+        "--tcp", type=_bounded(0, 65535), metavar="PORT", help="serve socket://127.0.0.1:PORT"
     )
-    with emu:
+    parser.add_argument(
+        "--fw-version", default=FW_VERSION, help=f"1..{MAX_FW_VERSION} of [0-9A-Za-z._+-]"
+    )
+    parser.add_argument(
+        "--proto",
+        type=_bounded(PROTO_MIN, PROTO_VERSION),
+        default=PROTO_VERSION,
+        help=f"protocol version the board speaks ({PROTO_MIN}: no boot id)",
+    )
+    parser.add_argument("--failsafe-s", type=_seconds, default=FAILSAFE_S, metavar="S")
+    args = parser.parse_args(argv)
+    try:
+        emu = Emulator(
+            transport="pty" if args.tcp is None else "tcp",
+            tcp_port=args.tcp or 0,
+            proto=args.proto,
+            fw_version=args.fw_version,
+            failsafe_s=args.failsafe_s,
+        ).start()
+    except (PerturbRobotError, OSError) as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        return 2
+    try:
         print(emu.url, flush=True)
         try:
             for line in sys.stdin:
@@ -438,11 +500,13 @@ def main(argv: list[str] | None = None) -> int:
                 if words:
                     try:
                         print(_command(emu, words), flush=True)
-                    except (ValueError, IndexError, EmulatorError) as err:
+                    except (ValueError, IndexError, PerturbRobotError) as err:
                         print(f"error: {err}", flush=True)
             threading.Event().wait()  # stdin closed: serve until killed
         except KeyboardInterrupt:
             pass
+    finally:
+        emu.stop()
     return 0
 
 

@@ -11,14 +11,22 @@ while the link is down (:class:`LinkDownError`, chained to the cause) or for goo
 Requests are stop-and-wait: one outstanding at a time, a reply not seen within ``reply_timeout_s``
 (250 ms) is resent with the same seq (a NAK resends at once), ``tries`` (3) sends in all, then the
 link is down. Reconnect reopens the port (by USB VID:PID where given, else the URL from
-``url_provider`` or the same URL), says HELLO (refusing a protocol mismatch), checks with a PING
-whether the board restarted (its millis went back), and replays ``ALL`` of the last state the
-caller asked to show.
+``url_provider`` or the same URL), says HELLO (refusing a protocol mismatch), checks whether the
+board restarted, and replays ``ALL`` of the last state the caller asked to show.
+
+Board restarts: the host says ``HELLO 2``. A version-2 board answers 2 and puts its boot id (new on
+every reset) in every HELLO reply, PONG, levels ACK, BTN and BOOT: a changed id, in whatever frame
+comes first, is a restart — the host forgets the event numbers it has seen (so a press numbered
+again from 1 is new), shows its state again, and acknowledges each event with the boot id it
+carried. A version-1 board answers 1; then a restart is told, as before, by its BOOT hint, its
+millis going back, and on reconnect a SET probe. :attr:`BoardLink.protocol` says which version
+was negotiated (also logged).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import statistics
 import threading
@@ -32,9 +40,11 @@ import serial
 from perturb_robot.errors import HardwareError, ProtocolError
 from perturb_robot.hardware.ports import describe_ports, find_port
 from perturb_robot.hardware.protocol import (
+    BOOT_ID_VERSION,
     MAX_SEQ,
     N_FIRES,
     N_LEVELS,
+    PROTO_MIN,
     PROTO_VERSION,
     Ack,
     All,
@@ -66,6 +76,8 @@ DEDUP_WINDOW = 64  # event numbers remembered (the firmware keeps at most 16 una
 READ_TIMEOUT_S = 0.05
 WRITE_TIMEOUT_S = 1.0
 HOUSES = "ABCDE"
+SPOKEN = range(PROTO_MIN, PROTO_VERSION + 1)  # protocol versions this host speaks
+_REPLY_NAMES = {HelloReply: "a HELLO reply", Pong: "a PONG", Ack: "an ACK"}
 
 
 class LinkError(HardwareError):
@@ -75,6 +87,10 @@ class LinkError(HardwareError):
 class LinkDownError(LinkError):
     """No working connection to the board right now (no reply after every try, the port gone or
     not openable); the supervisor keeps reconnecting unless ``auto_reconnect`` is off."""
+
+
+class PortOpenError(LinkDownError):
+    """The port itself cannot be opened (no such device, no permission, a bad URL)."""
 
 
 class ProtocolMismatchError(LinkError):
@@ -132,7 +148,7 @@ class LinkStats:
     link_downs: int = 0
     reconnects: int = 0
     reconnect_failures: int = 0
-    board_resets: int = 0  # seen from a BOOT hint or millis going back
+    board_resets: int = 0  # seen from a changed boot id (v2), a BOOT hint or millis going back
     resyncs: int = 0  # HELLO + ALL replays after a board reset while connected
     ping_rtt_s: deque[float] = field(default_factory=lambda: deque(maxlen=10_000))
     down_detect_s: list[float] = field(default_factory=list)  # last good reply → link down
@@ -162,6 +178,28 @@ class _Connection:
         self.stop = threading.Event()
         self.error: BaseException | None = None
         self.thread: threading.Thread | None = None
+
+
+def _one_line(text: object) -> str:
+    """``text`` on one line (an OS or pyserial message may hold newlines)."""
+    return " ".join(str(text).split())
+
+
+def _reason(err: BaseException) -> str:
+    """What an OS or pyserial error says, without its class name or repeated errno."""
+    errno = getattr(err, "errno", None) or (err.args[0] if err.args else None)
+    if isinstance(errno, int) and errno > 0:
+        return f"{os.strerror(errno)} (errno {errno})"
+    return _one_line(err) or type(err).__name__
+
+
+def _show(data: bytes) -> str:
+    """A frame as text, for messages: ``5 PING`` rather than ``b'5 PING*1A2B\\n'``."""
+    return data.rstrip(b"\n").decode("ascii", "replace").rsplit("*", 1)[0]
+
+
+def _levels_text(levels: Sequence[int] | None) -> str:
+    return "none" if levels is None else "".join(map(str, levels))
 
 
 def check_levels(levels: Sequence[int]) -> tuple[int, ...]:
@@ -198,7 +236,9 @@ class BoardLink:
         proto: int = PROTO_VERSION,
     ) -> None:
         if url is None and vid_pid is None and url_provider is None:
-            raise LinkError("BoardLink needs a url, a vid_pid or a url_provider")
+            raise LinkError("BoardLink needs a url, a vid_pid or a url_provider: none was given")
+        if isinstance(proto, bool) or not isinstance(proto, int) or proto not in SPOKEN:
+            raise LinkError(f"proto={proto!r}: expected one of {list(SPOKEN)}")
         if not 0 < heartbeat_s <= 1.0:
             raise LinkError(f"heartbeat_s={heartbeat_s}: the protocol needs 0 < heartbeat_s <= 1")
         if tries < 1 or reply_timeout_s <= 0 or handshake_s <= 0 or reconnect_s <= 0:
@@ -213,6 +253,7 @@ class BoardLink:
         self.auto_reconnect = auto_reconnect
         self.stats = LinkStats()
         self.board: HelloReply | None = None  # the last HELLO reply
+        self.protocol: int | None = None  # the version negotiated (the board's HELLO reply)
         self.errors: deque[LinkEvent] = deque(maxlen=500)
 
         self._cond = threading.Condition()  # guards everything below that threads share
@@ -232,6 +273,7 @@ class BoardLink:
         self._last_ping = 0.0
         self._last_millis: int | None = None  # the board's millis in the last PONG
         self._last_millis_at = 0.0  # when that PONG arrived
+        self._boot_id: int | None = None  # the board's boot id in its latest frame (v2)
         self._accept_buttons = False
         self._seen: deque[int] = deque()
         self._presses: queue.Queue[ButtonPress] = queue.Queue()
@@ -274,6 +316,11 @@ class BoardLink:
     @property
     def connected(self) -> bool:
         return self._connected
+
+    @property
+    def boot_id(self) -> int | None:
+        """The board's current boot id (version 2; None for a version-1 board)."""
+        return self._boot_id
 
     def wait_connected(self, timeout: float) -> bool:
         """Block until the link is up (True) or ``timeout`` passes (False)."""
@@ -360,7 +407,9 @@ class BoardLink:
 
     def _raise_fatal(self) -> None:
         if self._fatal is not None:
-            raise LinkError(f"the board link failed for good: {self._fatal!r}") from self._fatal
+            raise LinkError(
+                f"the board link failed for good: {_one_line(repr(self._fatal))}"
+            ) from self._fatal
 
     def _usable(self) -> _Connection:
         self._raise_fatal()
@@ -369,9 +418,11 @@ class BoardLink:
         conn = self._conn
         if not self._connected or conn is None:
             ago = time.monotonic() - self._down_since
+            cause = self._down_cause
+            why = _one_line(cause) if cause is not None else "not connected"
             raise LinkDownError(
-                f"link to {self.url} down for {ago:.2f} s: {self._down_cause!r}"
-            ) from self._down_cause
+                f"link to {self.url} down for {ago:.2f} s: {why}; expected a board answering"
+            ) from cause
         return conn
 
     def _call(self, make: Callable[[int], Frame], expect: type) -> Frame:
@@ -379,8 +430,13 @@ class BoardLink:
         with self._request_lock:
             conn = self._usable()
             try:
-                return self._exchange(conn, make, expect, self.tries)
-            except LinkDownError as err:
+                reply = self._exchange(conn, make, expect, self.tries)
+                if self._resync:  # the board restarted (seen in this reply or before it)
+                    replayed = self._resync_locked(conn)
+                    if isinstance(reply, Ack) and replayed is not None:
+                        reply = replayed  # the wanted state (this request's included), shown
+                return reply
+            except (LinkDownError, BoardStateError) as err:
                 self._mark_down(conn, err)
                 raise
 
@@ -408,14 +464,17 @@ class BoardLink:
                     self._cond.wait(left)
                 reply, nak, self._waiting = self._reply, self._nak, None
             if conn.error is not None:
-                raise LinkDownError(f"port {conn.url} failed: {conn.error!r}") from conn.error
+                raise LinkDownError(
+                    f"port {conn.url} failed: {_reason(conn.error)}; expected an open port"
+                ) from conn.error
             if reply is not None:
                 self._last_ok = time.monotonic()
                 return reply
             if not nak:
                 self.stats.timeouts += 1
         raise LinkDownError(
-            f"no reply to {data!r} from {conn.url} after {tries} tries of "
+            f"no reply from {conn.url} to {_show(data)!r} after {tries} tries: expected "
+            f"{_REPLY_NAMES.get(expect, expect.__name__)} within "
             f"{self.reply_timeout_s * 1000:.0f} ms"
         )
 
@@ -425,14 +484,20 @@ class BoardLink:
                 conn.port.write(data)
         except (serial.SerialException, OSError) as err:
             self._port_failed(conn, err)
-            raise LinkDownError(f"write to {conn.url} failed: {err!r}") from err
+            raise LinkDownError(
+                f"write to {conn.url} failed: {_reason(err)}; expected an open port"
+            ) from err
 
     def _verify(self, reply: Frame, wanted: tuple[int, ...]) -> tuple[int, ...]:
         assert isinstance(reply, Ack) and reply.applied is not None
         if reply.applied != wanted:
             with self._cond:
                 self._resync = True
-            raise BoardStateError(f"board applied {reply.applied}, host asked for {wanted}")
+            raise BoardStateError(
+                f"board state mismatch: the board at {self.url} applied "
+                f"{_levels_text(reply.applied)} {reply.applied}; expected {_levels_text(wanted)} "
+                f"{wanted}, the state the host asked for"
+            )
         return reply.applied
 
     # --- internals: the reader thread --------------------------------------------------------
@@ -461,13 +526,14 @@ class BoardLink:
             self.stats.bad_frames += 1
             log.debug("dropped a bad frame from %s: %s", conn.url, err)
             return
+        restarted = self._note_boot_id(frame)  # first: a BTN of a new boot is a new press
         match frame:
             case Btn():
                 self._on_button(conn, frame)
             case Boot():
                 with self._cond:
                     self._last_millis = None
-                if self.board is not None:  # not news on the first connection
+                if not restarted and self.board is not None:  # not news on the first connection
                     self._board_reset(f"BOOT hint (protocol {frame.proto}, fw {frame.fw_version})")
             case Nak():
                 self.stats.naks += 1
@@ -485,6 +551,21 @@ class BoardLink:
             case _:
                 self.stats.unexpected += 1
 
+    def _note_boot_id(self, frame: Frame) -> bool:
+        """Record the boot id a board frame carries (v2); True if it shows a restart."""
+        boot_id = getattr(frame, "boot_id", None)
+        if boot_id is None or (isinstance(frame, Ack) and frame.applied is None):
+            return False
+        with self._cond:
+            before, self._boot_id = self._boot_id, boot_id
+            # a v2 board told to speak v1 sends ids again only after a reset
+            told_v1 = before is None and self.protocol == 1 and self._connected
+        if before == boot_id or (before is None and not told_v1):
+            return False
+        was = "none" if before is None else f"{before:04X}"
+        self._board_reset(f"boot id {boot_id:04X} in a {type(frame).__name__} (was {was})")
+        return True
+
     def _on_button(self, conn: _Connection, frame: Btn) -> None:
         if not self._accept_buttons:  # mid-handshake: the board resends in 200 ms
             self.stats.buttons_deferred += 1
@@ -500,7 +581,8 @@ class BoardLink:
         else:
             self.stats.presses += 1
             self._presses.put(ButtonPress(frame.seq, frame.who, frame.fire, time.monotonic()))
-        self._write(conn, encode(Ack(frame.seq)))  # every copy: its ack may have been lost
+        # every copy (its ack may have been lost), naming the event's boot (v2)
+        self._write(conn, encode(Ack(frame.seq, None, frame.boot_id)))
 
     # --- internals: state changes ------------------------------------------------------------
 
@@ -548,11 +630,12 @@ class BoardLink:
 
     def _note_millis(self, millis: int) -> None:
         """While connected: the board restarted if its millis went back (a slow clock, as in
-        simavr under load, never makes it go back)."""
+        simavr under load, never makes it go back). Only without a boot id (v1): with one, a
+        millis wrap is no restart."""
         with self._cond:
             before, self._last_millis = self._last_millis, millis
             self._last_millis_at = time.monotonic()
-        if before is not None and millis < before:
+        if self._boot_id is None and before is not None and millis < before:
             self._board_reset(f"board millis went back from {before} to {millis}")
 
     def _restarted_since(self, conn: _Connection) -> str | None:
@@ -562,7 +645,10 @@ class BoardLink:
         board that kept its state acknowledges the whole wanted state, a restarted one zeros
         elsewhere. Otherwise its millis must have advanced by at least half the time the host saw
         pass (a board clock at half speed still counts as running); less means a restart.
+        A version-2 board needs none of this: its HELLO reply's boot id has told already.
         """
+        if self._boot_id is not None:
+            return None
         asked_at = time.monotonic()
         pong = self._exchange(conn, Ping, Pong, self.tries)
         assert isinstance(pong, Pong)
@@ -575,7 +661,10 @@ class BoardLink:
             reply = self._exchange(conn, lambda s: Set(s, fire, wanted[fire]), Ack, self.tries)
             assert isinstance(reply, Ack)
             if reply.applied != wanted:
-                return f"board state {reply.applied} after SET {fire} {wanted[fire]}, not {wanted}"
+                return (
+                    f"board state {_levels_text(reply.applied)} after SET {fire} "
+                    f"{wanted[fire]}; expected {_levels_text(wanted)}"
+                )
             return None
         if before is None:
             return None
@@ -593,7 +682,7 @@ class BoardLink:
             vid, pid = self.vid_pid
             device = find_port(vid, pid)
             if device is None:
-                raise LinkDownError(
+                raise PortOpenError(
                     f"no serial port with USB VID:PID {vid:04X}:{pid:04X}; "
                     f"present: {describe_ports() or 'none'}"
                 )
@@ -602,7 +691,9 @@ class BoardLink:
             try:
                 return self.url_provider()
             except Exception as err:
-                raise LinkDownError(f"url_provider failed: {err!r}") from err
+                raise PortOpenError(
+                    f"url_provider failed: {_one_line(repr(err))}; expected a port URL"
+                ) from err
         assert self.url is not None
         return self.url
 
@@ -629,7 +720,10 @@ class BoardLink:
                 url, baudrate=self.baudrate, timeout=READ_TIMEOUT_S, write_timeout=WRITE_TIMEOUT_S
             )
         except (serial.SerialException, OSError, ValueError) as err:
-            raise LinkDownError(f"cannot open {url!r}: {err}") from err
+            raise PortOpenError(
+                f"cannot open port {url!r}: {_reason(err)}; expected a serial device, a pty or a "
+                "pyserial URL (socket://HOST:PORT, rfc2217://...)"
+            ) from err
         self.url = url
         conn = _Connection(port, url)
         self._accept_buttons = False
@@ -656,11 +750,15 @@ class BoardLink:
             self._cond.notify_all()
         return hello
 
-    def _replay(self, conn: _Connection) -> None:
+    def _replay(self, conn: _Connection) -> Ack | None:
         """Show the last wanted state again (ALL is the full state: replaying it is safe)."""
         wanted = self._wanted
-        if wanted is not None:
-            self._verify(self._exchange(conn, lambda s: All(s, wanted), Ack, self.tries), wanted)
+        if wanted is None:
+            return None
+        reply = self._exchange(conn, lambda s: All(s, wanted), Ack, self.tries)
+        self._verify(reply, wanted)
+        assert isinstance(reply, Ack)
+        return reply
 
     def _handshake(self, conn: _Connection) -> HelloReply:
         """HELLO until the board answers (it may be resetting) or ``handshake_s`` passes."""
@@ -674,12 +772,28 @@ class BoardLink:
                     raise
                 self.stats.hello_resends += 1
         assert isinstance(reply, HelloReply)
-        if reply.proto != self.proto or reply.nfires != N_FIRES:
+        spoken = range(PROTO_MIN, self.proto + 1)
+        id_missing = reply.proto >= BOOT_ID_VERSION and reply.boot_id is None
+        if reply.proto not in spoken or reply.nfires != N_FIRES or id_missing:
+            what = " without a boot id" if id_missing else ""
             raise ProtocolMismatchError(
-                f"board at {conn.url} speaks protocol {reply.proto} with {reply.nfires} fires "
-                f"(firmware {reply.fw_version}); this host speaks protocol {self.proto} "
-                f"with {N_FIRES} fires"
+                f"board at {conn.url} speaks protocol {reply.proto}{what} with {reply.nfires} "
+                f"fires (firmware {reply.fw_version}); expected protocol "
+                f"{spoken.start}..{spoken.stop - 1} with {N_FIRES} fires"
             )
+        if reply.proto != self.protocol:
+            log.info(
+                "board at %s: protocol %d negotiated (host speaks up to %d), firmware %s%s",
+                conn.url,
+                reply.proto,
+                self.proto,
+                reply.fw_version,
+                "" if reply.boot_id is None else f", boot id {reply.boot_id:04X}",
+            )
+        self.protocol = reply.proto
+        if reply.boot_id is None:  # a v1 board (or a v2 one told to speak v1): no id to go by
+            with self._cond:
+                self._boot_id = None
         return reply
 
     # --- internals: the supervisor thread ----------------------------------------------------
@@ -713,16 +827,22 @@ class BoardLink:
             conn = self._conn
             if conn is None or not self._connected:
                 return
-            with self._cond:
-                self._resync = False
-            self.stats.resyncs += 1
             try:
-                self._handshake(conn)
-                self._replay(conn)
+                self._resync_locked(conn)
             except (LinkDownError, BoardStateError) as err:
                 self._mark_down(conn, err)
-            except ProtocolMismatchError as err:
-                self._set_fatal(err, "resync")
+
+    def _resync_locked(self, conn: _Connection) -> Ack | None:
+        """HELLO and replay after a restart (with the request lock); the replay's ACK."""
+        with self._cond:
+            self._resync = False
+        self.stats.resyncs += 1
+        try:
+            self.board = self._handshake(conn)
+        except ProtocolMismatchError as err:
+            self._set_fatal(err, "resync")
+            raise
+        return self._replay(conn)
 
     def _reconnect_once(self) -> None:
         with self._request_lock:

@@ -7,6 +7,10 @@ the ``\\n``. Host requests and the board's replies use seq 1–255 (a reply echo
 the board's own ``BOOT`` and ``NAK`` use seq 0; a ``BTN`` event carries its event number 1–255 as
 its seq. The full table is in ``hardware/PROTOCOL.md``.
 
+Protocol version 2 adds a *boot id* (four upper-case hex digits, 0000–FFFF, new on every reset of
+the board) as the last field of every board frame the host acts on: the HELLO reply, PONG, the
+levels ACK, BTN and BOOT. Version-1 frames (without it) still decode, with ``boot_id`` None.
+
 :func:`encode` turns a typed frame into bytes, :func:`decode` checks and parses one line, and
 :class:`FrameReader` cuts a byte stream into lines, discarding overlong ones.
 """
@@ -20,7 +24,10 @@ from dataclasses import dataclass
 
 from perturb_robot.errors import ProtocolError
 
-PROTO_VERSION = 1
+PROTO_VERSION = 2  # the newest version this code speaks
+PROTO_MIN = 1  # the oldest it still speaks (boards without a boot id)
+BOOT_ID_VERSION = 2  # the first version whose board frames carry a boot id
+MAX_BOOT_ID = 0xFFFF
 MAX_FRAME = 48  # bytes, including the terminating "\n"
 N_FIRES = 5
 N_LEVELS = 5  # intensities 0–4
@@ -81,12 +88,13 @@ class Hello:
 
 @dataclass(frozen=True)
 class HelloReply:
-    """board → host: ``<seq> HELLO <proto> <fw-version> <nfires>``."""
+    """board → host: ``<seq> HELLO <proto> <fw-version> <nfires> [<boot-id>]`` (boot id: v2)."""
 
     seq: int
     proto: int
     fw_version: str
     nfires: int
+    boot_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -115,37 +123,41 @@ class Ping:
 
 @dataclass(frozen=True)
 class Pong:
-    """board → host: ``<seq> PONG <millis>``."""
+    """board → host: ``<seq> PONG <millis> [<boot-id>]``."""
 
     seq: int
     millis: int
+    boot_id: int | None = None
 
 
 @dataclass(frozen=True)
 class Ack:
-    """``<seq> ACK <ddddd>`` (board → host, the applied state) or ``<n> ACK`` (host → board,
-    acknowledging BTN event n; ``applied`` is None)."""
+    """``<seq> ACK <ddddd> [<boot-id>]`` (board → host, the applied state) or ``<n> ACK
+    [<boot-id>]`` (host → board, acknowledging BTN event n of that boot; ``applied`` None)."""
 
     seq: int
     applied: tuple[int, ...] | None = None
+    boot_id: int | None = None
 
 
 @dataclass(frozen=True)
 class Boot:
-    """board → host: ``0 BOOT <proto> <fw-version>``, a hint after reset."""
+    """board → host: ``0 BOOT <proto> <fw-version> [<boot-id>]``, a hint after reset."""
 
     proto: int
     fw_version: str
     seq: int = 0
+    boot_id: int | None = None
 
 
 @dataclass(frozen=True)
 class Btn:
-    """board → host: ``<n> BTN <H or R> <fire 0-4>``, button event n (1–255)."""
+    """board → host: ``<n> BTN <H or R> <fire 0-4> [<boot-id>]``, button event n (1–255)."""
 
     seq: int
     who: str
     fire: int
+    boot_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -192,12 +204,24 @@ def _check_fw(value: object) -> str:
     return value
 
 
+def _boot_field(frame: Frame) -> list[str]:
+    """The boot-id field of a board frame (v2), or nothing (v1)."""
+    boot_id = getattr(frame, "boot_id", None)
+    if boot_id is None:
+        return []
+    return [f"{_check_int('boot_id', boot_id, 0, MAX_BOOT_ID):04X}"]
+
+
 def _seq_range(frame: Frame) -> tuple[int, int]:
     return (0, 0) if isinstance(frame, Boot | Nak) else (1, MAX_SEQ)
 
 
 def _fields(frame: Frame) -> list[str]:
     """The command and argument fields of ``frame``, validated."""
+    return _plain_fields(frame) + _boot_field(frame)
+
+
+def _plain_fields(frame: Frame) -> list[str]:
     match frame:
         case Hello(proto=proto):
             return ["HELLO", str(_check_int("proto", proto, 0, MAX_PROTO))]
@@ -218,7 +242,7 @@ def _fields(frame: Frame) -> list[str]:
         case Pong(millis=millis):
             return ["PONG", str(_check_int("millis", millis, 0, MAX_MILLIS))]
         case Ack(applied=None):
-            return ["ACK"]
+            return ["ACK"]  # (+ the boot id of the event acknowledged, v2)
         case Ack(applied=applied):
             return ["ACK", "".join(map(str, _check_levels("applied", applied)))]
         case Boot(proto=proto, fw_version=fw):
@@ -275,6 +299,15 @@ def _fw(token: bytes) -> str:
     return token.decode("ascii")
 
 
+def _boot_id(args: list[bytes], plain: int) -> int | None:
+    """The boot id after the ``plain`` (v1) arguments, or None when absent."""
+    if len(args) == plain:
+        return None
+    if not _HEX.fullmatch(args[plain]):
+        raise BadArgumentError(f"boot id {args[plain]!r}: expected 4 upper-case hex digits")
+    return int(args[plain], 16)
+
+
 def _arity(cmd: str, args: list[bytes], *counts: int) -> None:
     if len(args) not in counts:
         want = " or ".join(map(str, counts))
@@ -284,11 +317,12 @@ def _arity(cmd: str, args: list[bytes], *counts: int) -> None:
 def _parse(seq: int, cmd: bytes, args: list[bytes]) -> Frame:
     match cmd:
         case b"HELLO":
-            _arity("HELLO", args, 1, 3)
+            _arity("HELLO", args, 1, 3, 4)
             proto = _number(args[0], "proto", MAX_PROTO)
             if len(args) == 1:
                 return Hello(seq, proto)
-            return HelloReply(seq, proto, _fw(args[1]), _number(args[2], "nfires", 255))
+            nfires = _number(args[2], "nfires", 255)
+            return HelloReply(seq, proto, _fw(args[1]), nfires, _boot_id(args, 3))
         case b"ALL":
             _arity("ALL", args, 1)
             return All(seq, _levels(args[0], "levels"))
@@ -299,19 +333,24 @@ def _parse(seq: int, cmd: bytes, args: list[bytes]) -> Frame:
             _arity("PING", args, 0)
             return Ping(seq)
         case b"PONG":
-            _arity("PONG", args, 1)
-            return Pong(seq, _number(args[0], "millis", MAX_MILLIS))
+            _arity("PONG", args, 1, 2)
+            return Pong(seq, _number(args[0], "millis", MAX_MILLIS), _boot_id(args, 1))
         case b"ACK":
-            _arity("ACK", args, 0, 1)
-            return Ack(seq, _levels(args[0], "applied") if args else None)
+            _arity("ACK", args, 0, 1, 2)
+            if not args:
+                return Ack(seq)
+            if len(args) == 1 and len(args[0]) == 4:  # the host's, with its event's boot id
+                return Ack(seq, None, _boot_id(args, 0))
+            return Ack(seq, _levels(args[0], "applied"), _boot_id(args, 1))
         case b"BOOT":
-            _arity("BOOT", args, 2)
-            return Boot(_number(args[0], "proto", MAX_PROTO), _fw(args[1]), seq)
+            _arity("BOOT", args, 2, 3)
+            proto = _number(args[0], "proto", MAX_PROTO)
+            return Boot(proto, _fw(args[1]), seq, _boot_id(args, 2))
         case b"BTN":
-            _arity("BTN", args, 2)
+            _arity("BTN", args, 2, 3)
             if args[0] not in (b"H", b"R"):
                 raise BadArgumentError(f"BTN who {args[0]!r}: expected H or R")
-            return Btn(seq, args[0].decode(), _digit(args[1], "fire"))
+            return Btn(seq, args[0].decode(), _digit(args[1], "fire"), _boot_id(args, 2))
         case b"NAK":
             _arity("NAK", args, 1)
             if args[0] not in (b"CRC", b"CMD", b"ARG"):

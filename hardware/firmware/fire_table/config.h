@@ -4,8 +4,8 @@
 
 #include <stdint.h>
 
-#define FT_PROTOCOL 1          // protocol version (HELLO / BOOT)
-#define FT_FW_VERSION "1.0.0"  // firmware version: one token, no spaces
+#define FT_PROTOCOL 2          // newest protocol version spoken (2: boot ids); a HELLO 1 gets 1
+#define FT_FW_VERSION "2.0.0"  // firmware version: one token, no spaces
 #define FT_NFIRES 5
 #define FT_LIGHTS_PER_FIRE 3
 #define FT_BAUD 115200
@@ -26,5 +26,10 @@
 #define FT_RESEND_MS 200         // unacknowledged BTN events are resent this often
 #define FT_FAILSAFE_MS 3000      // no valid frame for this long: all LEDs off
 #define FT_PENDING_MAX 16        // unacknowledged BTN events kept (further presses are dropped)
+
+// Boot id (protocol 2): a 16-bit counter in EEPROM, stepped at every boot (one EEPROM write per
+// boot; the cells last ~100,000), seeded from ADC and timer noise when the EEPROM is blank.
+#define FT_EEPROM_BOOT_ID 0      // EEPROM address of the counter (2 bytes)
+#define FT_NOISE_PINS {A2, A3, A4, A5}  // left unconnected: their ADC noise seeds the counter
 
 #endif

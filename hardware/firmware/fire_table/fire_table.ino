@@ -11,11 +11,17 @@
 // board's own (BOOT, NAK). The MDP on the host is the authority on state: the board shows it and
 // reports presses. See ../README.md for the command table and the wiring.
 //
+// Protocol 2: a boot id (four upper-case hex digits) that changes on every reset ends every
+// HELLO reply, PONG, levels ACK, BTN and BOOT, so the host sees a restart in the first frame
+// after it; the host's "<n> ACK <id>" acknowledges event n of boot <id> only. A host that says
+// HELLO 1 gets version-1 frames (no id) until the next reset or HELLO.
+//
 // Every time comparison below is `(uint32_t)(now - then) >= interval` with one `now` taken per
 // loop pass, so it is safe across the millis() wrap (every 49.7 days) and never underflows.
 
 #include <Arduino.h>
 #include <string.h>
+#include <avr/eeprom.h>
 #include <avr/wdt.h>
 #include <util/crc16.h>
 
@@ -42,6 +48,9 @@ struct Pending {
 static Pending pending[FT_PENDING_MAX];
 static uint8_t pendingCount;
 static uint8_t nextEvent = 1;
+
+static uint16_t bootId;           // new at every boot (see setup)
+static uint8_t speaking = FT_PROTOCOL;  // the version the host asked for (HELLO); reset: newest
 
 static char rx[FT_FRAME_MAX];  // current line, without its '\n'
 static uint8_t rxLen;
@@ -80,11 +89,22 @@ static void txBegin(uint8_t seq, const char *cmd) {
   txStr(cmd);
 }
 
+static const char hexDigits[] = "0123456789ABCDEF";
+
+static void txHex16(uint16_t v) {
+  for (int8_t shift = 12; shift >= 0; shift -= 4) txChar(hexDigits[(v >> shift) & 0xF]);
+}
+
+static void txBootId() {  // " XXXX" at the end of a board frame, from protocol 2 on
+  if (speaking < 2) return;
+  txChar(' ');
+  txHex16(bootId);
+}
+
 static void txSend() {
-  static const char hex[] = "0123456789ABCDEF";
   uint16_t crc = crc16(tx, txLen);
   tx[txLen++] = '*';
-  for (int8_t shift = 12; shift >= 0; shift -= 4) tx[txLen++] = hex[(crc >> shift) & 0xF];
+  for (int8_t shift = 12; shift >= 0; shift -= 4) tx[txLen++] = hexDigits[(crc >> shift) & 0xF];
   tx[txLen++] = '\n';
   Serial.write((const uint8_t *)tx, txLen);
 }
@@ -95,17 +115,19 @@ static void sendNak(const char *why) {
   txSend();
 }
 
-static void sendLevels(uint8_t seq) {  // <seq> ACK <ddddd>
+static void sendLevels(uint8_t seq) {  // <seq> ACK <ddddd> [<boot id>]
   txBegin(seq, "ACK ");
   for (uint8_t f = 0; f < FT_NFIRES; f++) txChar('0' + levels[f]);
+  txBootId();
   txSend();
 }
 
-static void sendButton(const Pending &e) {  // <n> BTN <H|R> <fire>
+static void sendButton(const Pending &e) {  // <n> BTN <H|R> <fire> [<boot id>]
   txBegin(e.n, "BTN ");
   txChar(e.button < FT_NFIRES ? 'H' : 'R');
   txChar(' ');
   txChar('0' + e.button % FT_NFIRES);
+  txBootId();
   txSend();
 }
 
@@ -161,6 +183,18 @@ static bool parseNumber(const char *s, uint32_t maxValue, uint32_t *out) {
 
 static bool isLevel(const char *s) {  // one digit 0-4
   return s[0] >= '0' && s[0] <= '4' && s[1] == '\0';
+}
+
+static bool parseHex16(const char *s, uint16_t *out) {  // exactly four upper-case hex digits
+  uint16_t v = 0;
+  for (uint8_t i = 0; i < 4; i++) {
+    int8_t d = hexDigit(s[i]);
+    if (d < 0) return false;
+    v = (uint16_t)(v << 4) | (uint8_t)d;
+  }
+  if (s[4] != '\0') return false;
+  *out = v;
+  return true;
 }
 
 static void removePending(uint8_t n) {
@@ -227,12 +261,14 @@ static bool handleLine(char *line, uint8_t len) {
       sendNak("ARG");
       return false;
     }
+    speaking = value < 1 ? 1 : value > FT_PROTOCOL ? FT_PROTOCOL : (uint8_t)value;
     txBegin((uint8_t)seq, "HELLO ");
-    txNum(FT_PROTOCOL);
+    txNum(speaking);
     txChar(' ');
     txStr(FT_FW_VERSION);
     txChar(' ');
     txNum(FT_NFIRES);
+    txBootId();
     txSend();
   } else if (strcmp(cmd, "ALL") == 0) {
     if (ntok != 3 || strlen(tok[2]) != FT_NFIRES) {
@@ -261,13 +297,18 @@ static bool handleLine(char *line, uint8_t len) {
     }
     txBegin((uint8_t)seq, "PONG ");
     txNum(millis());
+    txBootId();
     txSend();
   } else if (strcmp(cmd, "ACK") == 0) {  // the host acknowledges BTN event <seq>; no reply
-    if (ntok != 2) {
+    uint16_t ackedBoot;
+    if (ntok == 3 && parseHex16(tok[2], &ackedBoot)) {
+      if (ackedBoot == bootId) removePending((uint8_t)seq);  // else an event of an earlier boot
+    } else if (ntok == 2) {
+      removePending((uint8_t)seq);
+    } else {
       sendNak("ARG");
       return false;
     }
-    removePending((uint8_t)seq);
   } else {
     sendNak("CMD");
     return false;
@@ -326,11 +367,39 @@ static void pollButtons(uint32_t now) {
 static void sendPending(uint32_t now) {
   for (uint8_t i = 0; i < pendingCount; i++) {
     if ((uint32_t)(now - pending[i].sentMs) >= FT_RESEND_MS) {
-      if (Serial.availableForWrite() < 16) return;  // "255 BTN H 4*XXXX\n" is 16 bytes
+      if (Serial.availableForWrite() < 22) return;  // "255 BTN H 4 XXXX*XXXX\n": 22 bytes
       pending[i].sentMs = now;
       sendButton(pending[i]);
     }
   }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Boot id: the EEPROM counter plus one, so consecutive boots never repeat an id (for 65,535
+// boots); a blank EEPROM (0xFFFF) is seeded from noise, so two boards rarely share a sequence.
+// 0xFFFF itself is never stored (it marks blank).
+
+static uint16_t noiseSeed() {
+  static const uint8_t pins[] = FT_NOISE_PINS;
+  uint16_t seed = (uint16_t)micros();
+  for (uint8_t round = 0; round < 8; round++) {
+    for (uint8_t i = 0; i < sizeof(pins); i++) {
+      uint16_t a = (uint16_t)analogRead(pins[i]);  // floating input: its low bits are noise
+      seed = (uint16_t)((seed << 3) | (seed >> 13)) ^ a ^ (uint16_t)(TCNT0 << 8);
+    }
+  }
+  return seed;
+}
+
+static uint16_t nextBootId() {
+  uint16_t stored = eeprom_read_word((uint16_t *)FT_EEPROM_BOOT_ID);
+  uint16_t id = stored == 0xFFFF ? noiseSeed() : (uint16_t)(stored + 1);
+  if (id == 0xFFFF) id = 0;
+  eeprom_update_word((uint16_t *)FT_EEPROM_BOOT_ID, id);
+  if (eeprom_read_word((uint16_t *)FT_EEPROM_BOOT_ID) != id) {  // worn out: fresh noise at least
+    id = (uint16_t)(noiseSeed() ^ stored);
+  }
+  return id;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -356,11 +425,15 @@ void setup() {
   }
   buttonStable = buttonRaw;
 
+  bootId = nextBootId();
+  speaking = FT_PROTOCOL;
+
   Serial.begin(FT_BAUD);
   txBegin(0, "BOOT ");  // a hint only: the host may have missed it
   txNum(FT_PROTOCOL);
   txChar(' ');
   txStr(FT_FW_VERSION);
+  txBootId();
   txSend();
 }
 
