@@ -1,6 +1,6 @@
 """The frame codec (perturb_robot.hardware.protocol): the issue's examples byte for byte, round
-trips of every
-frame type, every single-byte corruption detected, named errors, and the stream splitter."""
+trips of every frame type (version 1, and version 2 with boot ids), every single-byte corruption
+detected, named errors, and the stream splitter."""
 
 from __future__ import annotations
 
@@ -42,30 +42,44 @@ levels = st.tuples(*[st.integers(0, 4)] * 5)
 digit = st.integers(0, 4)
 fw = st.text("0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz._+-", min_size=1,
              max_size=16)  # fmt: skip
+boot_ids = st.none() | st.integers(0, 0xFFFF)  # None: a version-1 frame
 frames = st.one_of(
     st.builds(Hello, seqs, st.integers(0, 65535)),
-    st.builds(HelloReply, seqs, st.integers(0, 65535), fw, st.integers(1, 255)),
+    st.builds(HelloReply, seqs, st.integers(0, 65535), fw, st.integers(1, 255), boot_ids),
     st.builds(All, seqs, levels),
     st.builds(Set, seqs, digit, digit),
     st.builds(Ping, seqs),
-    st.builds(Pong, seqs, st.integers(0, 2**32 - 1)),
-    st.builds(Ack, seqs, levels),
-    st.builds(Ack, seqs),
-    st.builds(Boot, st.integers(0, 65535), fw),
-    st.builds(Btn, seqs, st.sampled_from("HR"), digit),
+    st.builds(Pong, seqs, st.integers(0, 2**32 - 1), boot_ids),
+    st.builds(Ack, seqs, levels, boot_ids),
+    st.builds(Ack, seqs, st.none(), boot_ids),
+    st.builds(Boot, st.integers(0, 65535), fw, st.just(0), boot_ids),
+    st.builds(Btn, seqs, st.sampled_from("HR"), digit, boot_ids),
     st.builds(Nak, st.sampled_from(["CRC", "CMD", "ARG"])),
 )
 
 EXAMPLES = [
     (Set(7, 2, 3), b"7 SET 2 3*3DDE\n"),  # the issue's host example
-    (Ack(7, (0, 0, 3, 0, 0)), b"7 ACK 00300*9D58\n"),  # and the board's answer
+    (Ack(7, (0, 0, 3, 0, 0)), b"7 ACK 00300*9D58\n"),  # and a version-1 board's answer
+]
+V2_EXAMPLES = [  # the lines PROTOCOL.md shows for version 2 (their CRCs checked here)
+    (Ack(7, (0, 0, 3, 0, 0), 0x1A2B), b"7 ACK 00300 1A2B*840D\n"),
+    (HelloReply(1, 2, "2.0.0", 5, 0x1A2B), b"1 HELLO 2 2.0.0 5 1A2B*394B\n"),
+    (Pong(2, 1234, 0x1A2B), b"2 PONG 1234 1A2B*306C\n"),
+    (Btn(3, "H", 2, 0x1A2B), b"3 BTN H 2 1A2B*74BB\n"),
+    (Ack(3, None, 0x1A2B), b"3 ACK 1A2B*344B\n"),
+    (Boot(2, "2.0.0", boot_id=0x1A2C), b"0 BOOT 2 2.0.0 1A2C*F605\n"),
 ]
 LONGEST = [  # every field at its widest
     HelloReply(255, 65535, "x" * 16, 255),
+    HelloReply(255, 65535, "x" * 16, 255, 0xFFFF),
     Boot(65535, "x" * 16),
+    Boot(65535, "x" * 16, boot_id=0xFFFF),
     Pong(255, 2**32 - 1),
+    Pong(255, 2**32 - 1, 0xFFFF),
     All(255, (4, 4, 4, 4, 4)),
     Ack(255, (4, 4, 4, 4, 4)),
+    Ack(255, (4, 4, 4, 4, 4), 0xFFFF),
+    Btn(255, "R", 4, 0xFFFF),
 ]
 
 
@@ -77,7 +91,7 @@ def test_crc_is_ccitt_false() -> None:
     assert crc16(b"7 SET 2 3") == binascii.crc_hqx(b"7 SET 2 3", 0xFFFF) == 0x3DDE
 
 
-@pytest.mark.parametrize(("frame", "wire"), EXAMPLES)
+@pytest.mark.parametrize(("frame", "wire"), EXAMPLES + V2_EXAMPLES)
 def test_issue_examples_byte_exact(frame, wire) -> None:
     assert encode(frame) == wire
     assert decode(wire) == frame
@@ -92,6 +106,12 @@ def test_constants_match_the_fire_domain() -> None:
 @pytest.mark.parametrize("frame", LONGEST)
 def test_longest_frames_fit(frame) -> None:
     assert len(encode(frame)) <= p.MAX_FRAME
+
+
+def test_version_1_frames_decode_without_a_boot_id() -> None:
+    assert decode(b"2 PONG 1234*%04X\n" % crc16(b"2 PONG 1234")) == Pong(2, 1234)
+    assert decode(encode(Btn(3, "R", 0))).boot_id is None
+    assert encode(Ack(3)) == b"3 ACK*4FD3\n"  # the version-1 host ACK, unchanged
 
 
 # --- round trips ---------------------------------------------------------------------------
@@ -135,7 +155,9 @@ def _corruptions(wire: bytes):
                 yield wire[:pos] + bytes([value]) + wire[pos + 1 :]
 
 
-@pytest.mark.parametrize("wire", [w for _, w in EXAMPLES] + [encode(f) for f in LONGEST])
+@pytest.mark.parametrize(
+    "wire", [w for _, w in EXAMPLES + V2_EXAMPLES] + [encode(f) for f in LONGEST]
+)
 def test_every_single_byte_corruption_of_examples_is_detected(wire) -> None:
     for bad in _corruptions(wire):
         with pytest.raises(FrameError):
@@ -198,6 +220,15 @@ def _signed(body: bytes) -> bytes:
         (_signed(b"7 HELLO 1 f/w 5"), BadArgumentError, "ARG", "f/w"),
         (_signed(b"7 PING 1"), BadArgumentError, "ARG", "PING"),
         (_signed(b"\xff7 PING"), BadArgumentError, "ARG", "seq"),
+        (_signed(b"7 PONG 5 1a2b"), BadArgumentError, "ARG", "1a2b"),  # boot id: upper-case hex
+        (_signed(b"7 PONG 5 12345"), BadArgumentError, "ARG", "12345"),
+        (_signed(b"7 PONG 5 1A2B 1"), BadArgumentError, "ARG", "PONG"),
+        (_signed(b"7 BTN H 2 XYZW"), BadArgumentError, "ARG", "XYZW"),
+        (_signed(b"7 ACK 01a3"), BadArgumentError, "ARG", "01a3"),  # a host ACK: upper-case hex
+        (_signed(b"7 ACK 012"), BadArgumentError, "ARG", "012"),
+        (_signed(b"7 ACK 01234 1A2"), BadArgumentError, "ARG", "1A2"),
+        (_signed(b"7 HELLO 2 fw 5 1A2B 0"), BadArgumentError, "ARG", "HELLO"),
+        (_signed(b"0 BOOT 2 fw 1A2B 0"), BadArgumentError, "ARG", "BOOT"),
     ],
 )
 def test_bad_frames_raise_named_errors(line, error, nak, names) -> None:
@@ -222,6 +253,9 @@ def test_bad_frames_raise_named_errors(line, error, nak, names) -> None:
         (Boot(1, "v1", seq=4), "seq=4"),
         (Nak("WHY"), "WHY"),
         (HelloReply(1, 1, "x" * 17, 5), "xxxxxxxxxxxxxxxxx"),
+        (Pong(1, 5, 0x10000), "boot_id=65536"),
+        (Btn(1, "H", 1, -1), "boot_id=-1"),
+        (Ack(1, None, True), "boot_id=True"),
     ],
 )
 def test_encode_rejects_bad_fields(frame, names) -> None:

@@ -25,7 +25,7 @@
  *                                       passes host->board (rx) or board->host (tx)
  *   mute / unmute        -> OK ...      hang the firmware (simulation stopped, host bytes
  *                                       discarded, LEDs as they are) / resume it
- *   lose_acks N          -> OK ...      the next N "<n> ACK" lines from the host never arrive
+ *   lose_acks N          -> OK ...      the next N "<n> ACK [<id>]" lines from the host never arrive
  *   duplicate N          -> OK ...      every BTN line the board sends goes out N times
  *   inject HEX           -> OK ...      raw bytes to the host (at the next line boundary)
  *   quit                 -> exits (so does end of stdin)
@@ -269,12 +269,16 @@ static void to_host(uint8_t byte)
 	avr_raise_irq(uart.irq + IRQ_UART_PTY_BYTE_IN, byte);
 }
 
-static int is_ack_line(const uint8_t *l, size_t n) /* "<digits> ACK*XXXX\n" */
+static int is_ack_line(const uint8_t *l, size_t n) /* "<digits> ACK[ XXXX]*XXXX\n" (v1, v2) */
 {
 	size_t i = 0;
 	while (i < n && l[i] >= '0' && l[i] <= '9')
 		i++;
-	return i > 0 && n == i + 10 && memcmp(l + i, " ACK*", 5) == 0 && l[n - 1] == '\n';
+	if (i == 0 || l[n - 1] != '\n')
+		return 0;
+	if (n == i + 10)
+		return memcmp(l + i, " ACK*", 5) == 0;
+	return n == i + 15 && memcmp(l + i, " ACK ", 5) == 0 && l[i + 9] == '*';
 }
 
 static int is_btn_line(const uint8_t *l, size_t n)
