@@ -335,11 +335,15 @@ class Emulator:
         with self._lock:
             self._lose_acks = count
 
-    def reset(self) -> None:
+    def reset(self, *, lose_hint: bool = False) -> None:
         """A reset while plugged in (watchdog, brown-out): levels 0, LEDs off, pending events
-        gone, event numbers from 1, a BOOT hint sent."""
+        gone, event numbers from 1, a new boot id, a BOOT hint sent (lost with ``lose_hint``)."""
         with self._lock:
-            self._send(self.model.boot(time.monotonic()))
+            hint = self.model.boot(time.monotonic())
+            if lose_hint:
+                self.stats["boot_hints_lost"] += 1
+            else:
+                self._send(hint)
 
     def inject(self, data: bytes) -> None:
         """Raw bytes to the host (garbage, a hand-made frame)."""
@@ -393,7 +397,7 @@ def _is_btn_ack(line: bytes) -> bool:
 
 _HELP = (
     "commands: press H|R 0-4 | burst H0 R3 ... | mute | unmute | unplug [powered] | replug |"
-    " corrupt rx|tx N | dup N | leds | stats | help | quit"
+    " reset [quiet] | corrupt rx|tx N | dup N | leds | stats | help | quit"
 )
 
 
@@ -414,6 +418,9 @@ def _command(emu: Emulator, words: list[str]) -> str:
             return "unplugged"
         case ["replug"]:
             return emu.replug()
+        case ["reset", *rest] if rest in ([], ["quiet"]):
+            emu.reset(lose_hint=rest == ["quiet"])
+            return f"reset, boot id {emu.boot_id}"
         case ["corrupt", direction, nth]:
             emu.corrupt(direction, int(nth))  # type: ignore[arg-type]
             return f"will corrupt {direction} byte {nth}"

@@ -4,6 +4,7 @@ line. The model speaks protocol 2 (boot ids) unless a host's HELLO 1 asks for ve
 
 from __future__ import annotations
 
+import itertools
 import os
 import socket
 import subprocess
@@ -64,7 +65,7 @@ def test_every_boot_has_a_new_id() -> None:
         boot = model.boot(float(k))[0]
         assert isinstance(boot, Boot) and boot.boot_id == model.boot_id
         ids.append(model.boot_id)
-    assert all(a != b for a, b in zip(ids, ids[1:], strict=False))  # never the previous boot's
+    assert all(a != b for a, b in itertools.pairwise(ids))  # never the previous boot's
     assert len(set(ids)) > 1900 and all(0 <= i <= 0xFFFF for i in ids)
 
 

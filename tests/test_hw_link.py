@@ -1,7 +1,8 @@
 """The host link (perturb_robot.hardware.link.BoardLink) against a board over a pty: handshake,
-lights, buttons,
-heartbeat, and the reliability cases of issue 5 §8 — each checks that nothing is lost, nothing
-doubled, and the lights are back in step with the last state shown.
+lights, buttons, heartbeat, the reliability cases of issue 5 §8, and board resets (issue 8 §5:
+protocol 2's boot id; a reset within 0.5 s of open, a lost BOOT hint, presses right after) — each
+checks that nothing is lost, nothing doubled, and the lights are back in step with the last state
+shown. A version-2 host against a version-1 board, and the other way round, at the end.
 
 Board interface — how the same tests run against another board (the real firmware in simavr)
 ---------------------------------------------------------------------------------------------
@@ -21,7 +22,8 @@ pyserial URL to open and a controller with:
         "unplug"     unplug(powered=False), replug() -> str (the new URL)
         "duplicate"  duplicate_buttons(copies: int) -> None
         "lose_acks"  lose_acks(count: int) -> None  the host's next BTN acks never arrive
-        "reset"      reset() -> None             a reset in place (watchdog, brown-out)
+        "reset"      reset(lose_hint=False)      a reset in place (watchdog, brown-out); with
+                                                 lose_hint its BOOT hint never reaches the host
         "inject"     inject(data: bytes) -> None raw bytes to the host
         "burst"      burst([(who, fire), ...])   presses back to back
 
@@ -56,7 +58,7 @@ from perturb_robot.hardware.link import (
     ProtocolMismatchError,
 )
 from perturb_robot.hardware.ports import VidPidError, parse_vid_pid
-from perturb_robot.hardware.protocol import Ack, All
+from perturb_robot.hardware.protocol import Ack, All, Hello, HelloReply
 
 HANDSHAKE_S = 1.0  # the default 3 s waits out an Uno's reset; no board here needs that long
 RECONNECT_S = 0.1
@@ -202,7 +204,8 @@ def _press_all(board) -> list[tuple[str, int]]:
 
 def test_handshake(board, link) -> None:
     assert link.connected
-    assert link.board.proto == 1 and link.board.nfires == 5 and link.board.fw_version
+    assert link.board.proto == 2 and link.board.nfires == 5 and link.board.fw_version
+    assert link.protocol == 2 and link.boot_id == link.board.boot_id is not None
     assert link.stats.link_downs == 0
 
 
@@ -417,6 +420,74 @@ def test_board_reset_with_lost_boot_hint_is_seen_by_the_heartbeat(board, link) -
     assert link.stats.board_resets == 1 and link.stats.crc_errors >= 1
 
 
+# --- board resets and the boot id (issue 8 §5) ----------------------------------------------
+
+
+def test_reset_within_half_a_second_of_open_loses_no_press(board_factory) -> None:
+    """Millis cannot tell a restart this early; the boot id does, in the first BTN after it."""
+    _, board = board_factory()
+    needs(board, "reset")
+    time.sleep(0.3)  # a board running a while, so that event numbers and millis are in use
+    opened = time.monotonic()
+    link = _open_link(board)
+    try:
+        link.show((2, 0, 2, 0, 2))
+        board.press("H", 3)
+        assert take(link, 1, quiet=0.05) == [("H", 3)]  # event 1
+        first = link.boot_id
+        board.reset(lose_hint=True)
+        reset_after = time.monotonic() - opened
+        board.press("R", 3)  # event 1 again, from the new boot, before any heartbeat
+        board.press("H", 0)
+        assert take(link, 2) == [("R", 3), ("H", 0)]
+        assert link.boot_id != first and link.stats.duplicates_dropped == 0
+        assert_lights(board, (2, 0, 2, 0, 2))  # shown again
+        assert link.stats.board_resets == 1 and link.connected
+        FIGURES.setdefault("reset_after_open_s", []).append(reset_after)
+        assert reset_after < 0.5 or board.slack > 1  # simavr lags under load
+    finally:
+        link.close()
+
+
+def test_reset_with_lost_boot_hint_and_presses_right_after(board, link) -> None:
+    needs(board, "reset")
+    link.show((1, 3, 1, 3, 1))
+    keys = [("H", 0), ("R", 1), ("H", 2)]
+    for key in keys:
+        board.press(*key)
+    assert take(link, 3, quiet=0.1) == keys  # events 1-3
+    time.sleep(2 * link.heartbeat_s)
+    board.reset(lose_hint=True)
+    board.press("R", 4)  # events 1 and 2 again: new presses, not repeats
+    board.press("H", 1)
+    assert take(link, 2) == [("R", 4), ("H", 1)]
+    assert_lights(board, (1, 3, 1, 3, 1))
+    assert link.stats.board_resets == 1 and link.stats.duplicates_dropped == 0
+    assert any(e.kind == "board-reset" and "boot id" in e.text for e in link.errors)
+
+
+def test_set_right_after_a_reset_is_repaired_not_refused(board, link) -> None:
+    needs(board, "reset")
+    link.show((1, 2, 3, 0, 0))
+    board.reset(lose_hint=True)
+    assert link.set_fire(4, 3) == (1, 2, 3, 0, 3)  # no BoardStateError: the id told
+    assert_lights(board, (1, 2, 3, 0, 3))
+    assert link.stats.board_resets == 1 and link.connected
+
+
+def test_resets_in_a_row_each_seen(board, link) -> None:
+    needs(board, "reset")
+    link.show((0, 0, 0, 0, 1))
+    ids = {link.boot_id}
+    for k in range(3):
+        board.reset(lose_hint=True)
+        board.press("H", k)
+        assert take(link, 1, quiet=0.1) == [("H", k)]
+        ids.add(link.boot_id)
+    assert len(ids) == 4 and link.stats.board_resets == 3
+    assert_lights(board, (0, 0, 0, 0, 1))
+
+
 def test_garbage_from_the_board_is_dropped_and_counted(board, link) -> None:
     needs(board, "inject")
     board.inject(b"\x00\xff\x7f noise\n" + b"#" * 120 + b"\n1 ACK 12345*0000\n")
@@ -464,14 +535,65 @@ def test_a_failed_thread_surfaces_for_good(board, link, monkeypatch) -> None:
 # --- emulator-only cases -------------------------------------------------------------------
 
 
-def test_protocol_mismatch_is_refused() -> None:
-    with Emulator(proto=2, fw_version="future-2") as emu:
+def test_protocol_mismatch_is_refused(monkeypatch) -> None:
+    with Emulator(nfires=6, fw_version="six-1") as emu:
         link = BoardLink(emu.url, handshake_s=0.5)
         with pytest.raises(ProtocolMismatchError) as info:
             link.open()
         message = str(info.value)
-        assert "protocol 2" in message and "protocol 1" in message and "future-2" in message
+        assert "6 fires" in message and "expected protocol 1..2 with 5 fires" in message
+        assert "six-1" in message and "\n" not in message
         link.close()
+    handle = BoardModel._handle
+
+    def insists(self, frame, now):  # a board that will not speak the host's version
+        replies = handle(self, frame, now)
+        return [HelloReply(frame.seq, 7, "future-7", 5, 1)] if isinstance(frame, Hello) else replies
+
+    monkeypatch.setattr(BoardModel, "_handle", insists)
+    with Emulator() as emu:
+        with pytest.raises(ProtocolMismatchError, match=r"protocol 7 .*expected protocol 1\.\.2"):
+            BoardLink(emu.url, handshake_s=0.5).open()
+
+
+def test_a_version_1_board_still_works_and_the_version_is_said(caplog) -> None:
+    caplog.set_level("INFO", logger="perturb_robot.hardware.link")
+    with Emulator(proto=1, fw_version="old-1") as emu:
+        link = BoardLink(emu.url, url_provider=lambda: emu.url, handshake_s=0.5, reconnect_s=0.1)
+        link.open()
+        try:
+            assert link.protocol == 1 and link.board.proto == 1 and link.boot_id is None
+            assert "protocol 1 negotiated" in caplog.text
+            assert link.show((1, 2, 3, 0, 0)) == (1, 2, 3, 0, 0)
+            emu.press("H", 2)
+            assert take(link, 1) == [("H", 2)]
+            emu.reset()  # version 1: the BOOT hint tells
+            assert wait_for(lambda: emu.lights == lights_of((1, 2, 3, 0, 0)), 1.0)
+            emu.press("R", 0)
+            assert take(link, 1) == [("R", 0)]
+            assert link.stats.board_resets == 1
+        finally:
+            link.close()
+
+
+def test_a_version_1_host_against_a_version_2_board() -> None:
+    with Emulator() as emu:
+        link = BoardLink(
+            emu.url, url_provider=lambda: emu.url, proto=1, handshake_s=0.5, reconnect_s=0.1
+        )
+        link.open()
+        try:
+            assert link.protocol == 1 and link.boot_id is None
+            link.show((0, 1, 0, 1, 0))
+            emu.press("H", 4)
+            assert take(link, 1) == [("H", 4)]
+            emu.reset(lose_hint=True)  # the board speaks 2 again: its ids show the restart
+            emu.press("R", 4)
+            assert take(link, 1) == [("R", 4)]
+            assert wait_for(lambda: emu.lights == lights_of((0, 1, 0, 1, 0)), 1.0)
+            assert link.stats.board_resets >= 1
+        finally:
+            link.close()
 
 
 def test_board_state_mismatch_is_an_error(monkeypatch) -> None:
@@ -485,7 +607,7 @@ def test_board_state_mismatch_is_an_error(monkeypatch) -> None:
         monkeypatch.setattr(BoardModel, "_handle", stuck)
         link = BoardLink(emu.url, handshake_s=0.5)
         link.open()
-        with pytest.raises(BoardStateError, match=r"applied \(0, 0, 0, 0, 0\).*\(1, 1, 1, 1, 1\)"):
+        with pytest.raises(BoardStateError, match=r"board state mismatch.* 00000 .*expected 11111"):
             link.show((1, 1, 1, 1, 1))
         link.close()
 

@@ -234,11 +234,12 @@ class SimavrBoard:
         """Overwrite the firmware's millis() counter (to test the 32-bit wrap)."""
         self.command(f"millis {int(value) & 0xFFFFFFFF}")
 
-    def reset(self) -> None:
-        """Reset the MCU (a watchdog or brown-out reset; there is no bootloader delay). Returns
-        once the firmware has booted again: LEDs cleared, ``0 BOOT`` sent."""
+    def reset(self, *, lose_hint: bool = False) -> None:
+        """Reset the MCU (a watchdog or brown-out reset; there is no bootloader delay; the EEPROM
+        keeps the boot counter). Returns once the firmware has booted again: LEDs cleared,
+        ``0 BOOT`` sent — or, with ``lose_hint``, swallowed on its way to the host."""
         start = self.sim_time()
-        self.command("reset")
+        self.command("reset quiet" if lose_hint else "reset")
         self._settle(start)
 
     def _settle(self, start: float) -> None:
@@ -358,8 +359,8 @@ class FirmwareTable:
     def leds(self) -> tuple[bool, ...]:
         return tuple(self.board.leds())
 
-    def reset(self) -> None:
-        self.board.reset()
+    def reset(self, *, lose_hint: bool = False) -> None:
+        self.board.reset(lose_hint=lose_hint)
 
     def corrupt(self, direction: str, nth: int = 1, mask: int = 0x01) -> None:
         self.board.corrupt(direction, nth, mask)

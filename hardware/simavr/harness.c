@@ -20,7 +20,9 @@
  *   lights?              -> LIGHTS a b c d e       lit LEDs per fire
  *   time?                -> TIME <sim_us> <latches>
  *   millis VALUE         -> OK ...      overwrite the firmware's millis() counter (wrap tests)
- *   reset                -> OK reset    reset the MCU (the 595s keep their latches, as on a board)
+ *   reset [quiet]        -> OK reset    reset the MCU (the 595s keep their latches, as on a board;
+ *                                       the EEPROM keeps its bytes); quiet: the firmware's first
+ *                                       line after it (its BOOT hint) never reaches the host
  *   corrupt rx|tx NTH [MASK] -> OK ...  XOR MASK (default 1) into the NTH byte (1 = next) that
  *                                       passes host->board (rx) or board->host (tx)
  *   mute / unmute        -> OK ...      hang the firmware (simulation stopped, host bytes
@@ -246,6 +248,7 @@ static struct {
 static int n_corrupt_rx, n_corrupt_tx;
 static int muted;
 static int lose_acks;
+static int drop_tx_line; /* drop board -> host bytes up to the next '\n' (a lost BOOT hint) */
 static int duplicate_copies = 1;
 static uint8_t rx_line[64], tx_line[64];
 static size_t rx_line_len, tx_line_len;
@@ -301,6 +304,11 @@ static void tx_filter(avr_irq_t *irq, uint32_t value, void *param)
 {
 	(void)irq; (void)param;
 	uint8_t byte = apply_corrupt((uint8_t)value, tx_count++, &n_corrupt_tx, corrupt_tx);
+	if (drop_tx_line) {
+		if (byte == '\n')
+			drop_tx_line = 0;
+		return;
+	}
 	to_host(byte);
 	if (tx_line_len < sizeof(tx_line))
 		tx_line[tx_line_len++] = byte;
@@ -531,12 +539,13 @@ static int handle_command(char *line)
 		for (int b = 0; b < 4; b++) /* little-endian, between two instructions: atomic */
 			avr->data[millis_addr + b] = (uint8_t)(v >> (8 * b));
 		reply("OK millis %lu at 0x%04x", (unsigned long)v, millis_addr);
-	} else if (strcmp(argv[0], "reset") == 0) {
+	} else if (strcmp(argv[0], "reset") == 0 && (argc == 1 || strcmp(argv[1], "quiet") == 0)) {
 		avr_reset(avr);
 		reassert_buttons();
 		tx_line_len = 0; /* a line cut by the reset is over */
 		flush_inject();
-		reply("OK reset");
+		drop_tx_line = argc == 2;
+		reply("OK reset%s", argc == 2 ? " quiet" : "");
 	} else if (strcmp(argv[0], "quit") == 0) {
 		return 1;
 	} else {
