@@ -4,6 +4,11 @@ The frame codec is written out here (CRC-16/CCITT-FALSE = ``binascii.crc_hqx(dat
 that these tests depend on nothing but the protocol text of issue 5 and the firmware itself.
 Timings are checked in simulated time (the harness reports it), since simavr falls behind the
 wall clock on a loaded machine.
+
+Protocol 2 (issue 8 §5): the board ends its HELLO reply, PONG, levels ACK, BTN and BOOT with a
+boot id (four upper-case hex digits) that changes on every reset. ``Port`` checks and strips it
+from every frame it returns (``Port.boots`` lists the ids seen), so the version-1 expectations
+below read as before; the boot-id tests look at the raw lines.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import binascii
 import importlib.util
 import itertools
+import re
 import statistics
 import sys
 import time
@@ -34,7 +40,7 @@ except ImportError:  # `hardware` not importable as a package here: load the mod
 
 pytestmark = pytest.mark.slow
 
-FW_PROTOCOL = "1"
+FW_PROTOCOL = "2"
 NFIRES = 5
 MAX_FRAME = 48
 TWO_32 = 1 << 32
@@ -62,12 +68,27 @@ def check_frame(line: bytes) -> str:
     return body.decode("ascii")
 
 
+PLAIN_FIELDS = {"HELLO": 5, "PONG": 3, "ACK": 3, "BTN": 4, "BOOT": 4}  # version 1, with seq
+HEX4 = re.compile(r"[0-9A-F]{4}")
+
+
+def split_boot(body: str) -> tuple[str, int | None]:
+    """A frame body without its trailing boot id (protocol 2), and the id (None: version 1)."""
+    fields = body.split(" ")
+    plain = PLAIN_FIELDS.get(fields[1] if len(fields) > 1 else "")
+    if plain is not None and len(fields) == plain + 1 and HEX4.fullmatch(fields[-1]):
+        return " ".join(fields[:-1]), int(fields[-1], 16)
+    return body, None
+
+
 class Port:
-    """The host end of the pty: frames out, well-formed frames in (each with its arrival time)."""
+    """The host end of the pty: frames out, well-formed frames in (each with its arrival time),
+    their boot ids stripped and kept in ``boots``."""
 
     def __init__(self, url: str) -> None:
         self.ser = serial.serial_for_url(url, baudrate=simboard.BAUD, timeout=0.01)
         self.buf = bytearray()
+        self.boots: list[int] = []
 
     def close(self) -> None:
         self.ser.close()
@@ -105,7 +126,12 @@ class Port:
 
     def next_frame(self, timeout: float) -> tuple[float, str] | None:
         got = self.next_line(timeout)
-        return None if got is None else (got[0], check_frame(got[1]))
+        if got is None:
+            return None
+        body, boot = split_boot(check_frame(got[1]))
+        if boot is not None:
+            self.boots.append(boot)
+        return got[0], body
 
     def wait_for(self, pred, timeout: float = 3.0) -> tuple[float, str] | None:
         """The first frame matching ``pred`` within ``timeout`` s (others are dropped)."""
@@ -196,6 +222,7 @@ def test_issue_example_crcs_are_right():
 
 def test_issue_example_byte_for_byte(table):
     board, port = table
+    assert port.request(1, "HELLO 1") == "HELLO 1 2.0.0 5"  # a version-1 host: no boot ids
     port.send_raw(b"7 SET 2 3*3DDE\n")  # the issue's frame, from the power-up state
     deadline = time.monotonic() + 3.0
     while (got := port.next_line(deadline - time.monotonic())) is not None:
@@ -217,10 +244,12 @@ def test_boot_and_hello(table):
     assert got is not None, "no 0 BOOT after reset"
     _, _, proto, fw = got[1].split(" ")
     assert proto == FW_PROTOCOL
-    reply = port.request(1, "HELLO 1").split(" ")
-    assert reply == ["HELLO", FW_PROTOCOL, fw, str(NFIRES)]
-    # a mismatched version is the host's to refuse: the board still answers with its own
-    assert port.request(255, "HELLO 2").split(" ") == ["HELLO", FW_PROTOCOL, fw, str(NFIRES)]
+    boot = port.boots[-1]
+    reply = port.request(1, "HELLO 2").split(" ")
+    assert reply == ["HELLO", FW_PROTOCOL, fw, str(NFIRES)] and port.boots[-1] == boot
+    # the board speaks the host's version, at most its own
+    assert port.request(255, "HELLO 3").split(" ") == ["HELLO", FW_PROTOCOL, fw, str(NFIRES)]
+    assert port.request(254, "HELLO 1").split(" ") == ["HELLO", "1", fw, str(NFIRES)]
 
 
 def test_all_sets_the_lights(table):
@@ -520,3 +549,71 @@ def test_harness_faults(table):
     assert btn_frames(frames) == []
     board.inject(b"garbage\n")
     assert port.next_line(2.0)[1] == b"garbage\n"
+
+
+# ---- protocol 2: the boot id (issue 8 §5) ----------------------------------------------------
+
+
+def _raw_reply(port: Port, seq: int, body: str) -> bytes:
+    port.send(f"{seq} {body}")
+    deadline = time.monotonic() + 3.0
+    while (got := port.next_line(deadline - time.monotonic())) is not None:
+        if got[1].startswith(b"%d " % seq):
+            return got[1]
+    raise AssertionError(f"no reply to {seq} {body}")
+
+
+def test_boot_id_ends_every_board_frame_and_changes_on_every_reset(table):
+    board, port = table
+    hello = _raw_reply(port, 1, "HELLO 2")
+    boot = int(check_frame(hello).split(" ")[-1], 16)
+    assert hello == frame(f"1 HELLO 2 2.0.0 5 {boot:04X}")
+    assert _raw_reply(port, 2, "SET 2 3") == frame(f"2 ACK 00300 {boot:04X}")
+    assert check_frame(_raw_reply(port, 3, "PING")).endswith(f" {boot:04X}")
+    board.tap("R", 1)
+    btn = port.wait_for(lambda b: " BTN " in b)
+    assert btn is not None and btn[1] == "1 BTN R 1" and port.boots[-1] == boot
+    ids = [boot]
+    for _ in range(4):
+        board.reset()  # the EEPROM counter steps: never the previous boot's id
+        got = port.wait_for(lambda b: b.startswith("0 BOOT "))
+        assert got is not None and got[1] == "0 BOOT 2 2.0.0", got
+        ids.append(port.boots[-1])
+        pong = check_frame(_raw_reply(port, 4, "PING"))
+        assert pong.endswith(f" {ids[-1]:04X}")
+    assert all(a != b for a, b in itertools.pairwise(ids)) and len(set(ids)) == len(ids)
+
+
+def test_an_ack_naming_another_boot_leaves_the_event_pending(table):
+    board, port = table
+    boot = int(check_frame(_raw_reply(port, 1, "HELLO 2")).split(" ")[-1], 16)
+    board.tap("H", 3)
+    first = port.wait_for(lambda b: " BTN " in b)
+    assert first is not None
+    n = first[1].split(" ")[0]
+    port.send(f"{n} ACK {(boot + 1) % 0xFFFF:04X}")  # an event of an earlier boot: not this one
+    frames, _ = collect(board, port, 0.5)
+    assert len(btn_frames(frames, "H", 3)) >= 2  # still resent
+    port.send(f"{n} ACK {boot:04X}")
+    collect(board, port, 0.15)
+    frames, _ = collect(board, port, 0.5)
+    assert btn_frames(frames) == []
+    assert port.nak(frame(f"{n} ACK {boot:04x}")) == "ARG"  # upper-case hex only
+
+
+def test_a_version_1_host_gets_no_boot_id_until_a_reset(table):
+    board, port = table
+    assert _raw_reply(port, 1, "HELLO 1") == frame("1 HELLO 1 2.0.0 5")
+    assert _raw_reply(port, 2, "ALL 12340") == frame("2 ACK 12340")
+    board.tap("H", 0)
+    deadline = time.monotonic() + 3.0
+    while (got := port.next_line(deadline - time.monotonic())) is not None:
+        if b" BTN " in got[1]:
+            break
+    assert got is not None, "no BTN event"
+    n = got[1].split(b" ")[0].decode()
+    assert got[1] == frame(f"{n} BTN H 0")  # version 1: no boot id
+    port.send(f"{n} ACK")
+    board.reset()
+    assert port.wait_for(lambda b: b.startswith("0 BOOT ")) is not None
+    assert check_frame(_raw_reply(port, 3, "PING")).count(" ") == 3  # "3 PONG m id": 2 again
