@@ -763,13 +763,21 @@ class BoardLink:
     def _handshake(self, conn: _Connection) -> HelloReply:
         """HELLO until the board answers (it may be resetting) or ``handshake_s`` passes."""
         deadline = time.monotonic() + self.handshake_s
+        sent = 0
         while True:
             try:
+                sent += 1
                 reply = self._exchange(conn, lambda s: Hello(s, self.proto), HelloReply, 1)
                 break
-            except LinkDownError:
-                if conn.error is not None or time.monotonic() >= deadline:
+            except LinkDownError as err:
+                if conn.error is not None:
                     raise
+                if time.monotonic() >= deadline:
+                    raise LinkDownError(
+                        f"no HELLO reply from {conn.url} in {self.handshake_s:.1f} s ({sent} "
+                        f"HELLOs sent): expected a board speaking protocol "
+                        f"{PROTO_MIN}..{self.proto}"
+                    ) from err
                 self.stats.hello_resends += 1
         assert isinstance(reply, HelloReply)
         spoken = range(PROTO_MIN, self.proto + 1)

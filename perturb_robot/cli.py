@@ -454,18 +454,37 @@ def cmd_hear(args: argparse.Namespace) -> int:
 
 
 def cmd_hardware(args: argparse.Namespace) -> int:
-    from perturb_robot.hardware.selftest import selftest
+    import logging
 
-    report = selftest(
-        args.port,
-        buttons=not args.no_buttons,
-        button_timeout=args.button_timeout,
-        prompt=lambda msg: print(msg, flush=True),
-    )
+    from perturb_robot.hardware.selftest import SelftestError, check_button_timeout, selftest
+
+    check_button_timeout(args.button_timeout)
+    # the link's log (the protocol negotiated, a link going down) goes with the test's output on
+    # stdout: stderr carries the one line of a failure
+    logger = logging.getLogger("perturb_robot.hardware")
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("link: %(message)s"))
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        report = selftest(
+            args.port,
+            buttons=not args.no_buttons,
+            button_timeout=args.button_timeout,
+            prompt=lambda msg: print(msg, flush=True),
+        )
+    except SelftestError as err:  # the report says which stage failed and why; so does stderr
+        _write_json(args.json, err.report)
+        raise
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
     hs = report["handshake"]
+    boot = f", boot id {hs['boot_id']}" if hs["boot_id"] else ""
     print(
-        f"board at {args.port}: protocol {hs['proto']}, firmware {hs['fw_version']}, "
-        f"{hs['nfires']} fires"
+        f"board at {args.port}: protocol {hs['protocol']} negotiated (host speaks up to "
+        f"{hs['host_protocol']}), firmware {hs['fw_version']}, {hs['nfires']} fires{boot}"
     )
     print(
         f"lights: {report['lights']['patterns']} patterns, "

@@ -10,8 +10,9 @@ import threading
 import pytest
 
 from perturb_robot.cli import main
+from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.emulator import Emulator
-from perturb_robot.hardware.selftest import light_patterns, selftest
+from perturb_robot.hardware.selftest import STAGES, SelftestError, light_patterns, selftest
 
 
 @pytest.fixture()
@@ -39,7 +40,11 @@ def test_selftest_passes_against_the_emulator_pressing_on_prompt(board):
 
     rep = selftest(board.url, prompt=prompt, button_timeout=3.0)
     assert rep["ok"], rep
-    assert rep["handshake"]["proto"] == 1 and rep["handshake"]["nfires"] == 5
+    assert rep["handshake"]["proto"] == 2 and rep["handshake"]["nfires"] == 5
+    assert (
+        rep["handshake"]["protocol"] == 2 and rep["handshake"]["boot_id"] == f"{board.boot_id:04X}"
+    )
+    assert rep["stages"] == list(STAGES)
     assert rep["lights"]["mismatched"] == [] and rep["lights"]["patterns"] == len(light_patterns())
     assert len(order) == 10 and all(rep["buttons"].values())
     assert board.levels == (0, 0, 0, 0, 0)
@@ -68,7 +73,35 @@ def test_selftest_reports_a_missing_press(board, tmp_path, capsys):
 def test_selftest_without_buttons_cli(board, capsys):
     assert main(["hardware", "selftest", "--port", board.url, "--no-buttons"]) == 0
     out = capsys.readouterr().out
-    assert "protocol 1" in out and "self-test passed" in out
+    assert "protocol 2 negotiated" in out and "self-test passed" in out
+
+
+def test_selftest_says_it_negotiated_version_1_with_an_old_board(tmp_path, capsys):
+    path = tmp_path / "st.json"
+    with Emulator(proto=1, fw_version="old-1") as old:
+        argv = ["hardware", "selftest", "--port", old.url, "--no-buttons", "--json", str(path)]
+        assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "protocol 1 negotiated (host speaks up to 2)" in out
+    rep = json.loads(path.read_text())
+    assert rep["handshake"]["protocol"] == 1 and rep["handshake"]["boot_id"] is None
+
+
+def test_selftest_failure_carries_the_stage_and_the_report():
+    with Emulator() as emu:
+        emu.mute()
+        with pytest.raises(SelftestError) as info:
+            selftest(emu.url, buttons=False, handshake_s=0.5)
+    err = info.value
+    assert err.stage == "handshake" and err.report["failed"]["stage"] == "handshake"
+    assert emu.url in str(err) and "\n" not in str(err) and "HELLO" in str(err)
+    assert err.report["ok"] is False and err.report["stages"] == []
+
+
+@pytest.mark.parametrize("value", [float("nan"), 0.0, -1.0, float("inf"), 1e6])
+def test_bad_button_timeouts_are_refused(value):
+    with pytest.raises(InvalidParameterError, match="button timeout"):
+        selftest("/dev/nope", button_timeout=value)
 
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng (Debian) is not installed")
