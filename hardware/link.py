@@ -26,6 +26,7 @@ was negotiated (also logged).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 import statistics
@@ -241,7 +242,8 @@ class BoardLink:
             raise LinkError(f"proto={proto!r}: expected one of {list(SPOKEN)}")
         if not 0 < heartbeat_s <= 1.0:
             raise LinkError(f"heartbeat_s={heartbeat_s}: the protocol needs 0 < heartbeat_s <= 1")
-        if tries < 1 or reply_timeout_s <= 0 or handshake_s <= 0 or reconnect_s <= 0:
+        times = (reply_timeout_s, handshake_s, reconnect_s)
+        if tries < 1 or not all(math.isfinite(t) and t > 0 for t in times):
             raise LinkError(
                 f"tries={tries}, reply_timeout_s={reply_timeout_s}, handshake_s={handshake_s}, "
                 f"reconnect_s={reconnect_s}: expected tries >= 1 and positive times"
@@ -414,15 +416,15 @@ class BoardLink:
     def _usable(self) -> _Connection:
         self._raise_fatal()
         if self._closed.is_set():
-            raise LinkError("the link is closed")
+            raise LinkError(f"the link to {self.url} is closed: expected an open BoardLink")
         conn = self._conn
         if not self._connected or conn is None:
             ago = time.monotonic() - self._down_since
             cause = self._down_cause
             why = _one_line(cause) if cause is not None else "not connected"
-            raise LinkDownError(
-                f"link to {self.url} down for {ago:.2f} s: {why}; expected a board answering"
-            ) from cause
+            if "expected" not in why:
+                why += "; expected a board answering"
+            raise LinkDownError(f"link to {self.url} down for {ago:.2f} s: {why}") from cause
         return conn
 
     def _call(self, make: Callable[[int], Frame], expect: type) -> Frame:
