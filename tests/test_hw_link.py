@@ -16,6 +16,7 @@ pyserial URL to open and a controller with:
     close() -> None                 stop the board
     failsafe_s: float               the board's actual fail-safe time
     slack: float                    multiplier for every timing bound (simavr lags under load)
+    protocol: int                   the protocol version the board speaks (1: no boot id)
     faults: frozenset[str]          which optional faults it offers (tests needing others skip):
         "corrupt"    corrupt(direction "rx" host→board | "tx" board→host, nth: int) -> None
         "mute"       mute(), unmute()            the firmware hangs / resumes
@@ -76,6 +77,7 @@ class EmulatorBoard:
     def __init__(self, failsafe_s: float = 3.0, **options: object) -> None:
         self.emulator = Emulator(failsafe_s=failsafe_s, **options).start()  # type: ignore[arg-type]
         self.failsafe_s = failsafe_s
+        self.protocol = self.emulator.model.proto
 
     @property
     def url(self) -> str:
@@ -100,6 +102,12 @@ def _emulator(failsafe_s: float = 3.0) -> tuple[str, EmulatorBoard]:
     return board.url, board
 
 
+def _emulator_v1(failsafe_s: float = 3.0) -> tuple[str, EmulatorBoard]:
+    """A version-1 board (no boot id) behind the version-2 host."""
+    board = EmulatorBoard(failsafe_s=failsafe_s, proto=1)
+    return board.url, board
+
+
 def _simavr(failsafe_s: float = 3.0):
     from perturb_robot.hardware.simavr.board import missing_packages, simavr_table
 
@@ -109,7 +117,11 @@ def _simavr(failsafe_s: float = 3.0):
     return simavr_table(failsafe_s)
 
 
-BOARDS: dict[str, Callable[..., tuple[str, object]]] = {"emulator": _emulator, "simavr": _simavr}
+BOARDS: dict[str, Callable[..., tuple[str, object]]] = {
+    "emulator": _emulator,
+    "emulator-v1": _emulator_v1,
+    "simavr": _simavr,
+}
 
 
 # --- fixtures and helpers ------------------------------------------------------------------
@@ -162,6 +174,11 @@ def needs(board, *faults: str) -> None:
         pytest.skip(f"this board offers no {sorted(missing)}")
 
 
+def needs_boot_id(board) -> None:
+    if getattr(board, "protocol", 2) < 2:
+        pytest.skip("a version-1 board has no boot id: its limits are in PROTOCOL.md")
+
+
 def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -204,8 +221,10 @@ def _press_all(board) -> list[tuple[str, int]]:
 
 def test_handshake(board, link) -> None:
     assert link.connected
-    assert link.board.proto == 2 and link.board.nfires == 5 and link.board.fw_version
-    assert link.protocol == 2 and link.boot_id == link.board.boot_id is not None
+    protocol = getattr(board, "protocol", 2)
+    assert link.board.proto == protocol and link.board.nfires == 5 and link.board.fw_version
+    assert link.protocol == protocol and link.boot_id == link.board.boot_id
+    assert (link.boot_id is None) == (protocol == 1)
     assert link.stats.link_downs == 0
 
 
@@ -427,6 +446,7 @@ def test_reset_within_half_a_second_of_open_loses_no_press(board_factory) -> Non
     """Millis cannot tell a restart this early; the boot id does, in the first BTN after it."""
     _, board = board_factory()
     needs(board, "reset")
+    needs_boot_id(board)
     time.sleep(0.3)  # a board running a while, so that event numbers and millis are in use
     opened = time.monotonic()
     link = _open_link(board)
@@ -451,6 +471,7 @@ def test_reset_within_half_a_second_of_open_loses_no_press(board_factory) -> Non
 
 def test_reset_with_lost_boot_hint_and_presses_right_after(board, link) -> None:
     needs(board, "reset")
+    needs_boot_id(board)
     link.show((1, 3, 1, 3, 1))
     keys = [("H", 0), ("R", 1), ("H", 2)]
     for key in keys:
@@ -468,6 +489,7 @@ def test_reset_with_lost_boot_hint_and_presses_right_after(board, link) -> None:
 
 def test_set_right_after_a_reset_is_repaired_not_refused(board, link) -> None:
     needs(board, "reset")
+    needs_boot_id(board)
     link.show((1, 2, 3, 0, 0))
     board.reset(lose_hint=True)
     assert link.set_fire(4, 3) == (1, 2, 3, 0, 3)  # no BoardStateError: the id told
@@ -477,6 +499,7 @@ def test_set_right_after_a_reset_is_repaired_not_refused(board, link) -> None:
 
 def test_resets_in_a_row_each_seen(board, link) -> None:
     needs(board, "reset")
+    needs_boot_id(board)
     link.show((0, 0, 0, 0, 1))
     ids = {link.boot_id}
     for k in range(3):
