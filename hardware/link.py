@@ -497,8 +497,8 @@ class BoardLink:
                 self._resync = True
             raise BoardStateError(
                 f"board state mismatch: the board at {self.url} applied "
-                f"{_levels_text(reply.applied)} {reply.applied}; expected {_levels_text(wanted)} "
-                f"{wanted}, the state the host asked for"
+                f"{_levels_text(reply.applied)}, expected {_levels_text(wanted)} (the state the "
+                "host asked for)"
             )
         return reply.applied
 
@@ -640,16 +640,19 @@ class BoardLink:
         if self._boot_id is None and before is not None and millis < before:
             self._board_reset(f"board millis went back from {before} to {millis}")
 
-    def _restarted_since(self, conn: _Connection) -> str | None:
+    def _restarted_since(self, conn: _Connection, known_id: int | None) -> str | None:
         """After a reconnect: why the board must have restarted since the link went down, or None.
 
         Where some fire is lit, a ``SET`` of one fire to its wanted level asks for certain: a
         board that kept its state acknowledges the whole wanted state, a restarted one zeros
         elsewhere. Otherwise its millis must have advanced by at least half the time the host saw
         pass (a board clock at half speed still counts as running); less means a restart.
-        A version-2 board needs none of this: its HELLO reply's boot id has told already.
+        Where a boot id was known before and the HELLO reply carried one, the ids have told
+        already (``known_id`` is the one known before this connection).
         """
         if self._boot_id is not None:
+            if known_id is None:  # a board with an id where there was none: reflashed, swapped
+                return f"boot id {self._boot_id:04X} from a board that had none"
             return None
         asked_at = time.monotonic()
         pong = self._exchange(conn, Ping, Pong, self.tries)
@@ -715,6 +718,7 @@ class BoardLink:
         """Open, HELLO, PING (board restarted?), replay ALL. Called with the request lock."""
         first = self.board is None and self.stats.link_downs == 0
         started = time.monotonic()
+        known_id = self._boot_id
         self._drop_connection()
         url = self._resolve_url(first)
         try:
@@ -737,7 +741,7 @@ class BoardLink:
         conn.thread.start()
         try:
             hello = self._handshake(conn)
-            if self.board is not None and (why := self._restarted_since(conn)):
+            if self.board is not None and (why := self._restarted_since(conn, known_id)):
                 if self._last_reset_at < started:  # else its BOOT hint told us already
                     self._board_reset(why)
             self._accept_buttons = True

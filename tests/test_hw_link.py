@@ -599,6 +599,28 @@ def test_a_version_1_board_still_works_and_the_version_is_said(caplog) -> None:
             link.close()
 
 
+def test_a_version_1_board_replaced_by_a_version_2_one_is_a_restart() -> None:
+    """Reflashed (or swapped) while unplugged: its event numbers start again, its id is new."""
+    old, new = Emulator(proto=1).start(), Emulator().start()
+    current = [old]
+    link = BoardLink(old.url, url_provider=lambda: current[0].url, handshake_s=0.5, reconnect_s=0.1)
+    try:
+        link.open()
+        assert link.protocol == 1
+        old.press("H", 1)
+        assert take(link, 1) == [("H", 1)]  # event 1
+        old.unplug()
+        current[0] = new
+        assert wait_for(lambda: link.connected and link.protocol == 2, 3.0)
+        new.press("R", 2)  # event 1 of the new board: a new press
+        assert take(link, 1) == [("R", 2)]
+        assert link.stats.board_resets == 1 and link.stats.duplicates_dropped == 0
+    finally:
+        link.close()
+        old.stop()
+        new.stop()
+
+
 def test_a_version_1_host_against_a_version_2_board() -> None:
     with Emulator() as emu:
         link = BoardLink(
@@ -630,7 +652,7 @@ def test_board_state_mismatch_is_an_error(monkeypatch) -> None:
         monkeypatch.setattr(BoardModel, "_handle", stuck)
         link = BoardLink(emu.url, handshake_s=0.5)
         link.open()
-        with pytest.raises(BoardStateError, match=r"board state mismatch.* 00000 .*expected 11111"):
+        with pytest.raises(BoardStateError, match=r"state mismatch: .* 00000, expected 11111"):
             link.show((1, 1, 1, 1, 1))
         link.close()
 
