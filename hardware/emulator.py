@@ -26,7 +26,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterable
-from typing import Literal, Protocol, TypeVar
+from typing import Literal, Protocol, TypeVar, cast
 
 from perturb_robot.errors import HardwareError, PerturbRobotError
 from perturb_robot.hardware.board_model import (
@@ -58,7 +58,8 @@ T = TypeVar("T")
 
 
 class Port(Protocol):
-    url: str | None
+    @property
+    def url(self) -> str | None: ...
 
     def read(self, timeout: float) -> bytes: ...
 
@@ -207,7 +208,7 @@ class Emulator:
         """Run ``fn`` on the board thread (which alone touches the port) and return its result."""
         if self._thread is None or not self._thread.is_alive():
             return fn()
-        done, box = threading.Event(), []
+        done, box = threading.Event(), cast(list[object], [])
         self._calls.append((fn, done, box))
         if not done.wait(timeout=5):
             raise EmulatorError(f"the board thread did not run {fn.__name__} within 5 s")

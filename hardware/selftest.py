@@ -81,8 +81,11 @@ def selftest(
     if isinstance(pings, bool) or not isinstance(pings, int) or pings < 1:
         raise InvalidParameterError(f"pings={pings!r}: expected an int >= 1")
     report: dict = {"url": url, "ok": False, "stages": []}
-    options = {} if handshake_s is None else {"handshake_s": handshake_s}
-    link = BoardLink(url, auto_reconnect=False, **options)
+    link = (
+        BoardLink(url, auto_reconnect=False)
+        if handshake_s is None
+        else BoardLink(url, auto_reconnect=False, handshake_s=handshake_s)
+    )
     stage = "open"
     try:
         try:

@@ -36,7 +36,7 @@ def _cache_dir() -> Path:
 import numba  # noqa: E402
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
-    numba.config.CACHE_DIR = str(_cache_dir())
+    numba.config.CACHE_DIR = str(_cache_dir())  # type: ignore[attr-defined]
 
 #: ``@njit`` for the package's kernels: cached, nogil, and no fastmath (the paper's arithmetic).
 njit = numba.njit(cache=True, nogil=True)

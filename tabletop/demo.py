@@ -88,7 +88,7 @@ def run_demo(
         fps=fps,
         on_frame=grab,
     )
-    rnd = Round("test-1", 1, tuple(int(x) for x in task), -1, True, DEFAULT_INITIAL)
+    rnd = Round("test-1", 1, (int(task[0]), int(task[1])), -1, True, DEFAULT_INITIAL)
     model = FireTask(
         *approximate_model(rnd.task, cfg.model_noise, np.random.default_rng(round_seed(seed, 99)))
     )

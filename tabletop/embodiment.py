@@ -51,6 +51,7 @@ class TabletopIO(SessionIO):
         self.lights_checked: list[bool] = []
 
     def _frame(self, data) -> None:
+        assert self.renderer is not None
         img = self.renderer.frame(data)
         self.frames += 1
         if self.video:

@@ -51,7 +51,7 @@ class ArmIK:
         *,
         arm_geoms: Sequence[str] = (),
         obstacle_geoms: Sequence[str] = (),
-        max_velocity: float | Sequence[float] = 2.0,
+        max_velocity: float | Sequence[float] | np.ndarray = 2.0,
         posture_cost: float = 1e-2,
         orientation_cost: float = 0.2,
         dt: float = 0.01,
@@ -123,7 +123,9 @@ class ArmIK:
         for _ in range(max_iters):
             q_prev = q
             q = self.step(q, target_pos, target_rot)
-            err = np.linalg.norm(self.configuration.data.site_xpos[self.site_id] - target_pos)
+            err = float(
+                np.linalg.norm(self.configuration.data.site_xpos[self.site_id] - target_pos)
+            )
             if err < tol and np.abs(q - q_prev).max() < 1e-5:  # converged, null space included
                 return q
         raise UnreachableTargetError(

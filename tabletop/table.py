@@ -149,10 +149,11 @@ class FireTable:
                     q_seg, _ = self.ik.follow(q, seg, self.down, DT_REF)
                     parts.append(q_seg[:, a])
                     q = q_seg[-1]
-            bounds, start = [], 0
+            bounds: list[tuple[str, int]] = []
+            first = 0
             for (name, _), part in zip(SEGMENTS, parts, strict=True):
-                bounds.append((name, start))
-                start += len(part)
+                bounds.append((name, first))
+                first += len(part)
             self.segment_starts[house] = bounds
             qs = np.vstack(parts)
             qds = np.gradient(qs, DT_REF, axis=0)
@@ -228,7 +229,7 @@ class FireTable:
     def execute(self, human_action: int, robot_action: int) -> StepReport:
         """Both presses of a joint action; retries a failed one once, then raises PressError."""
         rh, hh = action_house(robot_action), action_house(human_action)
-        names = {None: "WAIT", **{h: h for h in HOUSES}}
+        names: dict[str | None, str] = {None: "WAIT", **{h: h for h in HOUSES}}
         t0 = self.scene.data.time
         report = StepReport(names[rh], names[hh], None, None, 0)
         robot_todo, human_todo = rh, hh

@@ -293,6 +293,10 @@ class StationApp:
         await ws.accept()
         loop = asyncio.get_running_loop()
         fresh = asyncio.Event()
+
+        def wake() -> None:
+            loop.call_soon_threadsafe(fresh.set)
+
         closed = asyncio.create_task(ws.receive())  # the page sends nothing: this ends on close
         unsub = None
         sent = 0
@@ -301,7 +305,7 @@ class StationApp:
                 fresh.clear()
                 live = entry.live
                 if live is not None and unsub is None:
-                    unsub = live.subscribe(lambda: loop.call_soon_threadsafe(fresh.set))
+                    unsub = live.subscribe(wake)
                 if live is not None:
                     count, jpeg = live.latest()
                     if jpeg is not None and count != sent:

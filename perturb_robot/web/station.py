@@ -175,8 +175,8 @@ class Station:
             counts[e.condition] = counts.get(e.condition, 0) + 1
         return min(CONDITIONS, key=lambda c: counts[c])
 
-    def create(self, participant: str, condition: str | None = None) -> Entry:
-        check_participant_id(participant)
+    def create(self, participant: object, condition: object = None) -> Entry:
+        participant = check_participant_id(participant)
         with self._lock:
             if participant in self.entries:
                 raise InvalidParameterError(f"participant {participant!r} exists already")
