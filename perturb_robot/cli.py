@@ -3,22 +3,28 @@
 Subcommands import what they need when they run, so ``--help`` and the light commands stay fast
 and the heavy layers (MuJoCo tabletop, hardware) load only for the commands that use them. Every
 command that produces results prints them and, with ``--json PATH``, writes them as JSON.
-Errors in the input exit with status 2 and one line naming the bad value.
+Every output path (``--json``, ``--plot``, ``--out``, ...) is checked before the work starts and
+written atomically (:mod:`perturb_robot.outputs`): no output replaces an input of the command, a
+participant's log or a robot checkpoint. Every error, in the arguments or later, ends in one
+line on stderr and exit status 2 (130 when interrupted): :func:`main` is the one place that
+maps them.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+REPRODUCE_FILES = ("report.md", "reproduce.json", "fire.png", "grid.png")  # experiments.reproduce
+DEMO_FILES = ("demo.mp4", "still.png", "summary.json")  # tabletop.demo
 PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
@@ -30,14 +36,48 @@ def _bar(desc: str, total: int):
     return tqdm(total=total, desc=desc, unit="run", disable=None, leave=False, file=sys.stderr)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line (and exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _write_json(path: str | None, doc: dict) -> None:
     if path:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".part")
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, p)
-        print(f"wrote {p}")
+        from perturb_robot.outputs import write_json
+
+        print(f"wrote {write_json(path, doc)}")
+
+
+def _check_outputs(
+    args: argparse.Namespace,
+    *,
+    inputs: Iterable[str | os.PathLike] = (),
+    extra: Iterable[tuple[str, str | os.PathLike | None]] = (),
+    hint: str = "",
+) -> None:
+    """Refuse, before any work, a bad ``--json``/``--plot`` (and ``extra`` outputs): see
+    :func:`perturb_robot.outputs.check_output`."""
+    from perturb_robot.outputs import check_outputs
+
+    plot = getattr(args, "plot", None)
+    outs = [("--json", getattr(args, "json", None)), ("--plot", plot), *extra]
+    check_outputs(outs, inputs=inputs, hint=hint)
+    if plot is not None:
+        from perturb_robot.experiments.plots import figure_format
+
+        figure_format(plot)
+
+
+def _check_out_dir(
+    args: argparse.Namespace, files: Sequence[str] = (), what: str = "--out"
+) -> list[tuple[str, Path]]:
+    """Refuse a bad output folder; return its fixed files as outputs for :func:`_check_outputs`."""
+    from perturb_robot.outputs import check_output_dir
+
+    out = check_output_dir(getattr(args, what.lstrip("-").replace("-", "_")), what=what)
+    return [(what, out / name) for name in files]
 
 
 def _finish(args: argparse.Namespace, result, plot=None) -> int:
@@ -61,14 +101,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     from perturb_robot.domains import make_task
     from perturb_robot.experiments.compare import default_sources
     from perturb_robot.learning import train_library
+    from perturb_robot.learning.library import check_training, library_path
     from perturb_robot.learning.params import TRAIN_EPISODES
     from perturb_robot.learning.warmup import warm_up
+    from perturb_robot.outputs import check_output
 
+    check_output(args.out, what="--out")  # '' or a folder, before the suffix is added
+    _check_outputs(args, extra=[("--out", library_path(args.out))])
     keys = _tasks(args.domain, args.tasks)
     tasks = (
         default_sources(args.domain) if keys is None else [make_task(args.domain, k) for k in keys]
     )
     episodes = TRAIN_EPISODES[args.domain] if args.episodes is None else args.episodes
+    episodes = check_training(tasks, episodes)  # before compiling or allocating anything
     warm_up()
     bar = _bar("training sources", len(tasks))
     t0 = time.perf_counter()
@@ -112,6 +157,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         algorithms=tuple(args.algorithms),
         seed=args.seed,
     )
+    _check_outputs(args, inputs=[args.library] if args.library else [])
     library = QLibrary.load(args.library, domain=args.domain) if args.library else None
     if library is None:
         print(
@@ -130,18 +176,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     print(format_table(result))
-    _write_json(args.json, result)
-    if args.plot:
-        from perturb_robot.experiments.plots import plot_compare
+    from perturb_robot.experiments.plots import plot_compare
 
-        print(f"wrote {plot_compare(result, args.plot)}")
-    return 0
+    return _finish(args, result, plot_compare)
 
 
 # -- reproduce -------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.reproduce import reproduce
 
+    _check_outputs(args, extra=_check_out_dir(args, REPRODUCE_FILES))
     bars = []
 
     def factory(label: str, total: int):
@@ -161,7 +205,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for bar in bars:
         bar.close()
     print((Path(args.out) / "report.md").read_text())
-    print(f"wrote {args.out}/report.md, reproduce.json, fire.png, grid.png")
+    print(f"wrote {args.out}/{', '.join(REPRODUCE_FILES)}")
     _write_json(args.json, doc)
     return 0
 
@@ -170,6 +214,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
+    _check_outputs(args)
     try:  # the MuJoCo layer adds its measures when it is installed
         from perturb_robot.tabletop.bench import register_all
 
@@ -215,10 +260,24 @@ def _colearning_kw(args: argparse.Namespace) -> dict:
     return kw
 
 
+def _check_session_outputs(args: argparse.Namespace) -> None:
+    """``--log-dir`` a folder (or creatable); ``--json``/``--video`` never the log or checkpoint."""
+    from perturb_robot.outputs import CHECKPOINT_SUFFIX
+
+    _check_out_dir(args, what="--log-dir")
+    log = Path(args.log_dir) / f"{args.participant}.jsonl"
+    _check_outputs(
+        args,
+        inputs=[log, log.with_name(log.name + CHECKPOINT_SUFFIX)],
+        extra=[("--video", getattr(args, "video", None))],
+    )
+
+
 def cmd_session(args: argparse.Namespace) -> int:
     from perturb_robot.team.colearning import CoLearningConfig, check_condition
     from perturb_robot.team.session import SimulatedIO, run_session, test_rewards
 
+    _check_session_outputs(args)
     check_condition(args.condition)
     path = Path(args.log_dir) / f"{args.participant}.jsonl"
     if path.exists() and not args.resume:
@@ -354,6 +413,7 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
     )
     from perturb_robot.learning import QLibrary, train_library
 
+    _check_outputs(args, inputs=[args.library] if args.library else [])
     tasks = _tasks("fire", args.tasks) or list(TEST_TASKS)
     cfgs = [
         SweepConfig(partner=p, tasks=tasks, runs=args.runs, episodes=args.episodes, seed=args.seed)
@@ -372,16 +432,14 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         print(format_sweep(docs[-1]))
     print(format_tables(docs))
     out = docs[0] if len(docs) == 1 else {"partners": docs, "tables": control_tables(docs)}
-    _write_json(args.json, out)
-    if args.plot:
-        print(f"wrote {plot_sweep(docs, args.plot)}")
-    return 0
+    return _finish(args, out, lambda _doc, path: plot_sweep(docs, path))
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.analysis import analyze, format_analysis, plot_analysis
     from perturb_robot.experiments.study import run_study
 
+    _check_outputs(args, extra=_check_out_dir(args))
     kw = _colearning_kw(args)
     n = args.participants * 3
     bar = _bar("synthetic participants", n)
@@ -408,6 +466,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     for p in args.logs:
         q = Path(p)
         paths += sorted(q.glob("*.jsonl")) if q.is_dir() else [q]
+    _check_outputs(
+        args,
+        inputs=[*args.logs, *paths],
+        hint=" (an option takes the word after it: put --json/--plot PATH after the logs)",
+    )
     result = analyze(paths)
     print(format_analysis(result))
     return _finish(args, result, plot_analysis)
@@ -417,6 +480,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from perturb_robot.domains import parse_task
 
     task = parse_task("fire", args.task)
+    _check_outputs(args, extra=_check_out_dir(args, DEMO_FILES))
     from perturb_robot.tabletop.demo import run_demo  # MuJoCo loads only for this command
 
     summary = run_demo(
@@ -437,7 +501,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"matched the MDP after every step: {summary['lights_match_state']}; "
         f"{summary['seconds']['total']:.1f} s"
     )
-    print(f"wrote {args.out}/demo.mp4, still.png, summary.json")
+    print(f"wrote {args.out}/{', '.join(DEMO_FILES)}")
     _write_json(args.json, summary)
     return 0
 
@@ -447,6 +511,8 @@ def cmd_hear(args: argparse.Namespace) -> int:
         main as hear_main,  # speech loads only for this command
     )
 
+    if args.json != "-":
+        _check_outputs(args, inputs=args.files)
     argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
     argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
     argv += ["--json", args.json] if args.json else []
@@ -456,6 +522,7 @@ def cmd_hear(args: argparse.Namespace) -> int:
 def cmd_hardware(args: argparse.Namespace) -> int:
     from perturb_robot.hardware.selftest import selftest
 
+    _check_outputs(args)
     report = selftest(
         args.port,
         buttons=not args.no_buttons,
@@ -481,7 +548,7 @@ def cmd_hardware(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="perturb-robot",
         description="Perturbation training for human-robot teams (AdaPT, PRQL, PRQL-RBDist).",
     )
@@ -689,17 +756,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error as one line: an OS error with its file name, never a chained traceback."""
+    if isinstance(exc, OSError) and not isinstance(exc, PerturbRobotError):
+        text = exc.strerror or str(exc) or type(exc).__name__
+        names = [f for f in (exc.filename, exc.filename2) if f is not None]
+        text += "".join(f": {os.fsdecode(f)!r}" for f in names)
+    elif isinstance(exc, MemoryError):
+        text = f"out of memory ({str(exc) or 'the request is larger than this machine'})"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; the one place that maps every error to one line and an exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    name = " ".join(x for x in (args.command, getattr(args, "hardware_command", None)) if x)
     try:
         return args.func(args)
-    except PerturbRobotError as exc:
-        print(f"perturb-robot {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        print(f"perturb-robot {name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (PerturbRobotError, OSError, MemoryError) as exc:
+        print(f"perturb-robot {name}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

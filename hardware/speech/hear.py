@@ -17,12 +17,12 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
 
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech.audio import WavSource
 from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, SpeechError
 from perturb_robot.hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
+from perturb_robot.outputs import check_output, write_json
 
 
 def hear_files(
@@ -88,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    to_file = args.json not in (None, "-")
+    try:  # the output is checked before any decoding; it is never one of the WAV files
+        if to_file:
+            check_output(args.json, inputs=args.files, what="--json")
+    except PerturbRobotError as e:
+        print(f"hear: {e}", file=sys.stderr)
+        return 2
     engine = args.engine or "auto"
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -105,7 +112,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.json == "-":
         print(json.dumps(entries, indent=2))
     else:
-        Path(args.json).write_text(json.dumps(entries, indent=2) + "\n")
+        try:
+            write_json(args.json, entries, indent=2)
+        except PerturbRobotError as e:
+            print(f"hear: {e}", file=sys.stderr)
+            return 2
         for entry in entries:
             print(describe(entry))
     return 0

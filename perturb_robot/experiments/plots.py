@@ -1,12 +1,17 @@
-"""Figures: bar charts like the paper's Figs. 6 and 8 (matplotlib, headless)."""
+"""Figures: bar charts like the paper's Figs. 6 and 8 (matplotlib, headless), and the one
+figure saver, which writes atomically (:mod:`perturb_robot.outputs`)."""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
+from perturb_robot.errors import InvalidParameterError
 from perturb_robot.experiments.compare import ALGORITHMS, LABELS
+from perturb_robot.outputs import check_output, write_atomic
 
 COLORS = {"adapt": "#1b9e77", "prql": "#7570b3", "prql_rbdist": "#d95f02", "q_learning": "#666666"}
 
@@ -20,15 +25,38 @@ def _pyplot():
     return plt
 
 
-def save_figure(fig, path: str | Path) -> Path:
-    """Lay out, write (creating the folder) and close a matplotlib figure."""
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    fig.clf()
-    _pyplot().close(fig)
-    return path
+def figure_format(path: str | os.PathLike, what: str = "--plot") -> str:
+    """The format ``path``'s suffix names (``png`` without one); refuse one matplotlib lacks."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = Path(path).suffix[1:].lower() or "png"
+    known = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in known:
+        raise InvalidParameterError(
+            f"{what} {os.fspath(path)!r}: matplotlib cannot write {fmt!r} figures; use a file "
+            f"name ending in one of {', '.join('.' + k for k in sorted(known))}"
+        )
+    return fmt
+
+
+def check_figure_path(
+    path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike] = (), what: str = "--plot"
+) -> Path:
+    """:func:`~perturb_robot.outputs.check_output` plus a format matplotlib can write."""
+    figure_format(path, what)
+    return check_output(path, inputs=inputs, what=what)
+
+
+def save_figure(fig, path: str | os.PathLike) -> Path:
+    """Lay out, write atomically (creating the folder) and close a matplotlib figure; the
+    suffix picks the format (png without one)."""
+    try:
+        fmt = figure_format(path, "figure")
+        fig.tight_layout()
+        return write_atomic(path, lambda fh: fig.savefig(fh, format=fmt))
+    finally:
+        fig.clf()
+        _pyplot().close(fig)
 
 
 def plot_compare(result: dict, path: str | Path, title: str | None = None) -> Path:

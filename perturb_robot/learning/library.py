@@ -4,7 +4,9 @@ A library file is a ``.npz`` archive read with ``allow_pickle=False``: ``Q`` (N,
 n_joint), optionally ``Q_local`` (N, n_states, n_actions), and ``meta``, a JSON document (stored
 as UTF-8 bytes) with the format version, the domain, each source task's full description, the
 learning parameters, episodes and seed. Anything truncated, corrupt or not matching (domain,
-shape, version) is refused with :class:`~perturb_robot.errors.LibraryFileError` saying which.
+shape, version) is refused with :class:`~perturb_robot.errors.LibraryFileError` saying which;
+every array's ``.npy`` header is read and checked (its size against the zip member, the machine's
+memory and the shape the metadata implies) before any array is allocated.
 """
 
 from __future__ import annotations
@@ -23,9 +25,87 @@ from perturb_robot.domains import FireTask, GridTask, TeamMDP, check_domain
 from perturb_robot.errors import InvalidParameterError, LibraryFileError, check_positive_int
 from perturb_robot.learning.params import QParams
 from perturb_robot.learning.q_learning import q_learning
+from perturb_robot.outputs import write_atomic
+from perturb_robot.resources import check_memory
 
 FORMAT = "perturb-robot-library"
 FORMAT_VERSION = 1
+META_MAX_BYTES = 16 << 20  # the metadata of 100,000 source tasks fits in well under this
+
+
+def library_path(path: str | os.PathLike) -> Path:
+    """The file :meth:`QLibrary.save` writes for ``path``: ``.npz`` appended if missing."""
+    if os.fspath(path) == "":
+        raise InvalidParameterError("library path '' is empty: give a file name such as fire.npz")
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
+def _npy_header(zf: zipfile.ZipFile, name: str, where: Path) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of the array ``name`` in the archive, read from its ``.npy`` header only;
+    refuse a header whose data would not fit the member or the machine's memory."""
+    info = zf.getinfo(name)
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:
+            raise LibraryFileError(f"{where}: {name} has .npy format {version}; expected 1.0/2.0")
+        offset = fh.tell()
+    if dtype.hasobject:
+        raise LibraryFileError(
+            f"{where}: truncated or corrupt library file ({name[:-4]} holds Python objects, "
+            "which are never unpickled; expected numbers)"
+        )
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    check_memory(
+        nbytes,
+        f"{where}: {name[:-4]} declares shape {shape} ({dtype})",
+        error=LibraryFileError,
+        hint="; the file is corrupt or not made by `perturb-robot train`",
+    )
+    if offset + nbytes != info.file_size:
+        raise LibraryFileError(
+            f"{where}: truncated or corrupt library file ({name[:-4]} declares shape {shape} of "
+            f"{dtype}, {nbytes} bytes, but the archive holds {info.file_size - offset})"
+        )
+    return shape, dtype
+
+
+def _check_headers(path: Path, expect: dict[str, tuple[tuple[int, ...], str]]) -> None:
+    """Refuse any array whose declared shape or dtype is not the one the metadata implies."""
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        for key, (shape, dtype) in expect.items():
+            if key + ".npy" not in names:
+                continue
+            got_shape, got_dtype = _npy_header(zf, key + ".npy", path)
+            if tuple(got_shape) != shape or got_dtype != np.dtype(dtype):
+                raise LibraryFileError(
+                    f"{path}: {key} has shape {tuple(got_shape)} ({got_dtype}); the metadata's "
+                    f"tasks need {shape} {dtype}"
+                )
+
+
+def training_bytes(tasks: list[TeamMDP], episodes: int, local: bool = True) -> int:
+    """Memory :func:`train_library` needs: each Q (kept, then stacked) and one run's returns."""
+    per = sum(t.n_states * (t.n_joint + (t.n_actions if local else 0)) for t in tasks)
+    return 8 * (2 * per + episodes)
+
+
+def check_training(tasks: list[TeamMDP], episodes: int, local: bool = True) -> int:
+    """Validate ``episodes`` and refuse up front a training run past the machine's memory."""
+    episodes = check_positive_int("episodes", episodes)
+    if not tasks:
+        raise InvalidParameterError("train_library needs at least one source task")
+    check_memory(
+        training_bytes(tasks, episodes, local),
+        f"training {len(tasks)} source tasks for episodes={episodes}",
+        hint=" (the paper trains 400,000 fire / 1,000,000 grid episodes per source)",
+    )
+    return episodes
 
 
 @dataclass
@@ -54,9 +134,7 @@ class QLibrary:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the library to ``path`` (``.npz`` is appended if missing) atomically."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_name(path.name + ".npz")
+        path = library_path(path)
         meta = {
             **self.meta,
             "format": FORMAT,
@@ -69,14 +147,7 @@ class QLibrary:
         arrays = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
         if self.Q_local is not None:
             arrays["Q_local"] = self.Q_local
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        return path
+        return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, domain: str | None = None) -> QLibrary:
@@ -96,9 +167,8 @@ class QLibrary:
                     raise LibraryFileError(
                         f"{path}: not a library file (arrays {sorted(names)}; need Q and meta)"
                     )
+                _check_meta_header(path)
                 meta_raw = data["meta"].tobytes()
-                Q = data["Q"]
-                Q_local = data["Q_local"] if "Q_local" in names else None
         except LibraryFileError:
             raise
         except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
@@ -137,21 +207,42 @@ class QLibrary:
                 f"{path}: the file says domain {file_domain!r} but holds tasks {wrong} of another"
             )
         want = (len(tasks), tasks[0].n_states, tasks[0].n_joint)
+        want_local = (*want[:2], tasks[0].n_actions)
+        try:
+            _check_headers(path, {"Q": (want, "float64"), "Q_local": (want_local, "float64")})
+            with np.load(path, allow_pickle=False) as data:
+                Q = data["Q"]
+                Q_local = data["Q_local"] if "Q_local" in data.files else None
+        except LibraryFileError:
+            raise
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
+            raise LibraryFileError(f"{path}: truncated or corrupt library file ({exc})") from exc
         if Q.shape != want or Q.dtype != np.float64:
             raise LibraryFileError(
                 f"{path}: Q has shape {Q.shape} ({Q.dtype}); {len(tasks)} {file_domain} tasks "
                 f"need {want} float64"
             )
-        if Q_local is not None and Q_local.shape != (*want[:2], tasks[0].n_actions):
+        if Q_local is not None and (Q_local.shape != want_local or Q_local.dtype != np.float64):
             raise LibraryFileError(
-                f"{path}: Q_local has shape {Q_local.shape}, expected "
-                f"{(*want[:2], tasks[0].n_actions)}"
+                f"{path}: Q_local has shape {Q_local.shape} ({Q_local.dtype}), expected "
+                f"{want_local} float64"
             )
         if not np.all(np.isfinite(Q)):
             raise LibraryFileError(f"{path}: Q holds non-finite values")
         if Q_local is not None and not np.all(np.isfinite(Q_local)):
             raise LibraryFileError(f"{path}: Q_local holds non-finite values")
         return cls(file_domain, tasks, Q, Q_local, meta)
+
+
+def _check_meta_header(path: Path) -> None:
+    """Refuse a metadata member that is not 1-d uint8 of at most :data:`META_MAX_BYTES`."""
+    with zipfile.ZipFile(path) as zf:
+        shape, dtype = _npy_header(zf, "meta.npy", path)
+    if len(shape) != 1 or dtype != np.uint8 or shape[0] > META_MAX_BYTES:
+        raise LibraryFileError(
+            f"{path}: meta declares shape {shape} ({dtype}); expected at most "
+            f"{META_MAX_BYTES} bytes of uint8 JSON"
+        )
 
 
 def task_from_description(d: dict) -> TeamMDP:
@@ -180,9 +271,7 @@ def train_library(
 
     ``progress`` (optional) is called with each finished task's index.
     """
-    episodes = check_positive_int("episodes", episodes)
-    if not tasks:
-        raise InvalidParameterError("train_library needs at least one source task")
+    episodes = check_training(tasks, episodes, local)
     domain = tasks[0].domain
     seeds = np.random.SeedSequence(seed).generate_state(len(tasks))
     Qs, Qrs = [], []
