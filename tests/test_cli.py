@@ -209,3 +209,58 @@ def test_cli_partner_choices_are_the_team_partners():
     from perturb_robot.team.partners import PARTNER_TYPES
 
     assert PARTNER_CHOICES == PARTNER_TYPES
+
+
+# --- one place maps every error to one line (issue 8) ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    "exc, status, text",
+    [
+        (OSError(28, "No space left on device", "/x/r.json"), 2, "No space left on device: '/x/r"),
+        (MemoryError("Unable to allocate 74.5 GiB"), 2, "out of memory (Unable to allocate"),
+        (KeyboardInterrupt(), 130, "perturb-robot bench: interrupted"),
+    ],
+    ids=["oserror", "memoryerror", "interrupt"],
+)
+def test_main_maps_every_error_to_one_line(monkeypatch, capsys, exc, status, text):
+    import perturb_robot.cli as cli
+
+    def boom(args):
+        try:
+            raise ValueError("the cause, never shown")
+        except ValueError:
+            raise exc  # noqa: B904 - a chained error must still print as one line
+
+    monkeypatch.setattr(cli, "cmd_bench", boom)
+    assert main(["bench"]) == status
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and text in err and "cause" not in err
+
+
+def test_a_multiline_message_prints_as_one_line(monkeypatch, capsys):
+    import perturb_robot.cli as cli
+    from perturb_robot.errors import LogFileError
+
+    monkeypatch.setattr(cli, "cmd_bench", lambda a: (_ for _ in ()).throw(LogFileError("a\nb")))
+    assert main(["bench"]) == 2
+    assert capsys.readouterr().err == "perturb-robot bench: error: a b\n"
+
+
+def test_usage_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--episodes", "1e10", "--out", "x"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "invalid int value: '1e10'" in err
+
+
+def test_outputs_are_checked_before_the_work(tmp_path, capsys, monkeypatch):
+    import perturb_robot.learning.warmup as warmup
+
+    monkeypatch.setattr(warmup, "warm_up", lambda: pytest.fail("the work started"))
+    (tmp_path / "d").mkdir()
+    argv = ["train", "--out", str(tmp_path / "l"), "--json", str(tmp_path / "d"), "--episodes", "9"]
+    assert main(argv) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]

@@ -406,3 +406,79 @@ def test_resaving_a_grown_loaded_library(tmp_path, grid_file):
     )
     again = QLibrary.load(grown.save(tmp_path / "grown.npz"))
     assert_same_library(grown, again)
+
+
+# --- headers read before any allocation; memory; atomic save (issue 8) ----------------------
+
+
+def _rewrite_member(path, member: str, data: bytes) -> None:
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    members[member] = data
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, blob in members.items():
+            zf.writestr(name, blob)
+
+
+def _npy_declaring(shape, descr="<f8", data=b"") -> bytes:
+    import io
+
+    fh = io.BytesIO()
+    header = {"descr": descr, "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(fh, header)
+    return fh.getvalue() + data
+
+
+def test_a_header_declaring_1e14_floats_is_refused_before_allocating(tmp_path, grid_file):
+    _rewrite_member(grid_file, "Q.npy", _npy_declaring((10**14,), data=b"\0" * 80))
+    with pytest.raises(LibraryFileError, match=r"shape \(100000000000000,\).*TB of memory"):
+        QLibrary.load(grid_file)
+
+
+def test_a_header_bigger_than_its_member_is_truncated(tmp_path, grid_file):
+    _rewrite_member(grid_file, "Q.npy", _npy_declaring((3, 9, 5), data=b"\0" * 80))
+    with pytest.raises(LibraryFileError, match=r"truncated or corrupt.*1080 bytes.*holds 80"):
+        QLibrary.load(grid_file)
+
+
+def test_a_huge_meta_header_is_refused(tmp_path, grid_file):
+    _rewrite_member(grid_file, "meta.npy", _npy_declaring((10**9,), "|u1", b"{}"))
+    with pytest.raises(LibraryFileError, match="meta"):
+        QLibrary.load(grid_file)
+
+
+def test_wrong_q_local_dtype(tmp_path, grid_file, grid_library):
+    path = write_npz(
+        tmp_path / "l32.npz",
+        read_meta(grid_file),
+        Q=grid_library.Q,
+        Q_local=grid_library.Q_local.astype(np.float32),
+    )
+    with pytest.raises(LibraryFileError, match=r"Q_local has shape \(3, 9, 5\) \(float32\)"):
+        QLibrary.load(path)
+
+
+def test_training_past_the_machines_memory_is_refused_up_front():
+    from perturb_robot.learning.library import check_training
+
+    tasks = [grid3(c) for c in CORNERS3[:2]]
+    with pytest.raises(InvalidParameterError, match=r"episodes=10000000000000 needs about"):
+        train_library(tasks, 10**13)  # refused before allocating or running anything
+    assert check_training(tasks, 100) == 100
+
+
+def test_save_is_atomic_mode_0644_and_never_onto_a_log(tmp_path, grid_library):
+    old = os.umask(0o077)
+    try:
+        path = grid_library.save(tmp_path / "lib.npz")
+    finally:
+        os.umask(old)
+    assert (path.stat().st_mode & 0o777) == 0o644
+    log = tmp_path / "P1.npz"
+    log.write_text('{"schema": 1, "kind": "header", "participant": "P1"}\n')
+    from perturb_robot.outputs import OutputPathError
+
+    with pytest.raises(OutputPathError, match="session log"):
+        grid_library.save(log)
+    assert log.read_text().startswith('{"schema"')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["P1.npz", "lib.npz"]
