@@ -23,8 +23,15 @@ from perturb_robot.errors import PerturbRobotError
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-REPRODUCE_FILES = ("report.md", "reproduce.json", "fire.png", "grid.png")  # experiments.reproduce
-DEMO_FILES = ("demo.mp4", "still.png", "summary.json")  # tabletop.demo
+# The files written inside --out (name -> what an earlier one is), by experiments.reproduce and
+# tabletop.demo.
+REPRODUCE_FILES = {
+    "report.md": "text",
+    "reproduce.json": "json",
+    "fire.png": "figure",
+    "grid.png": "figure",
+}
+DEMO_FILES = {"demo.mp4": "video", "still.png": "figure", "summary.json": "json"}
 PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
@@ -54,15 +61,15 @@ def _check_outputs(
     args: argparse.Namespace,
     *,
     inputs: Iterable[str | os.PathLike] = (),
-    extra: Iterable[tuple[str, str | os.PathLike | None]] = (),
+    extra: Iterable[tuple[str, str | os.PathLike | None, str | None]] = (),
     hint: str = "",
 ) -> None:
-    """Refuse, before any work, a bad ``--json``/``--plot`` (and ``extra`` outputs): see
-    :func:`perturb_robot.outputs.check_output`."""
+    """Refuse, before any work, a bad ``--json``/``--plot`` (and ``extra`` ``(option, path,
+    kind)`` outputs): see :func:`perturb_robot.outputs.check_output`."""
     from perturb_robot.outputs import check_outputs
 
     plot = getattr(args, "plot", None)
-    outs = [("--json", getattr(args, "json", None)), ("--plot", plot), *extra]
+    outs = [("--json", getattr(args, "json", None), "json"), ("--plot", plot, "figure"), *extra]
     check_outputs(outs, inputs=inputs, hint=hint)
     if plot is not None:
         from perturb_robot.experiments.plots import figure_format
@@ -71,13 +78,14 @@ def _check_outputs(
 
 
 def _check_out_dir(
-    args: argparse.Namespace, files: Sequence[str] = (), what: str = "--out"
-) -> list[tuple[str, Path]]:
-    """Refuse a bad output folder; return its fixed files as outputs for :func:`_check_outputs`."""
+    args: argparse.Namespace, files: dict[str, str] | None = None, what: str = "--out"
+) -> list[tuple[str, Path, str]]:
+    """Refuse a bad output folder; return its fixed files (name -> kind) as outputs for
+    :func:`_check_outputs`."""
     from perturb_robot.outputs import check_output_dir
 
     out = check_output_dir(getattr(args, what.lstrip("-").replace("-", "_")), what=what)
-    return [(what, out / name) for name in files]
+    return [(what, out / name, kind) for name, kind in (files or {}).items()]
 
 
 def _finish(args: argparse.Namespace, result, plot=None) -> int:
@@ -106,8 +114,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     from perturb_robot.learning.warmup import warm_up
     from perturb_robot.outputs import check_output
 
-    check_output(args.out, what="--out")  # '' or a folder, before the suffix is added
-    _check_outputs(args, extra=[("--out", library_path(args.out))])
+    if args.out == "" or Path(args.out).is_dir():  # refused as given, before .npz is appended
+        check_output(args.out, what="--out")
+    _check_outputs(args, extra=[("--out", library_path(args.out), "library")])
     keys = _tasks(args.domain, args.tasks)
     tasks = (
         default_sources(args.domain) if keys is None else [make_task(args.domain, k) for k in keys]
@@ -269,7 +278,7 @@ def _check_session_outputs(args: argparse.Namespace) -> None:
     _check_outputs(
         args,
         inputs=[log, log.with_name(log.name + CHECKPOINT_SUFFIX)],
-        extra=[("--video", getattr(args, "video", None))],
+        extra=[("--video", getattr(args, "video", None), "video")],
     )
 
 

@@ -103,6 +103,30 @@ def protected_kind(path: str | os.PathLike) -> str | None:
     return None
 
 
+def _is_zip_with(path: Path, members: set[str]) -> bool:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return members <= set(zf.namelist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return False
+
+
+_IMAGE_MAGIC = (b"\x89PNG", b"%PDF", b"<?xml", b"<svg", b"\xff\xd8\xff", b"%!PS", b"GIF8")
+_IMAGE_MAGIC += (b"II*\0", b"MM\0*", b"\x1f\x8b")  # tiff, svgz
+#: What an earlier output of each kind starts with: only such a file (or an empty one) is
+#: replaced, so an option that swallowed an input's name (``--json a.wav b.wav``) refuses it.
+OUTPUT_KINDS: dict[str, tuple[str, Callable[[bytes, Path], bool]]] = {
+    "json": ("a JSON file", lambda h, p: h.lstrip()[:1] in (b"{", b"[")),
+    "figure": (
+        "a figure",
+        lambda h, p: h.startswith(_IMAGE_MAGIC) or (h[:4] == b"RIFF" and h[8:12] == b"WEBP"),
+    ),
+    "library": ("a Q library", lambda h, p: _is_zip_with(p, {"Q.npy", "meta.npy"})),
+    "video": ("a video", lambda h, p: h[4:8] == b"ftyp"),
+    "text": ("a text file", lambda h, p: b"\0" not in h),
+}
+
+
 # --- checks ---------------------------------------------------------------------------------
 
 
@@ -189,11 +213,13 @@ def check_output(
     *,
     inputs: Iterable[str | os.PathLike] = (),
     what: str = "--json",
+    kind: str | None = None,
     hint: str = "",
 ) -> Path:
     """Refuse (``OutputPathError``, one line) an output file that would destroy data or cannot
-    be written; return it as given (a :class:`Path`). ``hint`` is appended to a refusal to
-    overwrite data (say how to give the option instead)."""
+    be written; return it as given (a :class:`Path`). With ``kind`` (a key of
+    :data:`OUTPUT_KINDS`) an existing file is replaced only if it is an earlier output of that
+    kind. ``hint`` is appended to a refusal to overwrite data (how to give the option)."""
     resolved, shown = _resolved(path, what)
     p = Path(os.fspath(path)).expanduser()
     for inp in inputs:
@@ -216,14 +242,28 @@ def check_output(
             mode = stat.S_IFREG
         if not stat.S_ISREG(mode):
             raise OutputPathError(f"{what} {shown} exists and is not a regular file")
-        kind = protected_kind(resolved)
-        if kind is not None:
+        held = protected_kind(resolved)
+        if held is not None:
             raise OutputPathError(
-                f"{what} {shown} is {kind}; refusing to overwrite participant data: give "
+                f"{what} {shown} is {held}; refusing to overwrite participant data: give "
                 f"{what} a new file name{hint}"
+            )
+        if kind is not None and not _is_earlier_output(resolved, kind):
+            raise OutputPathError(
+                f"{what} {shown} exists and is not {OUTPUT_KINDS[kind][0]} (it may be an input); "
+                f"refusing to replace it: give {what} a new file name or remove the file{hint}"
             )
     _check_creatable(resolved, shown, what)
     return p
+
+
+def _is_earlier_output(path: Path, kind: str) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(_SNIFF_BYTES)
+    except OSError:
+        return False
+    return not head or OUTPUT_KINDS[kind][1](head, path)
 
 
 def check_output_dir(path: str | os.PathLike, *, what: str = "--out") -> Path:
@@ -245,19 +285,19 @@ def check_output_dir(path: str | os.PathLike, *, what: str = "--out") -> Path:
 
 
 def check_outputs(
-    outputs: Iterable[tuple[str, str | os.PathLike | None]],
+    outputs: Iterable[tuple[str, str | os.PathLike | None, str | None]],
     *,
     inputs: Iterable[str | os.PathLike] = (),
     hint: str = "",
 ) -> None:
-    """:func:`check_output` for each ``(option, path)`` given (None: not asked for), and no two
-    outputs the same file."""
+    """:func:`check_output` for each ``(option, path, kind)`` given (path None: not asked for),
+    and no two outputs the same file."""
     inputs = list(inputs)
     seen: list[tuple[str, Path]] = []
-    for what, path in outputs:
+    for what, path, kind in outputs:
         if path is None:
             continue
-        check_output(path, inputs=inputs, what=what, hint=hint)
+        check_output(path, inputs=inputs, what=what, kind=kind, hint=hint)
         r = Path(os.fspath(path)).expanduser().resolve()
         for other, q in seen:
             if _same(r, q):

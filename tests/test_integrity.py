@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -280,6 +281,10 @@ def _fresh_json(folder: Path) -> None:
     assert out.is_file() and not out.is_symlink() and out.read_text().startswith("{")
 
 
+def _holds_an_analysis(path: Path) -> None:
+    assert "conditions" in json.loads(path.read_text())
+
+
 SMALL_COMPARE = ("--tasks", "1,9", "--runs", "1", "--episodes", "10", "--eval-episodes", "1")
 SMALL_COMPARE += ("--algorithms", "adapt", "--jobs", "1")
 SESSION = ("session", "--condition", "perturbation-adapt", "--partner", "rational", "--quick")
@@ -434,6 +439,36 @@ ROWS = [
         setup=lambda folder, seeds: write_wav(folder / "a.wav"),
     ),
     CliRow(
+        "hear-json-before-files",
+        "hear --json a.wav b.wav (the flag swallows the first WAV)",
+        ("hear", "--json", "a.wav", "b.wav"),
+        names=("--json 'a.wav'", "not a JSON file"),
+        setup=lambda folder, seeds: [write_wav(folder / n) for n in ("a.wav", "b.wav")],
+    ),
+    CliRow(
+        "train-out-onto-foreign-npz",
+        "train --out onto a user's own .npz data",
+        ("train", "--out", "data.npz", "--tasks", "0,0", "--episodes", "10"),
+        names=("--out 'data.npz'", "not a Q library"),
+        setup=lambda folder, seeds: np.savez(folder / "data.npz", x=np.arange(3)),
+    ),
+    CliRow(
+        "analyze-json-onto-notes",
+        "analyze --json onto a text file that is no earlier result",
+        ("analyze", "logs", "--json", "notes.md"),
+        names=("--json 'notes.md'", "not a JSON file"),
+        setup=_setup(with_logs, _file("notes.md", "# my notes\n")),
+    ),
+    CliRow(
+        "analyze-json-replaces-an-old-result",
+        "analyze --json onto an earlier JSON result (allowed: replaced)",
+        ("analyze", "logs", "--json", "old.json"),
+        setup=_setup(with_logs, _file("old.json", '{"old": true}\n')),
+        status=0,
+        may_change=("old.json",),
+        after=lambda folder: _holds_an_analysis(folder / "old.json"),
+    ),
+    CliRow(
         "selftest-json-folder",
         "hardware selftest --json onto a folder",
         ("hardware", "selftest", "--port", "socket://127.0.0.1:9", "--no-buttons", "--json", "d"),
@@ -552,6 +587,24 @@ def test_check_output_through_links_and_hard_links(tmp_path, seeds):
     with pytest.raises(OutputPathError, match="input"):
         check_output(tmp_path / "b.wav", inputs=[wav])
     assert check_output(tmp_path / "new" / "deeper" / "r.json") == tmp_path / "new/deeper/r.json"
+
+
+def test_an_existing_file_is_replaced_only_by_an_output_of_its_kind(tmp_path, seeds):
+    samples = {
+        "r.json": (b" [1, 2]", "json"),
+        "f.png": (b"\x89PNG\r\n\x1a\nrest", "figure"),
+        "f.pdf": (b"%PDF-1.4", "figure"),
+        "lib.npz": (seeds.library.read_bytes(), "library"),
+        "v.mp4": (b"\0\0\0\x20ftypisom", "video"),
+        "empty": (b"", "json"),
+    }
+    for name, (blob, kind) in samples.items():
+        (tmp_path / name).write_bytes(blob)
+        check_output(tmp_path / name, kind=kind)  # an earlier output: may be replaced
+        others = [k for k in ("json", "figure", "library", "video") if k != kind]
+        for other in others if blob else ():
+            with pytest.raises(OutputPathError, match="exists and is not"):
+                check_output(tmp_path / name, kind=other)
 
 
 def test_output_errors_are_project_errors():

@@ -91,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     to_file = args.json not in (None, "-")
     try:  # the output is checked before any decoding; it is never one of the WAV files
         if to_file:
-            check_output(args.json, inputs=args.files, what="--json")
+            check_output(args.json, inputs=args.files, what="--json", kind="json")
     except PerturbRobotError as e:
         print(f"hear: {e}", file=sys.stderr)
         return 2

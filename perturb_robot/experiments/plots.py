@@ -44,7 +44,7 @@ def check_figure_path(
 ) -> Path:
     """:func:`~perturb_robot.outputs.check_output` plus a format matplotlib can write."""
     figure_format(path, what)
-    return check_output(path, inputs=inputs, what=what)
+    return check_output(path, inputs=inputs, what=what, kind="figure")
 
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
