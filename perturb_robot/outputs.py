@@ -187,10 +187,10 @@ def _check_creatable(target: Path, shown: str, what: str) -> None:
         raise OutputPathError(f"{what} {shown}: the folder {parent} is not writable")
 
 
-def _resolved(path: str | os.PathLike, what: str) -> tuple[Path, str]:
+def _resolved(path: str | os.PathLike, what: str, noun: str = "file name") -> tuple[Path, str]:
     shown = repr(os.fspath(path)) if isinstance(path, str | os.PathLike) else repr(path)
     if not isinstance(path, str | os.PathLike) or os.fspath(path) == "":
-        raise OutputPathError(f"{what} {shown}: an empty path; give a file name")
+        raise OutputPathError(f"{what} {shown}: an empty path; give a {noun}")
     text = os.fspath(path)
     if "\x00" in str(text):
         raise OutputPathError(f"{what} {shown}: a path with a NUL byte")
@@ -269,7 +269,7 @@ def _is_earlier_output(path: Path, kind: str) -> bool:
 def check_output_dir(path: str | os.PathLike, *, what: str = "--out") -> Path:
     """Refuse an output folder that is empty text, a file, on a pseudo file system or cannot be
     created; return it as given (a :class:`Path`)."""
-    resolved, shown = _resolved(path, what)
+    resolved, shown = _resolved(path, what, "folder")
     if resolved.exists() and not resolved.is_dir():
         raise OutputPathError(f"{what} {shown} is a file, not a folder; give a folder")
     if resolved.is_dir():

@@ -88,13 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    to_file = args.json not in (None, "-")
-    try:  # the output is checked before any decoding; it is never one of the WAV files
-        if to_file:
+    if args.json not in (None, "-"):  # checked before any decoding: never one of the WAVs
+        try:
             check_output(args.json, inputs=args.files, what="--json", kind="json")
-    except PerturbRobotError as e:
-        print(f"hear: {e}", file=sys.stderr)
-        return 2
+        except PerturbRobotError as e:
+            print(f"hear: {e}", file=sys.stderr)
+            return 2
     engine = args.engine or "auto"
     try:
         with warnings.catch_warnings(record=True) as caught:
