@@ -221,6 +221,8 @@ def check_output(
     :data:`OUTPUT_KINDS`) an existing file is replaced only if it is an earlier output of that
     kind. ``hint`` is appended to a refusal to overwrite data (how to give the option)."""
     resolved, shown = _resolved(path, what)
+    if str(os.fspath(path)).endswith(("/", os.sep)):
+        raise OutputPathError(f"{what} {shown} ends with '/', a folder; give a file name")
     p = Path(os.fspath(path)).expanduser()
     for inp in inputs:
         q = Path(os.fspath(inp)).expanduser()

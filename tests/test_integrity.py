@@ -333,6 +333,13 @@ ROWS = [
         setup=with_logs,
     ),
     CliRow(
+        "json-trailing-slash",
+        "analyze --json out/ (a folder that does not exist yet)",
+        ("analyze", "logs", "--json", "out/"),
+        names=("--json 'out/'", "a folder"),
+        setup=with_logs,
+    ),
+    CliRow(
         "plot-unknown-format",
         "--plot with a suffix matplotlib cannot write (refused before the work)",
         ("analyze", "logs", "--plot", "fig.xyz"),
