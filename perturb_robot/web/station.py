@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
+from perturb_robot.outputs import check_output_dir, write_atomic
 from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
 from perturb_robot.team.log import read_log
 from perturb_robot.team.session import config_from_dict, run_session, schedule
@@ -96,9 +97,7 @@ class Station:
         embodiment: str = "none",
         make_io=None,
     ) -> None:
-        self.log_dir = Path(log_dir)
-        if self.log_dir.exists() and not self.log_dir.is_dir():
-            raise InvalidParameterError(f"--log-dir {self.log_dir} is a file: expected a directory")
+        self.log_dir = check_output_dir(log_dir, what="--log-dir")
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = dict(cfg or {})
         CoLearningConfig(**self.cfg)  # refuse bad numbers now, not when a participant starts
@@ -136,19 +135,9 @@ class Station:
                 entry.state = "complete" if self._complete(log) else "created"
 
     def _save_registry(self) -> None:
-        path = self._registry_path()
         doc = {"participants": [e.record() for e in self.entries.values()]}
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.part")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                json.dump(doc, fh, indent=1)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        # The link secrets are in it: readable by the experimenter only.
+        write_atomic(self._registry_path(), json.dumps(doc, indent=1), mode=0o600)
 
     def _add(self, entry: Entry) -> None:
         self.entries[entry.participant] = entry
