@@ -96,7 +96,7 @@ def test_selftest_failure_is_one_line_exit_2_and_a_report(row: Row, tmp_path: Pa
     lines = err.splitlines()
     assert len(lines) == 1, err  # one line, no traceback
     line = lines[0]
-    assert line.startswith("perturb-robot hardware: error: ") and "Traceback" not in err
+    assert line.startswith("perturb-robot hardware selftest: error: ") and "Traceback" not in err
     assert (row.names or port) in line, line
     assert "expected" in line, line  # and what would be valid
     if row.stage is None:  # refused before the test began: nothing written
