@@ -64,6 +64,7 @@ class StationApp:
                 WebSocketRoute("/ws/p/{secret}", self.ws_participant),
                 WebSocketRoute("/ws/dashboard", self.ws_dashboard),
                 WebSocketRoute("/ws/live/{secret}", self.ws_live),
+                WebSocketRoute("/ws/mic/{secret}", self.ws_mic),
                 Mount("/static", StaticFiles(directory=STATIC), name="static"),
             ],
             lifespan=self._lifespan,
@@ -144,7 +145,9 @@ class StationApp:
             return self._refuse()
         body = await self._json_body(request)
         try:
-            entry = self.station.create(body.get("participant"), body.get("condition"))
+            entry = self.station.create(
+                body.get("participant"), body.get("condition"), speech=body.get("speech") is True
+            )
         except PerturbRobotError as exc:
             return self._error(exc)
         return JSONResponse(
@@ -321,6 +324,26 @@ class StationApp:
             closed.cancel()
             if unsub is not None:
                 unsub()
+
+    async def ws_mic(self, ws: WebSocket) -> None:
+        """The page's microphone: binary messages of int16 PCM at 16 kHz, recognized here."""
+        entry = self.station.by_secret(ws.path_params["secret"])
+        if entry is None or not entry.speech or not self._same_origin(ws):
+            await ws.close(code=4403)
+            return
+        await ws.accept()
+        from perturb_robot.web.speech import PageListener
+
+        listener = await asyncio.to_thread(PageListener, entry.channel)  # its own decoder
+        try:
+            while True:
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    break
+                if msg.get("bytes"):
+                    listener.push(msg["bytes"])
+        finally:
+            await asyncio.to_thread(listener.close)
 
     async def ws_dashboard(self, ws: WebSocket) -> None:
         if not self._authorized(ws) or not self._same_origin(ws):

@@ -126,6 +126,17 @@ class Channel:
             self._cond.notify_all()
             return None
 
+    def hear(self, text: str, propose: Callable[[str], Any]) -> bool:
+        """Show what speech recognition heard on the open prompt, with the answer it would give
+        (``propose(kind)``, None when it is no answer here). It counts only when the page sends
+        it back; returns whether a prompt was open."""
+        with self._cond:
+            if self._prompt is None:
+                return False
+            self._prompt["heard"] = {"text": text, "answer": propose(self._prompt["kind"])}
+            self._changed()
+            return True
+
     def connect(self) -> None:
         with self._cond:
             self._pages += 1

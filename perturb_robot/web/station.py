@@ -40,7 +40,7 @@ REGISTRY = "station.json"
 #: What can embody a browser session: nothing (the abstract task) or the MuJoCo table.
 EMBODIMENTS = ("none", "tabletop")
 #: What the registry keeps of each participant (made by the station, never typed by them).
-PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment")
+PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment", "speech")
 
 
 def check_participant_id(pid: Any) -> str:
@@ -61,6 +61,7 @@ class Entry:
     seed: int
     created: str
     assignment: str  # "counterbalanced" or "manual"
+    speech: bool = False  # the page may send microphone audio (recognized, then confirmed)
     state: str = "created"  # created | running | complete | stopped | error
     error: str | None = None
     channel: Channel = field(default_factory=Channel, repr=False)
@@ -127,7 +128,7 @@ class Station:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise LogFileError(f"station registry {path} is unreadable ({exc})") from None
         for row in rows:
-            entry = Entry(**{k: row[k] for k in PERSISTED})
+            entry = Entry(**{k: row[k] for k in PERSISTED if k in row})
             check_participant_id(entry.participant)
             self._add(entry)
             log = self.log_path(entry.participant)
@@ -164,7 +165,7 @@ class Station:
             counts[e.condition] = counts.get(e.condition, 0) + 1
         return min(CONDITIONS, key=lambda c: counts[c])
 
-    def create(self, participant: object, condition: object = None) -> Entry:
+    def create(self, participant: object, condition: object = None, speech: bool = False) -> Entry:
         participant = check_participant_id(participant)
         with self._lock:
             if participant in self.entries:
@@ -190,6 +191,7 @@ class Station:
                 seed=zlib.crc32(participant.encode()) % 1_000_000,
                 created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 assignment=how,
+                speech=bool(speech),
             )
             self._add(entry)
             self._save_registry()
@@ -206,6 +208,7 @@ class Station:
                 entry.state = "complete"
                 raise InvalidParameterError(f"participant {participant!r} has completed the study")
             entry.channel.restart()
+            entry.channel.show(speech=entry.speech)
             entry.state, entry.error = "running", None
             resume = log.exists()
             entry.thread = threading.Thread(

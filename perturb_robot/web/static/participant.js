@@ -75,6 +75,7 @@ function render(msg) {
   if (screen.live) watchTable();
   renderFires(prompt && prompt.fires ? prompt.fires : screen.fires);
   renderTurn(screen);
+  renderSpeech(screen);
   renderLast(screen);
 }
 
@@ -157,6 +158,41 @@ function renderTurn(screen) {
   }
 }
 
+// Speech: the microphone streams 16 kHz PCM; what the server heard is shown, never used unasked.
+let micSocket = null;
+function renderSpeech(screen) {
+  $("speech").hidden = !screen.speech;
+  const heard = prompt && prompt.heard;
+  $("heard").hidden = !heard;
+  if (!heard) return;
+  $("heard-text").textContent = heard.answer
+    ? `I heard: “${heard.text}”.`
+    : `I heard “${heard.text || "…"}”, which is no answer here: please say it again, or click.`;
+  $("use-heard").hidden = !heard.answer;
+}
+
+async function startMic() {
+  if (micSocket) return;
+  const stream = await navigator.mediaDevices.getUserMedia({ audio: { channelCount: 1 } });
+  const ctx = new AudioContext({ sampleRate: 16000 });
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  micSocket = new WebSocket(`${proto}://${location.host}/ws/mic/${secret}`);
+  micSocket.binaryType = "arraybuffer";
+  const src = ctx.createMediaStreamSource(stream);
+  const proc = ctx.createScriptProcessor(4096, 1, 1);
+  proc.onaudioprocess = (e) => {
+    if (!micSocket || micSocket.readyState !== WebSocket.OPEN) return;
+    const f = e.inputBuffer.getChannelData(0);
+    const pcm = new Int16Array(f.length);
+    for (let i = 0; i < f.length; i++) pcm[i] = Math.max(-32768, Math.min(32767, Math.round(f[i] * 32767)));
+    micSocket.send(pcm.buffer);
+  };
+  src.connect(proc);
+  proc.connect(ctx.destination);
+  micSocket.onclose = () => { micSocket = null; $("mic-state").textContent = "microphone off"; };
+  $("mic-state").textContent = `listening (${ctx.sampleRate} Hz)`;
+}
+
 function renderLast(screen) {
   const l = screen.last;
   if (!l) { $("last").textContent = ""; return; }
@@ -225,6 +261,9 @@ function keyAction(key) {
 document.addEventListener("keydown", (ev) => {
   if (!prompt) return;
   if (prompt.kind === "continue" && ev.key === "Enter") return send({ type: "continue" });
+  if (ev.key === "Enter" && prompt.heard && prompt.heard.answer && !(prompt.kind === "initiate" && pick.human != null)) {
+    return send(prompt.heard.answer);
+  }
   const a = keyAction(ev.key);
   if (prompt.kind === "initiate") {
     if (a != null) { if (ev.shiftKey) pick.robot = a; else pick.human = a; renderTurn(snap.screen); }
@@ -239,6 +278,8 @@ document.addEventListener("keydown", (ev) => {
 });
 
 $("begin").onclick = () => send({ type: "continue" });
+$("mic").onclick = () => startMic().catch((e) => { $("mic-state").textContent = `no microphone: ${e.message}`; });
+$("use-heard").onclick = () => { if (prompt && prompt.heard && prompt.heard.answer) send(prompt.heard.answer); };
 $("do-suggest").onclick = () => send({ type: "suggest", human: pick.human, robot: pick.robot });
 $("do-update").onclick = () => send({ type: "update", human: pick.human });
 $("do-accept").onclick = () => send({ type: "accept" });
