@@ -303,7 +303,7 @@ def test_non_consecutive_seq_and_header_order(tmp_path):
     with pytest.raises(LogFileError, match="line 2: a second 'header'"):
         read_log(path)
     path.write_bytes(b"")
-    with pytest.raises(LogFileError, match="empty"):
+    with pytest.raises(LogFileError, match=r"no complete header line \(0 bytes, empty\)"):
         read_log(path)
 
 

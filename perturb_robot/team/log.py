@@ -7,22 +7,31 @@ writes it with one ``write`` and ``fsync``-s it before :meth:`SessionLog.append`
 record that was returned is on disk. A kill during a write leaves at most one last line without
 its newline: :func:`read_log` refuses such a file (and any malformed line, naming it), and
 :meth:`SessionLog.open_for_resume` repairs it, keeping the dropped bytes in an ``"event"``.
+
+A participant id is a name, not a path (:data:`PARTICIPANT_ID_RULE`). A log whose header line was
+never completely written (the process stopped while creating it) holds nothing to resume:
+:func:`set_aside` moves it to a timestamped name without deleting a byte
+(``perturb-robot session --participant ID --repair``). Every record's line has a digest
+(:meth:`SessionLog.position`), so a robot checkpoint can name the exact log state it reflects.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from time import time
 from typing import IO, Any
 
 from perturb_robot import __version__
-from perturb_robot.errors import LogFileError
+from perturb_robot.errors import InvalidParameterError, LogFileError
 
 try:
     import fcntl
@@ -30,16 +39,25 @@ except ImportError:  # pragma: no cover - not POSIX: no advisory lock
     fcntl = None
 
 __all__ = [
+    "ABORTED",
     "DECIDERS",
     "INITIATORS",
+    "MAX_DEPTH",
     "MESSAGE_TYPES",
+    "PARTICIPANT_ID_RULE",
     "PHASES",
     "RECORD_KINDS",
+    "RESUMED",
     "SCHEMA_VERSION",
     "SENDERS",
+    "LogPosition",
     "SessionLog",
+    "check_participant_id",
+    "fsync_dir",
     "read_log",
     "read_logs",
+    "set_aside",
+    "unfinished_header",
     "validate_record",
 ]
 
@@ -51,6 +69,19 @@ MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
 DECIDERS = ("partner", "robot", "robot-timeout")
 PHASES = ("start", "end")
 RESERVED = ("schema", "kind", "seq", "time")
+#: The ``message`` of the events the session engine writes (and resume and analysis read).
+RESUMED = "session resumed"
+ABORTED = "session aborted"
+#: How deeply a record's JSON may nest (real records nest 4 levels; 100k ``[`` is not a record).
+MAX_DEPTH = 64
+#: A participant id: a name that is also a safe file name (it names ``<id>.jsonl``).
+PARTICIPANT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}", re.ASCII)
+PARTICIPANT_ID_RULE = (
+    "1 to 64 ASCII letters, digits, '-' or '_', starting with a letter or digit "
+    "(pattern [A-Za-z0-9][A-Za-z0-9_-]{0,63})"
+)
+#: Logs and checkpoints are created rw-r--r-- (less where the umask says so).
+FILE_MODE = 0o644
 
 Position = tuple[str, int, int]
 
@@ -99,7 +130,36 @@ def _is_thresholds(v: Any) -> bool:
 
 
 def _is_answers(v: Any) -> bool:
-    return isinstance(v, dict) and all(_is_int(x) and 1 <= x <= 5 for x in v.values())
+    return isinstance(v, dict) and all(x is None or _is_likert(x) for x in v.values())
+
+
+def _is_likert(v: Any) -> bool:
+    return _is_int(v) and 1 <= v <= 5
+
+
+def _is_participant(v: Any) -> bool:
+    return isinstance(v, str) and PARTICIPANT_ID.fullmatch(v) is not None
+
+
+def check_participant_id(participant: Any) -> str:
+    """Return ``participant`` if it is a valid id (:data:`PARTICIPANT_ID_RULE`), else raise."""
+    if not _is_participant(participant):
+        raise InvalidParameterError(
+            f"participant id {_show(participant)} is not a name: expected {PARTICIPANT_ID_RULE}"
+        )
+    return participant
+
+
+def _depth_exceeds(v: Any, limit: int) -> bool:
+    """Whether ``v`` nests lists/objects deeper than ``limit`` (iterative: no recursion)."""
+    stack = [(v, 1)]
+    while stack:
+        x, d = stack.pop()
+        if isinstance(x, dict | list):
+            if d > limit:
+                return True
+            stack.extend((y, d + 1) for y in (x.values() if isinstance(x, dict) else x))
+    return False
 
 
 def _choices(options: Sequence[str]) -> str:
@@ -113,7 +173,7 @@ _SESSION = (_is_str, "a non-empty string such as 'practice-1', 'train-1' or 'tes
 # kind -> ((field, check, what is expected, required), ...)
 _FIELDS: dict[str, tuple[tuple[str, Callable[[Any], bool], str, bool], ...]] = {
     "header": (
-        ("participant", *_NAME, True),
+        ("participant", _is_participant, PARTICIPANT_ID_RULE, True),
         ("condition", *_NAME, True),
         ("created", *_NAME, True),
         ("package_version", *_NAME, True),
@@ -145,7 +205,13 @@ _FIELDS: dict[str, tuple[tuple[str, Callable[[Any], bool], str, bool], ...]] = {
     "questionnaire": (
         ("session", *_SESSION, True),
         ("round", *_NAT, True),
-        ("answers", _is_answers, "an object of statement -> Likert answer (an int 1..5)", True),
+        (
+            "answers",
+            _is_answers,
+            "an object of statement -> Likert answer (an int 1..5, or null when not answered)",
+            True,
+        ),
+        ("missing_reason", *_NAME, False),
     ),
     "event": (("message", *_NAME, True),),
 }
@@ -170,6 +236,8 @@ def validate_record(rec: dict, line: int | None = None) -> dict:
             f"{at}field 'schema' is {_show(schema)}; this perturb-robot reads schema "
             f"{SCHEMA_VERSION}"
         )
+    if _depth_exceeds(rec, MAX_DEPTH):
+        raise LogFileError(f"{at}the record nests deeper than {MAX_DEPTH} levels: not a log record")
     kind = rec.get("kind", "<missing>")
     if kind not in RECORD_KINDS:
         raise LogFileError(f"{at}field 'kind' is {_show(kind)}: expected {_choices(RECORD_KINDS)}")
@@ -190,6 +258,13 @@ def validate_record(rec: dict, line: int | None = None) -> dict:
             )
         for i, msg in enumerate(rec["messages"]):
             _check_message(msg, f"{at}field 'messages[{i}]'")
+    if kind == "questionnaire":
+        unanswered = sorted(k for k, v in rec["answers"].items() if v is None)
+        if unanswered and "missing_reason" not in rec:
+            raise LogFileError(
+                f"{at}answers {unanswered} are null but there is no 'missing_reason': a missing "
+                "answer must say why it is missing (e.g. 'not asked: ...')"
+            )
     return rec
 
 
@@ -228,7 +303,7 @@ def _encode(kind: str, seq: int, fields: Mapping[str, Any]) -> tuple[bytes, dict
     rec = {"schema": SCHEMA_VERSION, "kind": kind, "seq": seq, "time": time(), **fields}
     try:
         text = json.dumps(rec, default=_jsonable, allow_nan=False)
-    except (TypeError, ValueError) as exc:  # NaN/inf, unserializable values, circular refs
+    except (TypeError, ValueError, RecursionError) as exc:  # NaN/inf, unserializable, cycles
         raise LogFileError(f"{kind} record cannot be written as strict JSON: {exc}") from exc
     parsed = validate_record(json.loads(text))
     return (text + "\n").encode(), parsed
@@ -238,14 +313,30 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"non-standard JSON constant {name}")
 
 
-def _parse(data: bytes, path: Path) -> tuple[list[dict], int]:
-    """Validate every newline-terminated line of ``data``; return the records and their end.
+def _digest(line: bytes) -> str:
+    """The digest that names one record: sha256 of its line's bytes (newline included)."""
+    return hashlib.sha256(line).hexdigest()
 
-    Bytes after the last newline (an incomplete last line) are not parsed: the caller decides.
-    """
+
+@dataclass(frozen=True)
+class LogPosition:
+    """A log state: its first ``records`` records, ``offset`` bytes, the last one's ``digest``."""
+
+    records: int
+    offset: int
+    digest: str
+
+
+def _parse(data: bytes, path: Path) -> tuple[list[dict], list[int], list[str]]:
+    """Validate every newline-terminated line of ``data``: the records, each one's end offset and
+    digest. Bytes after the last newline (an incomplete last line) are not parsed: the caller
+    decides."""
     lines = data.split(b"\n")
-    tail = lines.pop()  # b"" when the data ends with a newline, else the incomplete last line
+    lines.pop()  # b"" when the data ends with a newline, else the incomplete last line
     records: list[dict] = []
+    ends: list[int] = []
+    digests: list[str] = []
+    end = 0
     for number, raw in enumerate(lines, 1):
         try:
             rec = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
@@ -253,6 +344,11 @@ def _parse(data: bytes, path: Path) -> tuple[list[dict], int]:
             raise LogFileError(
                 f"{path}: line {number}: not a valid JSON record ({exc}): {_show(raw)}"
             ) from exc
+        except RecursionError:
+            raise LogFileError(
+                f"{path}: line {number}: JSON nested too deeply to be a log record (at most "
+                f"{MAX_DEPTH} levels): {_show(raw)}"
+            ) from None
         try:
             validate_record(rec, number)
         except LogFileError as exc:
@@ -269,7 +365,66 @@ def _parse(data: bytes, path: Path) -> tuple[list[dict], int]:
                 f"{len(records)}"
             )
         records.append(rec)
-    return records, len(data) - len(tail)
+        end += len(raw) + 1
+        ends.append(end)
+        digests.append(_digest(raw + b"\n"))
+    return records, ends, digests
+
+
+def _repair_hint(path: Path) -> str:
+    name = path.name.removesuffix(".jsonl")
+    if path.name.endswith(".jsonl") and _is_participant(name):
+        return (
+            f"`perturb-robot session --participant {name} --log-dir {str(path.parent)!r} "
+            "--repair` moves it aside"
+        )
+    return "move it aside"
+
+
+def unfinished_header(path: str | os.PathLike, data: bytes | None = None) -> str | None:
+    """The one piece of advice for a log whose header line was never completely written (an
+    empty file, or one partial line): ``None`` when the file has a complete first line."""
+    path = Path(path)
+    data = _read_bytes(path) if data is None else data
+    if b"\n" in data:
+        return None
+    return (
+        f"{path}: the log has no complete header line ({len(data)} bytes"
+        f"{', empty' if not data else ''}): the session stopped "
+        "while creating it, so there is nothing to resume or analyze; "
+        f"{_repair_hint(path)} (renamed to {path.name}.unusable-<UTC time>, no byte deleted), "
+        "then start the session again"
+    )
+
+
+def set_aside(path: str | os.PathLike) -> Path:
+    """Rename a log with no complete header line (see :func:`unfinished_header`) to
+    ``<name>.unusable-<UTC time>`` in its folder, byte for byte; refuse any other log."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except FileNotFoundError:
+        raise LogFileError(f"{path}: no such log file to repair") from None
+    except OSError as exc:
+        raise LogFileError(f"{path}: cannot open the log to repair it ({exc})") from exc
+    with os.fdopen(fd, "rb") as fh:
+        _lock(fh, path)
+        data = fh.read()
+        if b"\n" in data:
+            n = data.count(b"\n")
+            raise LogFileError(
+                f"{path}: nothing to repair: its header line is complete ({n} complete lines); "
+                "--repair only sets aside a log whose header was never completely written"
+            )
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+        target = path.with_name(f"{path.name}.unusable-{stamp}")
+        try:
+            os.link(path, target)  # never replaces an existing file
+            os.unlink(path)
+        except OSError as exc:
+            raise LogFileError(f"{path}: cannot move it aside to {target} ({exc})") from exc
+    fsync_dir(path.parent)
+    return target
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -289,7 +444,11 @@ def read_log(path: str | os.PathLike) -> list[dict]:
     """
     path = Path(path)
     data = _read_bytes(path)
-    records, end = _parse(data, path)
+    advice = unfinished_header(path, data)
+    if advice:
+        raise LogFileError(advice)
+    records, ends, _ = _parse(data, path)
+    end = ends[-1]
     if end < len(data):
         raise LogFileError(
             f"{path}: line {len(records) + 1}: incomplete last line ({len(data) - end} bytes "
@@ -297,8 +456,6 @@ def read_log(path: str | os.PathLike) -> list[dict]:
             "while writing); resuming the session (--resume, SessionLog.open_for_resume) "
             "repairs it"
         )
-    if not records:
-        raise LogFileError(f"{path}: the file is empty: expected a 'header' record on line 1")
     return records
 
 
@@ -334,7 +491,11 @@ def _lock(fh: IO[bytes], path: Path) -> None:
         ) from None
 
 
-def _fsync_dir(directory: Path) -> None:
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_EXCL = os.O_EXCL | _NOFOLLOW
+
+
+def fsync_dir(directory: Path) -> None:
     """Make a new file's directory entry durable (skipped where directories cannot be opened)."""
     try:
         fd = os.open(directory, os.O_RDONLY)
@@ -351,11 +512,22 @@ def _fsync_dir(directory: Path) -> None:
 class SessionLog:
     """An open participant log. Make one with :meth:`create` or :meth:`open_for_resume`."""
 
-    def __init__(self, path: Path, fh: IO[bytes], records: list[dict], size: int) -> None:
+    def __init__(
+        self,
+        path: Path,
+        fh: IO[bytes],
+        records: list[dict],
+        ends: list[int],
+        digests: list[str],
+        tail: bytes = b"",
+    ) -> None:
         self._path = path
         self._fh: IO[bytes] | None = fh
         self._records = records
-        self._size = size
+        self._ends = ends
+        self._digests = digests
+        self._size = ends[-1] if ends else 0
+        self._tail = tail  # an incomplete last line not yet repaired (see repair_tail)
         self._broken = False
 
     # construction
@@ -369,7 +541,9 @@ class SessionLog:
         condition: str,
         config: Mapping[str, Any] | None = None,
     ) -> SessionLog:
-        """Create a NEW log file at ``path`` and write its header; an existing file is refused."""
+        """Create a NEW log file at ``path`` (mode 0644) and write its header; an existing file
+        (or a symlink) is refused. ``participant`` must be a valid id (:data:`PARTICIPANT_ID_RULE`).
+        """
         path = Path(path)
         fields = {
             "participant": participant,
@@ -381,13 +555,13 @@ class SessionLog:
         data, header = _encode("header", 0, fields)  # a bad header creates no file
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            fh = open(path, "ab", buffering=0, opener=lambda p, f: os.open(p, f | os.O_EXCL))
+            fh = open(path, "ab", buffering=0, opener=lambda p, f: os.open(p, f | _EXCL, FILE_MODE))
         except FileExistsError:
             raise LogFileError(
                 f"{path}: a log file already exists there; refusing to overwrite a "
                 "participant's data (SessionLog.open_for_resume continues it)"
             ) from None
-        log = cls(path, fh, [], 0)
+        log = cls(path, fh, [], [], [])
         try:
             _lock(fh, path)
             log._write(data, header)
@@ -396,48 +570,58 @@ class SessionLog:
             if path.stat().st_size == 0:  # our own empty file: leave no trace
                 path.unlink()
             raise
-        _fsync_dir(path.parent)
+        fsync_dir(path.parent)
         return log
 
     @classmethod
-    def open_for_resume(cls, path: str | os.PathLike) -> SessionLog:
+    def open_for_resume(cls, path: str | os.PathLike, *, repair_tail: bool = True) -> SessionLog:
         """Open an existing log to append to, validating every line first.
 
         An incomplete last line (no newline: the record being written when the process was
         killed) is truncated away and an ``"event"`` records it, with ``dropped_bytes`` and the
-        dropped text. ``seq`` continues from the last record.
+        dropped text. ``seq`` continues from the last record. With ``repair_tail=False`` nothing
+        is changed yet: check what you need, then call :meth:`repair_tail` before appending.
         """
         path = Path(path)
-        try:  # mode "ab" without O_CREAT: never conjure an empty log
-            fh = open(path, "ab", buffering=0, opener=lambda p, f: os.open(p, f & ~os.O_CREAT))
+        try:  # mode "ab" without O_CREAT: never conjure an empty log; never follow a symlink
+            fh = open(
+                path, "ab", buffering=0, opener=lambda p, f: os.open(p, f & ~os.O_CREAT | _NOFOLLOW)
+            )
         except FileNotFoundError:
             raise LogFileError(
                 f"{path}: no such log file to resume (SessionLog.create starts a new one)"
             ) from None
+        except OSError as exc:
+            raise LogFileError(f"{path}: cannot open the log to resume it ({exc})") from exc
         try:
             _lock(fh, path)
             data = _read_bytes(path)
-            records, end = _parse(data, path)
-            if not records:
-                raise LogFileError(
-                    f"{path}: no complete header line ({len(data)} bytes): the session was "
-                    "killed before its header was written; nothing to resume, start it anew"
-                )
-            log = cls(path, fh, records, end)
-            if end < len(data):
-                tail = data[end:]
-                os.ftruncate(fh.fileno(), end)
-                os.fsync(fh.fileno())
-                log.event(
-                    f"resume: dropped an incomplete last line ({len(tail)} bytes, no newline) "
-                    "left by an interrupted write",
-                    dropped_bytes=len(tail),
-                    dropped_text=tail.decode("utf-8", "replace"),
-                )
+            advice = unfinished_header(path, data)
+            if advice:
+                raise LogFileError(advice)
+            records, ends, digests = _parse(data, path)
+            log = cls(path, fh, records, ends, digests, data[ends[-1] :])
+            if repair_tail:
+                log.repair_tail()
         except BaseException:
             fh.close()
             raise
         return log
+
+    def repair_tail(self) -> None:
+        """Cut an incomplete last line away and log an ``"event"`` keeping its bytes."""
+        if not self._tail or self._fh is None:
+            return
+        tail = self._tail
+        os.ftruncate(self._fh.fileno(), self._size)
+        os.fsync(self._fh.fileno())
+        self._tail = b""
+        self.event(
+            "resume: dropped an incomplete last line "
+            f"({len(tail)} bytes, no newline) left by an interrupted write",
+            dropped_bytes=len(tail),
+            dropped_text=tail.decode("utf-8", "replace"),
+        )
 
     # writing
 
@@ -486,6 +670,10 @@ class SessionLog:
     def _write(self, data: bytes, rec: dict) -> None:
         if self._fh is None:
             raise LogFileError(f"{self._path}: the log is closed")
+        if self._tail:
+            raise LogFileError(
+                f"{self._path}: the log ends with an incomplete line; repair_tail() first"
+            )
         if self._broken:
             raise LogFileError(
                 f"{self._path}: an earlier write failed and could not be rolled back; "
@@ -507,6 +695,8 @@ class SessionLog:
             ) from exc
         self._size += len(data)
         self._records.append(rec)
+        self._ends.append(self._size)
+        self._digests.append(_digest(data))
 
     def _rollback(self) -> None:
         """Cut the file back to its last complete record after a failed write."""
@@ -546,6 +736,13 @@ class SessionLog:
     @property
     def next_seq(self) -> int:
         return len(self._records)
+
+    def position(self, records: int | None = None) -> LogPosition:
+        """The log state made of its first ``records`` records (default: all of them so far)."""
+        n = len(self._records) if records is None else records
+        if not 1 <= n <= len(self._records):
+            raise LogFileError(f"{self._path}: no position {n}: the log has {len(self._records)}")
+        return LogPosition(n, self._ends[n - 1], self._digests[n - 1])
 
     def last_position(self) -> Position | None:
         """``(session, round, step)`` of the last step record, or None before the first step."""
