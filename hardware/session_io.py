@@ -197,8 +197,12 @@ class HardwareIO(SessionIO):
         if self.speaker:
             self.speaker.say(f"Round over. Our reward was {team_reward:g}.")
 
-    def ask(self, statements, context) -> dict[str, int]:
-        return {k: 3 for k in statements}  # the questionnaire is asked on paper at the table
+    #: The board has no questionnaire device yet (a browser/tablet page comes later): the
+    #: answers are logged as null with this reason, never invented.
+    missing_reason = "not asked: hardware session has no questionnaire device"
+
+    def ask(self, statements, context) -> dict[str, int | None]:
+        return dict.fromkeys(statements)
 
     def close(self) -> None:
         self.link.close()

@@ -19,6 +19,7 @@ from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
 
 EXIT_USAGE = 2
+EXIT_ABORTED = 3  # session: the participant's input closed (or Ctrl-C); the log is resumable
 PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
@@ -216,14 +217,38 @@ def _colearning_kw(args: argparse.Namespace) -> dict:
 
 
 def cmd_session(args: argparse.Namespace) -> int:
+    """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
+    3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
     from perturb_robot.team.colearning import CoLearningConfig, check_condition
-    from perturb_robot.team.session import SimulatedIO, run_session, test_rewards
+    from perturb_robot.team.log import set_aside, unfinished_header
+    from perturb_robot.team.session import (
+        SessionAborted,
+        SimulatedIO,
+        participant_log_path,
+        run_session,
+        test_rewards,
+    )
 
-    check_condition(args.condition)
-    path = Path(args.log_dir) / f"{args.participant}.jsonl"
-    if path.exists() and not args.resume:
+    path = participant_log_path(args.log_dir, args.participant)
+    if not args.repair:
+        if args.condition is None:
+            raise PerturbRobotError("--condition is required (except with --repair)")
+        check_condition(args.condition)
+    if args.repair:
+        if args.resume:
+            raise PerturbRobotError("--repair and --resume exclude each other: repair first")
+        moved = set_aside(path)
         print(
-            f"perturb-robot session: error: {path} exists: add --resume to continue it, or "
+            f"moved the unusable log {path} (no complete header line) aside to {moved}, byte "
+            "for byte; now start the session again (the same command without --repair)"
+        )
+        return 0
+    if path.exists() and not args.resume:
+        advice = unfinished_header(path)
+        print(
+            f"perturb-robot session: error: {advice}"
+            if advice
+            else f"perturb-robot session: error: {path} exists: add --resume to continue it, or "
             "choose another --participant",
             file=sys.stderr,
         )
@@ -265,6 +290,13 @@ def cmd_session(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress=lambda msg: print(f"robot: {msg}…", file=sys.stderr),
         )
+    except SessionAborted as exc:
+        print(
+            f"perturb-robot session: aborted: {exc}; the log {path} is valid and ends with a "
+            "'session aborted' event: continue it with --resume",
+            file=sys.stderr,
+        )
+        return EXIT_ABORTED
     finally:
         if hasattr(io, "close"):
             io.close()
@@ -581,11 +613,16 @@ def build_parser() -> argparse.ArgumentParser:
     se = sub.add_parser(
         "session", help="§7.2: a participant session at the keyboard (or simulated)"
     )
-    se.add_argument("--participant", required=True, metavar="ID")
+    se.add_argument(
+        "--participant",
+        required=True,
+        metavar="ID",
+        help="1-64 letters, digits, '-' or '_' (a name, not a path); exit 3 = aborted session",
+    )
     se.add_argument(
         "--condition",
-        required=True,
         choices=("perturbation-adapt", "perturbation-q", "procedural-q"),
+        help="required except with --repair",
     )
     se.add_argument(
         "--partner",
@@ -594,6 +631,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument("--log-dir", default="logs", metavar="DIR", help="where ID.jsonl is written")
     se.add_argument("--resume", action="store_true", help="continue an interrupted session")
+    se.add_argument(
+        "--repair",
+        action="store_true",
+        help="move a log whose header was never completely written aside (no byte deleted)",
+    )
     se.add_argument("--eps-sugg", type=float, default=5.0, help="suggestion threshold ε_sugg")
     se.add_argument("--eps-acc", type=float, default=5.0, help="acceptance threshold ε_acc")
     se.add_argument("--no-practice", action="store_true", help="skip the two practice rounds")

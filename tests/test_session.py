@@ -345,10 +345,10 @@ def checkpoints(monkeypatch):
     label = {"now": "ref"}
     real = session_mod._save_checkpoint
 
-    def spy(path, robot, index):
+    def spy(path, robot, index, stamp):
         arrays = {k: np.array(v, copy=True) for k, v in robot.arrays().items()}
         saved.setdefault(label["now"], {})[index] = arrays
-        real(path, robot, index)
+        real(path, robot, index, stamp)
 
     monkeypatch.setattr(session_mod, "_save_checkpoint", spy)
     return saved, label
@@ -414,8 +414,8 @@ def run_rewards(records) -> dict[str, float]:
 def test_resume_after_the_checkpoint_before_the_start_marker(tmp_path, base, monkeypatch):
     real = session_mod._save_checkpoint
 
-    def crash_at_5(path, robot, index):
-        real(path, robot, index)
+    def crash_at_5(path, robot, index, stamp):
+        real(path, robot, index, stamp)
         if index == 5 and not path.with_name("crashed").exists():
             path.with_name("crashed").touch()
             raise Crash("after checkpoint 5")

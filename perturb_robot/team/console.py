@@ -9,6 +9,8 @@ Keys (letters A–E name fires, W is wait):
 - after the robot's update: the letter of your action, e.g. ``C``.
 
 No valid answer before the countdown ends → the robot decides (the log says ``robot-timeout``).
+The input closing (end of file) stops the session: :class:`~perturb_robot.team.session.
+SessionAborted`, logged as a ``"session aborted"`` event, never steps decided for an absent person.
 Input is read with ``select`` so the countdown is real; any text stream works (tests drive the
 console through a pipe).
 """
@@ -26,7 +28,9 @@ from typing import TextIO
 from perturb_robot.domains.fire import BURNED, HOUSES, FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
-from perturb_robot.team.session import SessionIO, run_in_thread
+from perturb_robot.team.session import SessionAborted, SessionIO, run_in_thread
+
+INPUT_CLOSED = "input closed (end of file on the console)"
 
 LEVEL_NAMES = {0: "out", 1: "low", 2: "medium", 3: "high", BURNED: "BURNED"}
 
@@ -110,8 +114,8 @@ class KeyboardPartner(Partner):
             if line is None:
                 continue
             if line == "":
-                self._say("  (input closed: the robot decides)")
-                return None
+                self._say("  (input closed: the session stops)")
+                raise SessionAborted(f"{INPUT_CLOSED} while waiting for the participant's turn")
             value = parse(line)
             if value is not None:
                 return value
@@ -178,7 +182,8 @@ class ConsoleIO(SessionIO):
     def introduce(self, text: str) -> None:
         self._say(text)
         self._say("Press Enter to begin.")
-        self.readline()
+        if self.readline() == "":
+            raise SessionAborted(f"{INPUT_CLOSED} before the session began")
 
     def round_started(self, rnd, task: FireTask, state: int) -> None:
         self._say()
@@ -209,7 +214,7 @@ class ConsoleIO(SessionIO):
                 self._say(f"  {text} [1-5]")
                 line = self.readline()
                 if line == "":
-                    return out
+                    raise SessionAborted(f"{INPUT_CLOSED} during the questionnaire", out)
                 if line.strip() in {"1", "2", "3", "4", "5"}:
                     out[key] = int(line.strip())
                     break

@@ -7,6 +7,13 @@ touching the protocol. Every step is one fsync'd record in the participant's JSO
 (:mod:`perturb_robot.team.log`); the robot's knowledge is checkpointed when each round starts, so
 ``resume=True`` continues a killed session at the step after the last logged one, replaying the
 logged steps of the interrupted round to rebuild exactly the robot it had.
+
+A checkpoint (``<id>.jsonl.robot.npz``) belongs to one log state: it records the participant, the
+condition, and the position (record count, byte offset, digest of the last record) of the log
+when its round started. Resume refuses a checkpoint of another log; an older checkpoint of the
+same log is rolled forward exactly, by re-running the seeded simulations and replaying the logged
+steps of every round after it. A session whose input ends (or Ctrl-C) stops with a
+``"session aborted"`` event (:class:`SessionAborted`); the log stays valid for ``resume``.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from perturb_robot.domains.fire import FireTask, decode_fire
-from perturb_robot.errors import InvalidParameterError, LogFileError
+from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
 from perturb_robot.learning.params import QParams
 from perturb_robot.team.colearning import (
     BASE_TASK,
@@ -38,7 +45,15 @@ from perturb_robot.team.colearning import (
     test_schedule,
     training_schedule,
 )
-from perturb_robot.team.log import SessionLog
+from perturb_robot.team.log import (
+    ABORTED,
+    FILE_MODE,
+    RESUMED,
+    LogPosition,
+    SessionLog,
+    check_participant_id,
+    fsync_dir,
+)
 from perturb_robot.team.partners import Partner
 from perturb_robot.team.protocol import FixedThresholds
 
@@ -66,6 +81,17 @@ Every step one of you opens: either SUGGEST an action for both of you, or UPDATE
 your own action. The other then accepts or rejects a suggestion, or picks an action after an
 update. Who opens alternates every step; you have a few seconds per step, then the robot decides.
 """
+
+
+class SessionAborted(PerturbRobotError):
+    """The session stopped before its end: the participant's input closed (or Ctrl-C). The log
+    is valid and ends with a ``"session aborted"`` event; ``resume`` continues it. ``answers``:
+    the questionnaire answers given before the input closed, if it closed during one."""
+
+    def __init__(self, reason: str, answers: dict | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.answers = dict(answers or {})
 
 
 def schedule(condition: str, cfg: CoLearningConfig, practice: bool = True) -> list[Round]:
@@ -109,6 +135,8 @@ class SessionIO(ABC):
 
     #: The human side of the protocol (a keyboard, or a simulated partner).
     partner: Partner
+    #: Why an answer :meth:`ask` returns as None is missing (logged as ``missing_reason``).
+    missing_reason: str = "not answered"
 
     @abstractmethod
     def introduce(self, text: str) -> None: ...
@@ -124,8 +152,9 @@ class SessionIO(ABC):
     def round_finished(self, rnd: Round, team_reward: float, steps: int) -> None: ...
 
     @abstractmethod
-    def ask(self, statements: dict[str, str], context: dict) -> dict[str, int]:
-        """The Likert answers (1–5) for one round."""
+    def ask(self, statements: dict[str, str], context: dict) -> dict[str, int | None]:
+        """The Likert answers (1–5) for one round; None (or leaving a statement out) for one the
+        participant was not asked, with :attr:`missing_reason` saying why. Never invent one."""
 
     def questionnaire(self, statements, context, during=None, label: str = "") -> dict[str, int]:
         """Ask the questionnaire while ``during`` (the robot's catch-up simulation) runs."""
@@ -231,6 +260,27 @@ def _checkpoint_path(log_path: Path) -> Path:
     return log_path.with_name(log_path.name + ".robot.npz")
 
 
+def participant_log_path(log_dir: str | os.PathLike, participant: str) -> Path:
+    """``log_dir/<participant>.jsonl`` for a valid participant id (see
+    :data:`~perturb_robot.team.log.PARTICIPANT_ID_RULE`); the log and its checkpoint are plain
+    files directly in ``log_dir`` (a symlink, or anything resolving elsewhere, is refused)."""
+    check_participant_id(participant)
+    folder = Path(log_dir)
+    if folder.exists() and not folder.is_dir():
+        raise InvalidParameterError(
+            f"log folder {str(folder)!r} is not a directory: expected a folder for <id>.jsonl logs"
+        )
+    root = folder.resolve()
+    path = folder / f"{participant}.jsonl"
+    for p in (path, _checkpoint_path(path)):
+        if p.is_symlink() or p.resolve().parent != root:
+            raise InvalidParameterError(
+                f"{p} is a link (to {p.resolve()}): a participant's log and checkpoint must be "
+                f"plain files in the log folder {root}"
+            )
+    return path
+
+
 def config_from_dict(d: dict) -> CoLearningConfig:
     """A CoLearningConfig from its ``to_dict()`` (a log header)."""
     d = dict(d)
@@ -239,34 +289,104 @@ def config_from_dict(d: dict) -> CoLearningConfig:
     return CoLearningConfig(params=params, **d)
 
 
-def _load_checkpoint(path: Path, log: SessionLog) -> dict | None:
-    """The robot as it was when its last round started; refuse to guess without one."""
-    started = any(r["kind"] == "round" for r in log.records)
-    if not path.exists():
-        if started:
-            raise LogFileError(
-                f"cannot resume {log.path}: its robot checkpoint {path} is missing, and without "
-                "it the robot's knowledge cannot be rebuilt exactly (restore the file, or start "
-                "a new participant id)"
-            )
+#: What a checkpoint says about the log state it reflects (besides ``index``, the round).
+STAMP = ("participant", "condition", "records", "offset", "digest")
+ROBOT_ARRAYS = ("Qs", "Qrs", "active")
+
+
+def _stamp(log: SessionLog, position: LogPosition) -> dict:
+    return {
+        "participant": log.participant,
+        "condition": log.condition,
+        "records": position.records,
+        "offset": position.offset,
+        "digest": position.digest,
+    }
+
+
+def _load_checkpoint(path: Path, log: SessionLog, prior: list[dict], rounds: list[Round]):
+    """The robot as it was when round ``index`` started, verified to belong to this log's state;
+    None when no round has started (the robot is rebuilt from its start, exactly)."""
+    marks = [r for r in prior if r["kind"] == "round"]
+    if not marks:
         return None
+    if not path.exists():
+        raise LogFileError(
+            f"cannot resume {log.path}: its robot checkpoint {path} is missing, and without "
+            "it the robot's knowledge cannot be rebuilt exactly (restore the file, or start "
+            "a new participant id)"
+        )
     try:
         with np.load(path, allow_pickle=False) as d:
-            out = {k: d[k].copy() for k in ("Qs", "Qrs", "active", "index")}
+            missing = [k for k in (*ROBOT_ARRAYS, "index", *STAMP) if k not in d.files]
+            if missing:
+                raise LogFileError(
+                    f"cannot resume {log.path}: checkpoint {path} does not say which log state "
+                    f"it reflects (no {', '.join(missing)}): restore the checkpoint written "
+                    "with this log"
+                )
+            out = {k: d[k].copy() for k in (*ROBOT_ARRAYS, "index")}
+            stamp = {k: d[k].item() for k in STAMP}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise LogFileError(
             f"cannot resume {log.path}: checkpoint {path} is unreadable ({exc})"
         ) from None
+    mine = f"{log.path} (participant {log.participant!r}, {log.condition})"
+    if (stamp["participant"], stamp["condition"]) != (log.participant, log.condition):
+        raise LogFileError(
+            f"cannot resume {mine} with checkpoint {path}: it is the robot of participant "
+            f"{stamp['participant']!r} ({stamp['condition']}); restore this log's own checkpoint"
+        )
+    n = int(stamp["records"])
+    want = LogPosition(n, int(stamp["offset"]), str(stamp["digest"]))
+    here = log.position(n) if 1 <= n <= log.next_seq else None
+    if here != want:
+        seen = (
+            f"its record {n} has digest {here.digest[:12]} at byte {here.offset}"
+            if here is not None
+            else f"it has only {log.next_seq} records"
+        )
+        raise LogFileError(
+            f"cannot resume {mine} with checkpoint {path}: the checkpoint reflects record {n} "
+            f"(digest {want.digest[:12]}, byte {want.offset}) of another log, but {seen}; "
+            "restore this log's own checkpoint"
+        )
+    index = int(out["index"])
+    where = {(r.session, r.round): i for i, r in enumerate(rounds)}
+    for r in marks:
+        i = where.get((r["session"], r["round"]), -1)
+        if i < 0 or (i >= index) != (r["seq"] >= n):
+            raise LogFileError(
+                f"cannot resume {mine} with checkpoint {path}: its round {index} does not fit the "
+                f"log ({r['session']} round {r['round']} {r['phase']} is record {r['seq']}, the "
+                f"checkpoint's position is record {n}); restore this log's own checkpoint"
+            )
     return out
 
 
-def _save_checkpoint(path: Path, robot: Robot, index: int) -> None:
+def _save_checkpoint(path: Path, robot: Robot, index: int, stamp: dict) -> None:
+    """Write the robot as it is when round ``index`` starts, with the log state it reflects:
+    a new ``.part`` file (never through a symlink), fsync, rename, fsync of the folder. On an
+    OSError (disk full) the ``.part`` is removed and the old checkpoint stays."""
     tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, index=np.array(index), **robot.arrays())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        tmp.unlink(missing_ok=True)  # a killed save's leftover (unlink never follows a link)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW, FILE_MODE)
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, index=np.array(index), **stamp, **robot.arrays())
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # pragma: no cover - nothing more to do
+            pass
+        raise
+    fsync_dir(path.parent)
+
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
 def run_session(
@@ -287,11 +407,14 @@ def run_session(
 
     ``base`` is the offline (Q, Q_local) if already computed (it depends only on the seed and
     ``cfg.offline_episodes``). ``thresholds``: ``{"eps_sugg": .., "eps_acc": ..}`` (fixed).
+    Raises :class:`SessionAborted` (after logging it) when the participant's input closes.
     """
+    check_participant_id(participant)
     cfg = cfg or CoLearningConfig(condition=condition)
     if cfg.condition != condition:
         raise InvalidParameterError(f"cfg.condition {cfg.condition!r} != condition {condition!r}")
     log_path = Path(log_path)
+    ckpt = _checkpoint_path(log_path)
     th = FixedThresholds(**(thresholds or {}))
     rounds = schedule(condition, cfg, practice)
     config = {
@@ -301,8 +424,9 @@ def run_session(
         "practice": practice,
         "partner": io.partner.describe(),
     }
+    robot_state = None
     if resume:
-        log = SessionLog.open_for_resume(log_path)
+        log = SessionLog.open_for_resume(log_path, repair_tail=False)
         try:
             if log.condition != condition or log.participant != participant:
                 raise InvalidParameterError(
@@ -319,7 +443,8 @@ def run_session(
             if "colearning" in config:
                 cfg = config_from_dict(config["colearning"])
             rounds = schedule(condition, cfg, practice)
-            robot_state = _load_checkpoint(_checkpoint_path(log_path), log)
+            robot_state = _load_checkpoint(ckpt, log, log.records, rounds)
+            log.repair_tail()  # only now that the resume is accepted: a refusal changes nothing
         except BaseException:
             log.close()
             raise
@@ -327,49 +452,94 @@ def run_session(
         log = SessionLog.create(
             log_path, participant=participant, condition=condition, config=config
         )
-        _checkpoint_path(log_path).unlink(missing_ok=True)  # a stale one from a deleted log
-    ckpt = _checkpoint_path(log_path)
-    if not resume:
-        robot_state = None
-    if base is None:
-        if progress:
-            progress(
-                f"offline base Q ({cfg.offline_episodes:,} episodes on the deterministic base task)"
-            )
-        base = offline_base(cfg.offline_episodes, params=cfg.params, seed=seed)
+    try:
+        if base is None:
+            if progress:
+                progress(
+                    f"offline base Q ({cfg.offline_episodes:,} episodes on the deterministic "
+                    "base task)"
+                )
+            base = offline_base(cfg.offline_episodes, params=cfg.params, seed=seed)
+    except BaseException:
+        log.close()
+        raise
     robot = Robot(condition, *base)
-    done_rounds = set(log.completed_rounds()) if resume else set()
     prior = log.records  # the log as it stood when the session (re)started: one copy
+    done_rounds: set[tuple[str, int]] = set()
+    starts: dict[tuple[str, int], int] = {}  # round -> seq of its (first) start marker
+    for r in prior:
+        if r["kind"] == "round" and r["phase"] == "end":
+            done_rounds.add((r["session"], r["round"]))
+        elif r["kind"] == "round":
+            starts.setdefault((r["session"], r["round"]), r["seq"])
     rewards: dict[str, float] = {}
     for r in prior:
         if r["kind"] == "round" and r["phase"] == "end" and r.get("team_reward") is not None:
             rewards[f"{r['session']}/{r['round']}"] = r["team_reward"]
     resumed_from = log.last_position() if resume else None
-    if resume:
-        log.event("session resumed", last_position=list(resumed_from) if resumed_from else None)
-    else:
-        io.introduce(INTRO)
     start_index = 0
     pending: dict | None = None  # a questionnaire due after a training round
-    loaded = False
-    if resume and robot_state is not None:
+    loaded = robot_state is not None
+    if loaded:
         robot.load_arrays(robot_state)
         start_index = int(robot_state["index"])
-        loaded = True
 
-    def has_record(kind: str, session: str, rnd_no: int, phase: str | None = None) -> bool:
+    def has_record(kind: str, session: str, rnd_no: int) -> bool:
         return any(
-            r["kind"] == kind
-            and r.get("session") == session
-            and r.get("round") == rnd_no
-            and (phase is None or r.get("phase") == phase)
+            r["kind"] == kind and r.get("session") == session and r.get("round") == rnd_no
             for r in prior
         )
 
+    def record_answers(due: dict, answers: dict, reason: str) -> None:
+        full = {k: answers.get(k) for k in LIKERT}
+        extra = {"missing_reason": reason} if None in full.values() else {}
+        log.questionnaire(due["session"], due["round"], full, **extra)
+
+    def questionnaire(due: dict, work=None, label: str = "") -> None:
+        try:
+            answers = io.questionnaire(LIKERT, due, during=work, label=label)
+        except SessionAborted as exc:
+            if exc.answers:  # what the participant did answer is kept
+                record_answers(due, exc.answers, f"not answered: {exc.reason}")
+            raise
+        record_answers(due, answers, io.missing_reason)
+
+    def checkpoint(index: int, position: LogPosition) -> None:
+        try:
+            _save_checkpoint(ckpt, robot, index, _stamp(log, position))
+        except OSError as exc:
+            at = f"{rounds[index].session} round {rounds[index].round}"
+            try:
+                log.event("session stopped: the robot checkpoint could not be written",
+                          error=str(exc), before=at)  # fmt: skip
+            except LogFileError:  # the disk is full: the error below says it all
+                pass
+            raise LogFileError(
+                f"cannot write the robot checkpoint {ckpt} ({exc.strerror or exc}): the session "
+                f"stopped before {at}; the log {log_path} is valid and no .part file is left: "
+                "free space, then continue with --resume"
+            ) from None
+
     try:
+        if resume:
+            later = sum(1 for r in rounds[start_index + 1 :] if (r.session, r.round) in starts)
+            if loaded and later and progress:
+                progress(
+                    f"the checkpoint is of round {start_index + 1}; rebuilding the robot by "
+                    f"replaying the {later} later rounds logged since"
+                )
+            log.event(
+                RESUMED,
+                last_position=list(resumed_from) if resumed_from else None,
+                checkpoint_round=start_index if loaded else None,
+                replayed_rounds=later,
+            )
+        else:
+            io.introduce(INTRO)
         for index, rnd in enumerate(rounds):
             if index < start_index:
                 continue
+            key = (rnd.session, rnd.round)
             task = FireTask(*rnd.task, initial=rnd.initial)
             mrng = np.random.default_rng(round_seed(seed, index))
             model_key = approximate_model(rnd.task, cfg.model_noise, mrng)
@@ -386,11 +556,12 @@ def run_session(
                     variant=rnd.variant,
                 )
 
-            from_checkpoint = resume and index == start_index and loaded
+            from_checkpoint = loaded and index == start_index
+            # A round the log has but the checkpoint is older than: rolled forward exactly.
+            replaying = resume and not from_checkpoint and key in starts
             if from_checkpoint:
                 # The robot is as it was when this round started; the log has what came after.
-                steps_logged = log.completed_steps(rnd.session, rnd.round)
-                if not has_record("round", rnd.session, rnd.round, "start"):
+                if key not in starts:
                     mark_start()
             else:
                 work = None
@@ -403,15 +574,19 @@ def run_session(
                         )
 
                 label = f"robot simulates {cfg.round_episodes:,} episodes"
-                if pending is not None:
-                    answers = io.questionnaire(LIKERT, pending, during=work, label=label)
-                    log.questionnaire(pending["session"], pending["round"], answers)
-                    pending = None
-                elif work is not None:
-                    io.while_robot_learns(work, label)
-                _save_checkpoint(ckpt, robot, index)
-                mark_start()
-                steps_logged = []
+                if replaying:
+                    if work is not None:
+                        work()  # the simulation the session ran then, with its seed
+                    checkpoint(index, log.position(starts[key]))  # as it was then
+                else:
+                    if pending is not None:
+                        questionnaire(pending, work, label)
+                        pending = None
+                    elif work is not None:
+                        io.while_robot_learns(work, label)
+                    checkpoint(index, log.position())
+                    mark_start()
+            steps_logged = log.completed_steps(*key) if key in starts else []
             # Replay the logged steps of this round (after a kill) to rebuild the robot exactly.
             s = task.initial_states()[0]
             total = 0.0
@@ -438,7 +613,7 @@ def run_session(
                     )
                 s = rec["next_state_index"]
                 total += rec["reward"]
-            if (rnd.session, rnd.round) in done_rounds:
+            if key in done_rounds:
                 # Finished before the kill: only its questionnaire may still be due.
                 if rnd.session.startswith("train") and not has_record(
                     "questionnaire", rnd.session, rnd.round
@@ -497,6 +672,8 @@ def run_session(
                     time_limit=time_limit_for(rnd),
                     execute=io.perform,
                 )
+            except SessionAborted:
+                raise
             except Exception as exc:
                 # e.g. a press that did not register: logged, never a silent MDP step
                 log.event(
@@ -517,8 +694,15 @@ def run_session(
             if rnd.session.startswith("train"):
                 pending = {"team_reward": total, "session": rnd.session, "round": rnd.round}
         if pending is not None:
-            answers = io.questionnaire(LIKERT, pending)
-            log.questionnaire(pending["session"], pending["round"], answers)
+            questionnaire(pending)
+    except (SessionAborted, KeyboardInterrupt) as exc:
+        reason = exc.reason if isinstance(exc, SessionAborted) else "interrupted (Ctrl-C)"
+        last = log.last_position()
+        try:
+            log.event(ABORTED, reason=reason, last_position=list(last) if last else None)
+        except LogFileError:  # pragma: no cover - the log says what it can
+            pass
+        raise
     finally:
         log.close()
     return SessionResult(participant, condition, log_path, rewards, resumed_from)
