@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,10 +19,10 @@ from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, encode_fire
 from perturb_robot.team.colearning import CoLearningConfig, offline_base
 from perturb_robot.team.console import ConsoleIO, KeyboardPartner, parse_action, render_fires
 from perturb_robot.team.exchange import communicate
-from perturb_robot.team.log import read_log
+from perturb_robot.team.log import ABORTED, RESUMED, read_log
 from perturb_robot.team.partners import Turn
 from perturb_robot.team.protocol import FixedThresholds, Message
-from perturb_robot.team.session import LIKERT, run_session
+from perturb_robot.team.session import LIKERT, SessionAborted, run_session
 
 TASK = FireTask(0, 0)
 NAMES = TASK.action_names  # A B C D E WAIT
@@ -140,12 +141,14 @@ def test_invalid_answers_to_a_suggestion_and_an_update():
     assert p.choose(turn(), 0) == 4
 
 
-def test_closed_input_lets_the_robot_decide():
+def test_closed_input_stops_the_session_instead_of_letting_the_robot_decide():
     p, out = partner_on("")
-    assert p.initiate(turn()) is None
-    assert "input closed" in out.getvalue()
+    with pytest.raises(SessionAborted, match="input closed"):
+        p.initiate(turn())
+    assert "input closed: the session stops" in out.getvalue()
     p, _ = partner_on("garbage\n")
-    assert p.choose(turn(), 0) is None
+    with pytest.raises(SessionAborted, match="input closed"):
+        p.choose(turn(), 0)
 
 
 def test_a_stream_without_fileno_and_no_time_limit():
@@ -217,7 +220,8 @@ def test_answers_already_waiting_in_a_closed_pipe(pipe):
     assert p.initiate(turn(1.0)) == Message("human", "update", 0, None)
     assert p.respond(turn(1.0), Message("robot", "suggest", 0, 0)).type == "accept"
     assert p.choose(turn(1.0), 0) == 2
-    assert p.choose(turn(1.0), 0) is None  # then the input is closed
+    with pytest.raises(SessionAborted):  # then the input is closed
+        p.choose(turn(1.0), 0)
 
 
 def test_a_valid_line_arriving_with_an_invalid_one_is_not_lost(pipe):
@@ -258,9 +262,16 @@ def test_console_io_questionnaire_skips_bad_answers():
         assert text in out.getvalue()
 
 
-def test_console_io_questionnaire_stops_at_closed_input():
+def test_console_io_questionnaire_stops_at_closed_input_keeping_the_answers_given():
     c = ConsoleIO(io.StringIO("4\n"), io.StringIO())
-    assert c.ask(LIKERT, {}) == {"team_fluent": 4}
+    with pytest.raises(SessionAborted, match="during the questionnaire") as stop:
+        c.ask(LIKERT, {})
+    assert stop.value.answers == {"team_fluent": 4}
+
+
+def test_console_io_introduce_at_closed_input_aborts():
+    with pytest.raises(SessionAborted, match="before the session began"):
+        ConsoleIO(io.StringIO(""), io.StringIO()).introduce("Hello")
 
 
 def test_console_io_shows_the_robot_learning_while_the_questionnaire_is_asked():
@@ -302,6 +313,58 @@ def test_console_session_in_process(tmp_path):
     assert "=== train-1, round 1: wind 0, dryness 0 ===" in text
     assert "=== test-2, round 1: wind 2, dryness 9 ===" in text
     assert "Round over: team reward" in text and "-> you: A, robot:" in text
+
+
+SMALL_CFG = {"offline_episodes": 3000, "round_episodes": 2000, "decision_episodes": 50}
+
+
+@pytest.mark.parametrize("lines", [3, 40, 200])
+def test_input_closed_mid_session_aborts_and_resume_finishes_it(tmp_path, lines):
+    """EOF after ``lines`` lines: no step is decided for the absent person, the questionnaire
+    keeps what was answered (the rest null, with the reason), an aborted event ends the log."""
+    cfg = CoLearningConfig(condition="procedural-q", **SMALL_CFG)
+    base = offline_base(3000)
+    path = tmp_path / "K0.jsonl"
+    console = ConsoleIO(io.StringIO(script_lines(lines)), io.StringIO())
+    with pytest.raises(SessionAborted, match="input closed"):
+        run_session("K0", "procedural-q", console, path, cfg=cfg, practice=False, base=base)
+    records = read_log(path)  # valid
+    assert records[-1]["kind"] == "event" and records[-1]["message"] == ABORTED
+    assert "input closed" in records[-1]["reason"]
+    steps = [r for r in records if r["kind"] == "step"]
+    assert all(r["decided_by"] == "partner" for r in steps)  # nothing decided after EOF
+    for q in (r for r in records if r["kind"] == "questionnaire"):
+        if None in q["answers"].values():
+            assert q["missing_reason"].startswith("not answered: input closed")
+            assert set(q["answers"].values()) - {None} == {3}
+    before = path.read_bytes()
+    res = run_session(
+        "K0", "procedural-q", ConsoleIO(io.StringIO(script_lines(4000)), io.StringIO()), path,
+        cfg=cfg, practice=False, base=base, resume=True,
+    )  # fmt: skip
+    assert path.read_bytes().startswith(before) and len(res.team_rewards) == 9
+    after = read_log(path)
+    assert [r["message"] for r in after if r["kind"] == "event"] == [ABORTED, RESUMED]
+    positions = [(r["session"], r["round"], r["step"]) for r in after if r["kind"] == "step"]
+    assert len(positions) == len(set(positions))
+
+
+def test_cli_console_with_closed_stdin_exits_3(tmp_path):
+    """`perturb-robot session` at a console whose stdin is closed: exit 3, one line, the log
+    ends with the aborted event."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    cmd = [sys.executable, "-m", "perturb_robot", "session", "--participant", "K2",
+           "--condition", "procedural-q", "--no-practice", "--quick",
+           "--log-dir", str(tmp_path)]  # fmt: skip
+    proc = subprocess.run(
+        cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300, env=env
+    )
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    err = [x for x in proc.stderr.splitlines() if not x.startswith("robot: ")]
+    assert len(err) == 1 and "aborted: input closed" in err[0] and "--resume" in err[0]
+    records = read_log(tmp_path / "K2.jsonl")
+    assert [r["kind"] for r in records] == ["header", "event"]
+    assert records[-1]["message"] == ABORTED
 
 
 def test_keyboard_session_subprocess(tmp_path):
