@@ -85,8 +85,10 @@ def write_participant(
             log.questionnaire("train-1", q, answers)
         for session, reward in rewards.items():
             log.round_marker(session, 1, "start", tasks[session])
-            for i, kind in enumerate(steps.get(session, ("update",))):
-                log.step(**step_fields(session, 1, i, kind))
+            kinds = steps.get(session, ("update",))
+            for i, kind in enumerate(kinds):  # the steps sum to the end marker's reward
+                each = -10.0 if reward is None else reward / len(kinds)
+                log.step(**step_fields(session, 1, i, kind, each))
             if reward is not None:
                 log.round_marker(session, 1, "end", tasks[session], team_reward=reward)
         log.event("session over")
@@ -145,7 +147,7 @@ def test_summary_counts_a_restarted_round_once_and_refuses_end_without_reward(tm
                              steps={"test-1": ("r-acc", "h-acc")})  # fmt: skip
     with SessionLog.open_for_resume(path) as log:  # the round is run again from its start
         log.round_marker("test-1", 1, "start", [0, 0])
-        log.step(**step_fields("test-1", 1, 0, "r-rej"))
+        log.step(**step_fields("test-1", 1, 0, "r-rej", -55.0))
         log.round_marker("test-1", 1, "end", [0, 0], team_reward=-55.0)
         log.round_marker("test-2", 1, "start", [2, 9])
         log.round_marker("test-2", 1, "end", [2, 9])

@@ -2,9 +2,13 @@
 
 Every participant's JSONL log (:mod:`perturb_robot.team.log`) is summarized by
 :func:`participant_summary`: the team reward of each test session (``"test-1"``, ...), the mean
-Likert answer per statement, and how the robot's and the human's suggestions were answered in
-the test sessions. :func:`analyze` groups the summaries by condition and runs the paper's tests:
-two-sided Mann–Whitney U on test rewards and on Likert answers, two-tailed Fisher's exact test on
+Likert answer per statement (over the answers given: a missing one, ``null`` in the log, is
+counted as missing, never averaged), and how the robot's and the human's suggestions were
+answered in the test sessions. A session that was aborted (and not resumed), or a test session
+where every step timed out (nobody answered), is not complete; an unknown condition is refused.
+
+:func:`analyze` groups the summaries by condition and runs the paper's tests: two-sided
+Mann–Whitney U on test rewards and on Likert answers, two-tailed Fisher's exact test on
 accepted vs rejected robot suggestions. :func:`format_analysis` prints it; :func:`plot_analysis`
 draws Fig. 13. ``scipy`` (a dev dependency) is imported only when the tests run.
 """
@@ -21,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from perturb_robot.errors import InvalidParameterError, LogFileError
-from perturb_robot.team.log import read_logs, validate_record
+from perturb_robot.team.log import ABORTED, RESUMED, read_logs, validate_record
 
 __all__ = [
     "CONDITIONS",
@@ -76,6 +80,12 @@ def _checked(records: Records) -> list[Mapping[str, Any]]:
         if (line == 1) != (rec["kind"] == "header"):
             where = "the first record must be" if line == 1 else "only line 1 may be"
             raise LogFileError(f"line {line}: {where} the 'header', got kind {rec['kind']!r}")
+    header = records[0]
+    if header["condition"] not in CONDITIONS:
+        raise LogFileError(
+            f"participant {header['participant']!r}: condition {header['condition']!r} is not a "
+            f"study condition: expected one of {', '.join(CONDITIONS)}"
+        )
     return list(records)
 
 
@@ -106,8 +116,12 @@ def participant_summary(records: Records) -> dict:
     study); a session with a round that started but has no "end" after its last "start" is
     ``complete: False`` with ``team_reward: None``. Suggestion and timeout counts cover the test
     sessions only (the paper's measure). A round started again (a resumed session) counts from
-    its last "start": earlier steps of that round are dropped. Likert means are over every
-    questionnaire in the log.
+    its last "start": earlier steps of that round are dropped; a test round's "end" must agree
+    with its steps (``team_reward`` their sum, ``steps`` their number). Likert means are over
+    every answer given in the log; ``likert_missing`` counts the null ones per statement and
+    ``missing_reasons`` says why. ``aborted``: the log's last "session aborted" event was not
+    followed by a resume; such a participant is not complete. A test session whose every step
+    timed out is ``timed_out_throughout`` and not complete.
     """
     recs = _checked(records)
     header = recs[0]
@@ -116,13 +130,25 @@ def participant_summary(records: Records) -> dict:
     rounds: dict[str, dict[int, list[Any]]] = {}
     steps: dict[tuple[str, int, int], Mapping[str, Any]] = {}
     answers: dict[str, list[int]] = {}
+    missing: dict[str, int] = {}
+    reasons: dict[str, int] = {}
     n_questionnaires = 0
+    aborted = False
     for line, rec in enumerate(recs, 1):
         kind = rec["kind"]
-        if kind == "questionnaire":
+        if kind == "event":
+            if rec["message"] == ABORTED:
+                aborted = True
+            elif rec["message"] == RESUMED:
+                aborted = False
+        elif kind == "questionnaire":
             n_questionnaires += 1
             for statement, value in rec["answers"].items():
-                answers.setdefault(statement, []).append(value)
+                if value is None:
+                    missing[statement] = missing.get(statement, 0) + 1
+                    reasons[rec["missing_reason"]] = reasons.get(rec["missing_reason"], 0) + 1
+                else:
+                    answers.setdefault(statement, []).append(value)
         elif kind in ("round", "step") and _is_test(rec["session"]):
             session, rnd = rec["session"], rec["round"]
             if kind == "step":
@@ -140,6 +166,7 @@ def participant_summary(records: Records) -> dict:
                         f"participant {pid!r}: line {line}: the 'end' marker of {session} round "
                         f"{rnd} has no 'team_reward': expected the round's accumulated reward"
                     )
+                _check_end(pid, line, rec, [v for k, v in steps.items() if k[:2] == (session, rnd)])
                 entry[1] = rec
 
     tests: dict[str, dict] = {}
@@ -157,6 +184,7 @@ def participant_summary(records: Records) -> dict:
             "robot_suggestions": _counts(),
             "human_suggestions": _counts(),
             "timeouts": 0,
+            "timed_out_throughout": False,
         }
     robot, human, timeouts = _counts(), _counts(), 0
     for (session, _, _), step in steps.items():
@@ -170,18 +198,41 @@ def participant_summary(records: Records) -> dict:
             sender, outcome = got
             t[f"{sender}_suggestions"][outcome] += 1
             (robot if sender == "robot" else human)[outcome] += 1
+    for t in tests.values():
+        if t["steps"] and t["timeouts"] == t["steps"]:  # nobody answered: not a team's result
+            t["timed_out_throughout"], t["complete"] = True, False
     return {
         "participant": pid,
         "condition": header["condition"],
         "tests": tests,
-        "complete": bool(tests) and all(t["complete"] for t in tests.values()),
+        "complete": bool(tests) and all(t["complete"] for t in tests.values()) and not aborted,
+        "aborted": aborted,
         "likert": {s: statistics.fmean(v) for s, v in sorted(answers.items())},
+        "likert_answers": sum(len(v) for v in answers.values()),
+        "likert_missing": dict(sorted(missing.items())),
+        "missing_reasons": dict(sorted(reasons.items())),
         "questionnaires": n_questionnaires,
         "robot_suggestions": robot,
         "human_suggestions": human,
         "suggestions_unanswered": robot["unanswered"],
         "timeouts": timeouts,
     }
+
+
+def _check_end(pid: str, line: int, end: Mapping[str, Any], steps: list) -> None:
+    """An "end" marker must agree with the round's steps: reward sum and count."""
+    total = math.fsum(s["reward"] for s in steps)
+    where = f"participant {pid!r}: line {line}: the 'end' marker of {end['session']} round "
+    if not math.isclose(end["team_reward"], total, rel_tol=1e-9, abs_tol=1e-9):
+        raise LogFileError(
+            f"{where}{end['round']} says team_reward {end['team_reward']:g} but its "
+            f"{len(steps)} steps sum to {total:g}: the log mixes two runs of the round"
+        )
+    if "steps" in end and end["steps"] != len(steps):
+        raise LogFileError(
+            f"{where}{end['round']} says {end['steps']!r} steps but the log has {len(steps)}: "
+            "the log mixes two runs of the round"
+        )
 
 
 # --- statistics -----------------------------------------------------------------------------
@@ -246,8 +297,9 @@ def _rate(counts: Mapping[str, int]) -> float | None:
 # --- the whole study ------------------------------------------------------------------------
 
 
-def _load(paths_or_records: Any) -> list[Records]:
-    """Each participant's records from paths (via read_logs), a read_logs dict or record lists."""
+def _load(paths_or_records: Any) -> list[tuple[str | None, Records]]:
+    """Each participant's records from paths (via read_logs), a read_logs dict or record lists,
+    with the path it came from (None for records)."""
     src = paths_or_records
     if isinstance(src, (str, os.PathLike)):
         src = [src]
@@ -263,9 +315,9 @@ def _load(paths_or_records: Any) -> list[Records]:
             "no participant logs given: expected at least one log file path (or record list)"
         )
     if all(isinstance(x, (str, os.PathLike)) for x in items):
-        return list(read_logs(items).values())
+        return list(zip((str(p) for p in items), read_logs(items).values(), strict=True))
     if all(isinstance(x, Sequence) and not isinstance(x, str) for x in items):
-        return items
+        return [(None, x) for x in items]
     bad = repr(next(x for x in items if not isinstance(x, (str, os.PathLike))))
     bad = bad if len(bad) <= 80 else bad[:77] + "..."
     raise InvalidParameterError(
@@ -318,6 +370,13 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
     likert = {
         k: statistics.fmean(m["likert"][k] for m in members if k in m["likert"]) for k in statements
     }
+    missing: dict[str, int] = {}
+    reasons: dict[str, int] = {}
+    for m in members:
+        for k, n in m["likert_missing"].items():
+            missing[k] = missing.get(k, 0) + n
+        for k, n in m["missing_reasons"].items():
+            reasons[k] = reasons.get(k, 0) + n
     robot, human = _counts(), _counts()
     by_session = {session: _counts() for session in tasks}
     for m in members:
@@ -331,8 +390,12 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
         "n": len(members),
         "incomplete": len(incomplete),
         "incomplete_participants": incomplete,
+        "aborted_participants": [m["participant"] for m in members if m["aborted"]],
         "tests": tests,
         "likert": likert,
+        "likert_answers": sum(m["likert_answers"] for m in members),
+        "likert_missing": dict(sorted(missing.items())),
+        "missing_reasons": dict(sorted(reasons.items())),
         "suggestions": {
             **robot,
             "acceptance_rate": _rate(robot),
@@ -348,11 +411,18 @@ def analyze(paths_or_records: Any) -> dict:
 
     ``paths_or_records``: a list of log file paths (read with :func:`read_logs`), or the dict
     ``read_logs`` returns, or a list of record lists. Rewards of incomplete test sessions are left
-    out (the participant still counts in ``n`` and in ``incomplete``). ``U`` is scipy's statistic
+    out (the participant still counts in ``n`` and in ``incomplete``); so are those of aborted
+    sessions and of test sessions where every step timed out. Missing Likert answers are counted
+    (``likert_missing``, ``missing_reasons``), never averaged. ``U`` is scipy's statistic
     for condition ``a``. ``suggestion_tests`` compare accepted vs rejected robot suggestions over
     all test sessions (``session: "all"``) and per test session.
     """
-    summaries = [participant_summary(r) for r in _load(paths_or_records)]
+    summaries = []
+    for where, records in _load(paths_or_records):
+        try:
+            summaries.append(participant_summary(records))
+        except LogFileError as exc:
+            raise LogFileError(f"{where}: {exc}" if where else str(exc)) from None
     tasks = _cohort_tasks(summaries)
     order = _condition_order(s["condition"] for s in summaries)
     groups = {c: [s for s in summaries if s["condition"] == c] for c in order}
@@ -416,7 +486,16 @@ def format_analysis(result: Mapping[str, Any]) -> str:
     width = max([18, *(len(c) for c in conds)]) + 2
     lines = [f"Participants: {result['participants']}  (" + ", ".join(
         f"{c}: n={v['n']}, incomplete={v['incomplete']}" for c, v in result["conditions"].items()
-    ) + ")", "", "Team reward per test task (mean ± std, n)"]  # fmt: skip
+    ) + ")"]  # fmt: skip
+    for c, v in result["conditions"].items():
+        n_missing = sum(v["likert_missing"].values())
+        if n_missing:
+            why = "; ".join(f"{k}: {n}" for k, n in v["missing_reasons"].items())
+            lines.append(f"  {c}: {n_missing} of {n_missing + v['likert_answers']} Likert "
+                         f"answers missing ({why}): left out of the means and tests")  # fmt: skip
+        if v["aborted_participants"]:
+            lines.append(f"  {c}: aborted (not complete): {', '.join(v['aborted_participants'])}")
+    lines += ["", "Team reward per test task (mean ± std, n)"]
     lines.append(f"{'task':<16}" + "".join(f"{c:>{width}}" for c in conds))
     for t in sessions:
         cells = []
