@@ -15,13 +15,16 @@ import numpy as np
 import pytest
 
 from perturb_robot import __version__
-from perturb_robot.errors import LogFileError
+from perturb_robot.errors import InvalidParameterError, LogFileError
 from perturb_robot.team.log import (
     RECORD_KINDS,
     SCHEMA_VERSION,
     SessionLog,
+    check_participant_id,
     read_log,
     read_logs,
+    set_aside,
+    unfinished_header,
     validate_record,
 )
 
@@ -435,3 +438,130 @@ def test_read_logs(tmp_path):
         LogFileError, match=r"participant 'p01' has two log files.*a\.jsonl.*c\.jsonl"
     ):
         read_logs([a, b, c])
+
+
+# --- data integrity (issue 8) ---------------------------------------------------------------
+
+BAD_IDS = ["../../x", "/tmp/abs", "", "a" * 65, "-x", "_x", "P 1", "P1/..", "Ü1", "p.1", "P1\n"]
+
+
+@pytest.mark.parametrize("pid", BAD_IDS)
+def test_a_participant_id_is_a_name_not_a_path(pid):
+    with pytest.raises(InvalidParameterError, match=r"is not a name: expected 1 to 64 ASCII"):
+        check_participant_id(pid)
+
+
+@pytest.mark.parametrize("pid", ["P1", "p01", "a" * 64, "PA-01_b", "7"])
+def test_valid_participant_ids(pid):
+    assert check_participant_id(pid) == pid
+
+
+def test_the_header_schema_enforces_the_id(tmp_path):
+    with pytest.raises(LogFileError, match=r"'participant' must be 1 to 64 ASCII.*'\.\./x'"):
+        SessionLog.create(tmp_path / "x.jsonl", participant="../x", condition="adapt")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_logs_are_created_0644_and_never_through_a_symlink(tmp_path):
+    old = os.umask(0o022)
+    try:
+        SessionLog.create(tmp_path / "p01.jsonl", participant="p01", condition="adapt").close()
+    finally:
+        os.umask(old)
+    assert (tmp_path / "p01.jsonl").stat().st_mode & 0o777 == 0o644
+    target = tmp_path / "elsewhere.jsonl"
+    (tmp_path / "p02.jsonl").symlink_to(target)  # dangling: create must not follow it
+    with pytest.raises(LogFileError, match="already exists"):
+        SessionLog.create(tmp_path / "p02.jsonl", participant="p02", condition="adapt")
+    assert not target.exists()
+    (tmp_path / "p03.jsonl").symlink_to(tmp_path / "p01.jsonl")
+    before = (tmp_path / "p01.jsonl").read_bytes()
+    with pytest.raises(LogFileError, match="cannot open the log to resume"):
+        SessionLog.open_for_resume(tmp_path / "p03.jsonl")
+    assert (tmp_path / "p01.jsonl").read_bytes() == before
+
+
+def test_deeply_nested_json_is_one_log_file_error(tmp_path):
+    path = written_log(tmp_path)
+    before = path.read_bytes()
+    with open(path, "ab") as fh:
+        fh.write(b"[" * 100_000 + b"\n")
+    with pytest.raises(LogFileError, match=r"line 6: JSON nested too deeply") as err:
+        read_log(path)
+    assert "\n" not in str(err.value) and len(str(err.value)) < 400
+    deep = step_fields(4, q_values={"x": json.loads("[" * 70 + "1" + "]" * 70)})
+    path.write_bytes(before + json.dumps({"schema": 1, "kind": "step", "seq": 5, "time": 1.0,
+                                          **deep}).encode() + b"\n")  # fmt: skip
+    with pytest.raises(LogFileError, match=r"line 6: the record nests deeper than 64 levels"):
+        read_log(path)
+    path.write_bytes(before)
+    with SessionLog.open_for_resume(path) as log:
+        with pytest.raises(LogFileError, match="nests deeper than 64"):
+            log.event("deep", payload=json.loads("[" * 100 + "]" * 100))
+    assert path.read_bytes() == before
+
+
+def test_a_null_answer_needs_a_reason(log):
+    size = log.path.stat().st_size
+    with pytest.raises(LogFileError, match=r"answers \['b'\] are null but there is no"):
+        log.questionnaire("train-1", 1, {"a": 3, "b": None})
+    assert log.path.stat().st_size == size
+    rec = log.questionnaire("train-1", 1, {"a": 3, "b": None}, missing_reason="not asked: x")
+    assert rec["answers"] == {"a": 3, "b": None} and rec["missing_reason"] == "not asked: x"
+    with pytest.raises(LogFileError, match="Likert answer"):
+        log.questionnaire("train-1", 1, {"a": 0})
+
+
+def test_positions_name_each_record_by_offset_and_digest(tmp_path):
+    import hashlib
+
+    path = written_log(tmp_path)
+    data = path.read_bytes()
+    lines = data.split(b"\n")[:-1]
+    with SessionLog.open_for_resume(path) as log:
+        for n in range(1, len(lines) + 1):
+            pos = log.position(n)
+            assert pos.offset == sum(len(x) + 1 for x in lines[:n])
+            assert pos.digest == hashlib.sha256(lines[n - 1] + b"\n").hexdigest()
+        assert log.position() == log.position(len(lines))
+        rec = log.event("more")
+        assert log.position().records == rec["seq"] + 1
+        assert log.position().offset == path.stat().st_size
+        with pytest.raises(LogFileError, match="no position 0"):
+            log.position(0)
+
+
+def test_resume_can_check_before_it_repairs_the_tail(tmp_path):
+    path = written_log(tmp_path)
+    with open(path, "ab") as fh:
+        fh.write(b'{"schema": 1, "ki')
+    before = path.read_bytes()
+    with SessionLog.open_for_resume(path, repair_tail=False) as log:
+        assert path.read_bytes() == before and log.next_seq == 5
+        with pytest.raises(LogFileError, match="repair_tail"):
+            log.event("too early")
+        assert path.read_bytes() == before
+        log.repair_tail()
+        assert log.records[-1]["dropped_bytes"] == 17
+    assert [r["seq"] for r in read_log(path)] == list(range(6))
+
+
+@pytest.mark.parametrize("data", [b"", b'{"schema": 1, "kind": "hea'])
+def test_an_unfinished_header_gets_one_advice_and_one_repair(tmp_path, data):
+    path = tmp_path / "P7.jsonl"
+    path.write_bytes(data)
+    advice = unfinished_header(path)
+    assert "--participant P7" in advice and "--repair" in advice and "no byte deleted" in advice
+    with pytest.raises(LogFileError) as by_read:
+        read_log(path)
+    with pytest.raises(LogFileError) as by_resume:
+        SessionLog.open_for_resume(path)
+    assert str(by_read.value) == str(by_resume.value) == advice  # the same advice everywhere
+    assert "--resume" not in advice
+    moved = set_aside(path)
+    assert not path.exists() and moved.parent == tmp_path
+    assert moved.name.startswith("P7.jsonl.unusable-") and moved.read_bytes() == data
+    SessionLog.create(path, participant="P7", condition="adapt").close()  # a fresh start
+    with pytest.raises(LogFileError, match="nothing to repair: its header line is complete"):
+        set_aside(path)
+    assert moved.read_bytes() == data and unfinished_header(path) is None
