@@ -871,3 +871,293 @@ def test_an_error_in_the_simulation_during_the_questionnaire_is_not_swallowed():
         io.while_robot_learns(failing, "robot simulates")  # no questionnaire: raised
     with pytest.raises(RuntimeError, match="simulation failed"):
         io.questionnaire(LIKERT, {"team_reward": -100.0}, during=failing)
+
+
+# --- data integrity (issue 8): ids, checkpoints that belong to one log, disk full, abort ----
+
+
+@pytest.mark.parametrize("pid", ["../../x", "/tmp/abs-id", "a/b", "..", "P 1"])
+def test_participant_ids_never_leave_the_log_folder(tmp_path, base, pid):
+    with pytest.raises(InvalidParameterError, match=r"is not a name: expected 1 to 64 ASCII"):
+        session_mod.participant_log_path(tmp_path / "logs", pid)
+    with pytest.raises(InvalidParameterError, match="is not a name"):
+        run_session(pid, "perturbation-adapt", SimulatedIO(make_partner("random")),
+                    tmp_path / "x.jsonl", cfg=small_cfg(), base=base)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_log_path_is_a_plain_file_in_the_folder(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    assert session_mod.participant_log_path(logs, "P1") == logs / "P1.jsonl"
+    (logs / "P2.jsonl").symlink_to(tmp_path / "outside.jsonl")
+    with pytest.raises(InvalidParameterError, match=r"P2\.jsonl is a link"):
+        session_mod.participant_log_path(logs, "P2")
+    (logs / "P3.jsonl.robot.npz").symlink_to(tmp_path / "outside.npz")
+    with pytest.raises(InvalidParameterError, match=r"P3.jsonl.robot.npz is a link"):
+        session_mod.participant_log_path(logs, "P3")
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InvalidParameterError, match="is not a directory"):
+        session_mod.participant_log_path(tmp_path / "afile", "P1")
+
+
+def test_the_checkpoint_names_the_log_state_it_reflects(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    old = os.umask(0o022)
+    try:
+        run(path, base)
+    finally:
+        os.umask(old)
+    records = read_log(path)
+    ckpt = tmp_path / "P01.jsonl.robot.npz"
+    assert ckpt.stat().st_mode & 0o777 == 0o644
+    assert not list(tmp_path.glob("*.part"))
+    with np.load(ckpt) as d:
+        assert str(d["participant"]) == "P01" and str(d["condition"]) == "perturbation-adapt"
+        n = int(d["records"])
+        start = records[n]  # the record right after the position: its round's start marker
+        assert start["kind"] == "round" and start["phase"] == "start"
+        assert start["session"] == "test-3"
+        lines = path.read_bytes().split(b"\n")
+        assert int(d["offset"]) == sum(len(x) + 1 for x in lines[:n])
+        import hashlib
+
+        assert str(d["digest"]) == hashlib.sha256(lines[n - 1] + b"\n").hexdigest()
+
+
+def test_every_checkpoint_replace_fsyncs_the_folder(tmp_path, base, monkeypatch):
+    synced = []
+    real = session_mod.fsync_dir
+    monkeypatch.setattr(session_mod, "fsync_dir", lambda d: (synced.append(d), real(d)))
+    run(tmp_path / "P01.jsonl", base)
+    assert synced == [tmp_path] * 11  # one per round start
+
+
+def crash_in(tmp_path, base, n, name="P01.jsonl"):
+    path = tmp_path / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with pytest.raises(Crash):
+        run(path, base, io=CrashingIO("step", n))
+    return path
+
+
+def test_resume_refuses_another_participants_checkpoint(tmp_path, base):
+    path = crash_in(tmp_path, base, 30)
+    with open(path, "ab") as fh:
+        fh.write(b'{"schema": 1, "kind": "st')  # a partial line: not repaired when refused
+    before = path.read_bytes()
+    other = tmp_path / "other" / "P02.jsonl"
+    other.parent.mkdir()
+    run_session("P02", "procedural-q", SimulatedIO(make_partner("random")), other,
+                cfg=small_cfg("procedural-q"), base=base)  # fmt: skip
+    own = (tmp_path / "P01.jsonl.robot.npz").read_bytes()
+    (tmp_path / "P01.jsonl.robot.npz").write_bytes(
+        (other.parent / "P02.jsonl.robot.npz").read_bytes()
+    )
+    with pytest.raises(LogFileError) as err:
+        run(path, base, resume=True)
+    msg = str(err.value)
+    assert "participant 'P01'" in msg and "participant 'P02' (procedural-q)" in msg
+    assert str(path) in msg and "P01.jsonl.robot.npz" in msg and "\n" not in msg
+    assert path.read_bytes() == before
+    (tmp_path / "P01.jsonl.robot.npz").write_bytes(own)
+    run(path, base, resume=True)  # its own checkpoint: fine
+    check_complete_log(path, "perturbation-adapt")
+
+
+def test_resume_refuses_a_checkpoint_of_an_earlier_log_of_the_same_id(tmp_path, base):
+    earlier = crash_in(tmp_path / "earlier", base, 10)
+    path = crash_in(tmp_path, base, 30)
+    before = path.read_bytes()
+    (tmp_path / "P01.jsonl.robot.npz").write_bytes(
+        (earlier.parent / "P01.jsonl.robot.npz").read_bytes()
+    )
+    with pytest.raises(LogFileError, match=r"of another log, but its record \d+ has digest"):
+        run(path, base, resume=True)
+    assert path.read_bytes() == before
+
+
+def test_resume_refuses_a_checkpoint_without_a_log_position(tmp_path, base):
+    path = crash_in(tmp_path, base, 30)
+    ckpt = tmp_path / "P01.jsonl.robot.npz"
+    with np.load(ckpt) as d:
+        legacy = {k: d[k] for k in ("Qs", "Qrs", "active", "index")}
+    with open(ckpt, "wb") as fh:
+        np.savez(fh, **legacy)
+    before = path.read_bytes()
+    with pytest.raises(LogFileError, match="does not say which log state it reflects"):
+        run(path, base, resume=True)
+    assert path.read_bytes() == before
+
+
+def test_an_older_checkpoint_of_the_same_log_is_rolled_forward_exactly(tmp_path, base, checkpoints):
+    """Two crashes; before the last resume the checkpoint is swapped for the one of the first
+    crash. The robot is rebuilt by replaying the log: the same session as with its own
+    checkpoint, with the same robot at every later round start, and no round run twice."""
+    saved, label = checkpoints
+    logs = {}
+    for name, swap in (("own", False), ("old", True)):
+        d = tmp_path / name
+        d.mkdir()
+        path = d / "P01.jsonl"
+        ckpt = d / "P01.jsonl.robot.npz"
+        label["now"] = f"{name}-crashes"
+        with pytest.raises(Crash):
+            run(path, base, io=CrashingIO("step", 15))  # in practice-2
+        first = ckpt.read_bytes()
+        with pytest.raises(Crash):
+            run(path, base, io=CrashingIO("step", 35), resume=True)  # rounds later
+        if swap:
+            ckpt.write_bytes(first)
+        before = path.read_bytes()
+        label["now"] = name
+        run(path, base, resume=True)
+        assert path.read_bytes().startswith(before)
+        logs[name] = check_complete_log(path, "perturbation-adapt")
+    assert steps_of(logs["old"]) == steps_of(logs["own"])
+    assert run_rewards(logs["old"]) == run_rewards(logs["own"])
+    own_last = [r for r in logs["own"] if r["kind"] == "event"][-1]
+    old_last = [r for r in logs["old"] if r["kind"] == "event"][-1]
+    assert own_last["replayed_rounds"] == 0 and old_last["replayed_rounds"] > 0
+    assert old_last["checkpoint_round"] < own_last["checkpoint_round"]
+    for index, arrays in saved["own"].items():  # the rounds both resumed runs started
+        assert same_robot(arrays, saved["old"][index]), f"robot differs at round {index}"
+    # the roll-forward re-stamped the rounds it replayed, at their positions then
+    assert set(saved["old"]) > set(saved["own"])
+
+
+def enospc_at(monkeypatch, n: int):
+    """The n-th checkpoint write fails with ENOSPC after writing some bytes (a full disk)."""
+    import errno
+
+    real = session_mod.np.savez
+    count = {"n": 0}
+
+    def savez(fh, **arrays):
+        count["n"] += 1
+        if count["n"] == n:
+            fh.write(b"PK\x03\x04 partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fh, **arrays)
+
+    monkeypatch.setattr(session_mod.np, "savez", savez)
+
+
+def test_disk_full_during_a_checkpoint(tmp_path, base, monkeypatch):
+    ref = tmp_path / "ref" / "P01.jsonl"
+    run(ref, base)
+    path = tmp_path / "P01.jsonl"
+    enospc_at(monkeypatch, 5)  # before train-2 round 1
+    with pytest.raises(LogFileError) as err:
+        run(path, base)
+    msg = str(err.value)
+    assert "No space left on device" in msg and "P01.jsonl.robot.npz" in msg
+    assert "--resume" in msg and "\n" not in msg and "train-2 round 1" in msg
+    assert not list(tmp_path.glob("*.part"))
+    records = read_log(path)  # valid
+    assert records[-1]["message"].startswith("session stopped: the robot checkpoint")
+    with np.load(tmp_path / "P01.jsonl.robot.npz") as d:
+        assert int(d["index"]) == 3  # the previous checkpoint is intact
+    monkeypatch.undo()  # space is free again
+    run(path, base, resume=True)
+    records = check_complete_log(path, "perturbation-adapt")
+    assert steps_of(records) == steps_of(read_log(ref))
+
+
+def test_disk_full_on_the_first_checkpoint_then_resume(tmp_path, base, monkeypatch):
+    path = tmp_path / "P01.jsonl"
+    enospc_at(monkeypatch, 1)
+    with pytest.raises(LogFileError, match="No space left on device"):
+        run(path, base)
+    assert not list(tmp_path.glob("*.part")) and not (tmp_path / "P01.jsonl.robot.npz").exists()
+    monkeypatch.undo()
+    run(path, base, resume=True)
+    check_complete_log(path, "perturbation-adapt")
+
+
+def test_a_leftover_part_file_is_replaced_not_followed(tmp_path, base):
+    target = tmp_path / "planted"
+    (tmp_path / "P01.jsonl.robot.npz.part").symlink_to(target)
+    run(tmp_path / "P01.jsonl", base)
+    assert not target.exists() and not (tmp_path / "P01.jsonl.robot.npz.part").exists()
+
+
+class AbortingIO(CrashingIO):
+    """Input that closes at a chosen point (a SessionAborted, as the console raises)."""
+
+    def _tick(self, where: str) -> None:
+        try:
+            super()._tick(where)
+        except Crash:
+            raise session_mod.SessionAborted("input closed (test)", {"team_fluent": 4}) from None
+
+
+@pytest.mark.parametrize("where, n", [("step", 40), ("ask", 2), ("round_started", 1)])
+def test_an_aborted_session_is_logged_and_resumable(tmp_path, base, where, n):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(session_mod.SessionAborted):
+        run(path, base, io=AbortingIO(where, n))
+    records = read_log(path)
+    assert records[-1]["message"] == "session aborted"
+    assert records[-1]["reason"] == "input closed (test)"
+    qs = [r for r in records if r["kind"] == "questionnaire"]
+    if where == "ask":  # the answer given is kept, the rest is null with the reason
+        assert qs[-1]["answers"]["team_fluent"] == 4
+        assert [k for k, v in qs[-1]["answers"].items() if v is None] == [
+            k for k in LIKERT if k != "team_fluent"
+        ]
+        assert qs[-1]["missing_reason"] == "not answered: input closed (test)"
+    run(path, base, resume=True)
+    records = read_log(path)
+    positions = Counter((r["session"], r["round"], r["step"]) for r in records if "step" in r)
+    assert max(positions.values()) == 1
+    starts = Counter((r["session"], r["round"]) for r in records if r.get("phase") == "start")
+    assert max(starts.values()) == 1  # never a second start marker
+
+
+def test_a_missing_reason_comes_from_the_io(tmp_path, base):
+    class NotAsked(SimulatedIO):
+        missing_reason = "not asked: no device"
+
+        def ask(self, statements, context):
+            return dict.fromkeys(statements)
+
+    path = tmp_path / "P01.jsonl"
+    run(path, base, io=NotAsked(make_partner("random")))
+    qs = [r for r in read_log(path) if r["kind"] == "questionnaire"]
+    assert len(qs) == 6
+    assert all(set(q["answers"].values()) == {None} for q in qs)
+    assert all(q["missing_reason"] == "not asked: no device" for q in qs)
+
+
+def test_cli_refuses_bad_ids_and_linked_logs(tmp_path, capsys):
+    for pid in ("../../x", str(tmp_path / "abs")):
+        rc = main(session_argv(tmp_path / "logs", "--partner", "random", participant=pid))
+        err = capsys.readouterr().err
+        assert rc == 2 and len(err.strip().splitlines()) == 1
+        assert repr(pid) in err and "1 to 64 ASCII letters" in err
+    assert not (tmp_path / "logs").exists() and not (tmp_path / "abs.jsonl").exists()
+
+
+def test_cli_repair_sets_an_unfinished_header_aside(tmp_path, capsys):
+    path = tmp_path / "P1.jsonl"
+    path.write_bytes(b'{"schema": 1, "ki')
+    # starting anew and resuming both give the same advice: the --repair command
+    assert main(session_argv(tmp_path, "--partner", "random")) == 2
+    start_err = capsys.readouterr().err
+    assert main(session_argv(tmp_path, "--partner", "random", "--resume")) == 2
+    resume_err = capsys.readouterr().err
+    for err in (start_err, resume_err):
+        assert len(err.strip().splitlines()) == 1
+        assert f"--participant P1 --log-dir {str(tmp_path)!r} --repair" in err
+    assert start_err.split("error: ")[1] == resume_err.split("error: ")[1]
+    rc = main(["session", "--participant", "P1", "--log-dir", str(tmp_path), "--repair"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "byte for byte" in out
+    (moved,) = tmp_path.glob("P1.jsonl.unusable-*")
+    assert moved.read_bytes() == b'{"schema": 1, "ki' and str(moved) in out
+    assert not path.exists()
+    # a log with a complete header is not repaired
+    path.write_bytes(moved.read_bytes() + b"\n")
+    assert main(["session", "--participant", "P1", "--log-dir", str(tmp_path), "--repair"]) == 2
+    assert "nothing to repair" in capsys.readouterr().err
