@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -701,20 +702,24 @@ CHILD = textwrap.dedent(
             return super().choose(turn, robot_action)
 
     participant, condition, path, episodes = sys.argv[1:5]
+    resume = sys.argv[5:] == ["resume"]
     offline, per_round, decision = (int(x) for x in episodes.split(","))
     cfg = CoLearningConfig(condition=condition, offline_episodes=offline,
                            round_episodes=per_round, decision_episodes=decision)
     run_session(participant, condition, SimulatedIO(SlowRandom(), seed=0), path, cfg=cfg,
-                seed=0, thresholds={"eps_sugg": 5.0, "eps_acc": 5.0})
+                seed=0, thresholds={"eps_sugg": 5.0, "eps_acc": 5.0}, resume=resume)
     """
 )
 
 
-def kill_session_at(path: Path, lines: int, episodes: str, want=None) -> bytes:
+def kill_session_at(
+    path: Path, lines: int, episodes: str, want=None, resume: bool = False
+) -> bytes:
     """Start the child session, SIGKILL it once the log has ``lines`` complete lines (and the
     last one satisfies ``want``); return the log's bytes after the kill."""
+    argv = [path.stem, "perturbation-adapt", str(path), episodes, *(["resume"] * resume)]
     proc = subprocess.Popen(
-        [sys.executable, "-c", CHILD, path.stem, "perturbation-adapt", str(path), episodes],
+        [sys.executable, "-c", CHILD, *argv],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -1161,3 +1166,64 @@ def test_cli_repair_sets_an_unfinished_header_aside(tmp_path, capsys):
     path.write_bytes(moved.read_bytes() + b"\n")
     assert main(["session", "--participant", "P1", "--log-dir", str(tmp_path), "--repair"]) == 2
     assert "nothing to repair" in capsys.readouterr().err
+
+
+SMALL_EPISODES = "3000,2000,50"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_then_resume_with_a_foreign_checkpoint_is_refused(tmp_path, base, capsys):
+    """After a real kill, another participant's checkpoint (or one of an earlier log of the same
+    id) beside the log: --resume refuses, naming both, and changes no byte of the log."""
+    other = tmp_path / "other" / "P2.jsonl"
+    run_session("P2", "perturbation-q", SimulatedIO(make_partner("random")), other,
+                cfg=small_cfg("perturbation-q"), base=base)  # fmt: skip
+    earlier = tmp_path / "earlier" / "P1.jsonl"
+    kill_session_at(earlier, 12, SMALL_EPISODES)
+    path = tmp_path / "P1.jsonl"
+    ckpt = tmp_path / "P1.jsonl.robot.npz"
+    before = kill_session_at(path, 40, SMALL_EPISODES)
+    own = ckpt.read_bytes()
+    for foreign, match in (
+        (other.parent / "P2.jsonl.robot.npz", "it is the robot of participant 'P2'"),
+        (earlier.parent / "P1.jsonl.robot.npz", "of another log"),
+    ):
+        ckpt.write_bytes(foreign.read_bytes())
+        rc = main(session_argv(tmp_path, "--partner", "random", "--resume"))
+        err = capsys.readouterr().err
+        assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
+        assert str(path) in err and str(ckpt) in err
+        assert path.read_bytes() == before  # not even the partial last line was repaired
+    ckpt.write_bytes(own)
+    run_session("P1", "perturbation-adapt", SimulatedIO(make_partner("random"), seed=0), path,
+                cfg=small_cfg(), base=base, resume=True)  # fmt: skip
+    check_after_kill(path, before)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_twice_then_resume_with_an_older_checkpoint_rolls_it_forward(tmp_path, base):
+    """Killed, resumed, killed again; then the checkpoint of the first kill is put back (a
+    stale one). The resume replays the log from it: the same session as with its own."""
+    a = tmp_path / "a" / "P1.jsonl"
+    kill_session_at(a, 20, SMALL_EPISODES)
+    stale = (a.parent / "P1.jsonl.robot.npz").read_bytes()
+
+    def later_round(rec):
+        return rec["kind"] == "round" and rec["session"] in ("train-3", "test-1")
+
+    kill_session_at(a, 21, SMALL_EPISODES, want=later_round, resume=True)
+    b = tmp_path / "b" / "P1.jsonl"
+    shutil.copytree(a.parent, b.parent)
+    (b.parent / "P1.jsonl.robot.npz").write_bytes(stale)
+    before = a.read_bytes()
+    for path in (a, b):
+        run_session("P1", "perturbation-adapt", SimulatedIO(make_partner("random"), seed=0),
+                    path, cfg=small_cfg(), base=base, resume=True)  # fmt: skip
+        assert path.read_bytes().startswith(before[: before.rfind(b"\n") + 1])
+    ra, rb = (check_complete_log(p, "perturbation-adapt") for p in (a, b))
+    assert steps_of(rb) == steps_of(ra)
+    assert run_rewards(rb) == run_rewards(ra)
+    last_a, last_b = ([r for r in x if r["kind"] == "event"][-1] for x in (ra, rb))
+    assert last_a["replayed_rounds"] == 0 < last_b["replayed_rounds"]
