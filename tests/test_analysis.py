@@ -357,3 +357,81 @@ def test_plot_analysis_refuses_empty_result(tmp_path):
     path = write_participant(tmp_path / "a.jsonl", "a", "perturbation-adapt", {})
     with pytest.raises(InvalidParameterError, match="nothing to plot"):
         plot_analysis(analyze([path]), tmp_path / "x.png")
+
+
+# --- data integrity (issue 8) ---------------------------------------------------------------
+
+
+def test_missing_answers_are_counted_not_averaged(tmp_path):
+    reason = "not asked: hardware session has no questionnaire device"
+    path = tmp_path / "h1.jsonl"
+    write_participant(path, "h1", "procedural-q", {"test-1": -50.0})
+    with SessionLog.open_for_resume(path) as log:
+        log.questionnaire("train-1", 1, {SATISFIED: None, USEFUL: None}, missing_reason=reason)
+        log.questionnaire("train-1", 2, {SATISFIED: 2, USEFUL: None}, missing_reason="not answered")
+    s = participant_summary(read_log(path))
+    assert s["likert"] == {SATISFIED: 2.0}  # only the answer given
+    assert s["likert_missing"] == {SATISFIED: 1, USEFUL: 2} and s["likert_answers"] == 1
+    assert s["missing_reasons"] == {reason: 2, "not answered": 1}
+    result = analyze([path])
+    block = result["conditions"]["procedural-q"]
+    assert block["likert"] == {SATISFIED: 2.0}
+    assert block["likert_missing"] == {SATISFIED: 1, USEFUL: 2}
+    text = format_analysis(result)
+    assert f"3 of 4 Likert answers missing (not answered: 1; {reason}: 2)" in text
+
+
+def test_an_aborted_session_is_not_complete_unless_resumed(tmp_path):
+    path = write_participant(tmp_path / "a1.jsonl", "a1", "perturbation-q",
+                             {"test-1": -40.0, "test-2": -60.0, "test-3": -70.0})  # fmt: skip
+    with SessionLog.open_for_resume(path) as log:
+        log.event("session aborted", reason="input closed")
+    s = participant_summary(read_log(path))
+    assert s["aborted"] and not s["complete"]
+    result = analyze([path])
+    q = result["conditions"]["perturbation-q"]
+    assert q["incomplete_participants"] == ["a1"] and q["aborted_participants"] == ["a1"]
+    assert "aborted (not complete): a1" in format_analysis(result)
+    with SessionLog.open_for_resume(path) as log:
+        log.event("session resumed", last_position=None)
+    assert participant_summary(read_log(path))["complete"]
+
+
+def test_a_test_session_where_every_step_timed_out_is_not_complete(tmp_path):
+    steps = {"test-1": ("r-none", "r-none"), "test-2": ("r-none", "r-acc")}
+    path = write_participant(tmp_path / "t1.jsonl", "t1", "perturbation-adapt",
+                             {"test-1": -90.0, "test-2": -80.0}, steps=steps)  # fmt: skip
+    s = participant_summary(read_log(path))
+    assert s["tests"]["test-1"]["timed_out_throughout"] and not s["tests"]["test-1"]["complete"]
+    assert s["tests"]["test-2"]["complete"] and not s["complete"]
+    block = analyze([path])["conditions"]["perturbation-adapt"]
+    assert block["tests"]["test-1"]["n"] == 0 and block["tests"]["test-2"]["rewards"] == [-80.0]
+
+
+def test_an_unknown_condition_is_refused(tmp_path, study):
+    odd = write_participant(tmp_path / "x9.jsonl", "x9", "telepathy", {"test-1": -1.0})
+    with pytest.raises(LogFileError) as err:
+        analyze([*study, odd])
+    msg = str(err.value)
+    assert str(odd) in msg and "'telepathy'" in msg and ", ".join(CONDITIONS) in msg
+    with pytest.raises(LogFileError, match="condition 'telepathy' is not a study condition"):
+        participant_summary(read_log(odd))
+
+
+def test_an_end_marker_that_disagrees_with_its_steps_is_refused(tmp_path):
+    path = tmp_path / "m1.jsonl"
+    with SessionLog.create(path, participant="m1", condition="procedural-q") as log:
+        log.round_marker("test-1", 1, "start", [0, 0])
+        log.step(**step_fields("test-1", 1, 0, "r-acc", -10.0))
+        log.step(**step_fields("test-1", 1, 1, "r-acc", -10.0))
+        log.round_marker("test-1", 1, "end", [0, 0], team_reward=-30.0)
+    with pytest.raises(LogFileError, match=r"says team_reward -30 but its 2 steps sum to -20"):
+        analyze([path])
+
+
+def test_deeply_nested_json_in_a_log_is_one_line(tmp_path, study):
+    with open(study[0], "ab") as fh:
+        fh.write(b"[" * 100_000 + b"\n")
+    with pytest.raises(LogFileError, match="JSON nested too deeply") as err:
+        analyze(study)
+    assert "\n" not in str(err.value)

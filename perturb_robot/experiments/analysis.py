@@ -364,7 +364,7 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
     incomplete = [
         m["participant"]
         for m in members
-        if not all(s in m["tests"] and m["tests"][s]["complete"] for s in tasks)
+        if m["aborted"] or not all(s in m["tests"] and m["tests"][s]["complete"] for s in tasks)
     ]
     statements = sorted({k for m in members for k in m["likert"]})
     likert = {
@@ -411,11 +411,11 @@ def analyze(paths_or_records: Any) -> dict:
 
     ``paths_or_records``: a list of log file paths (read with :func:`read_logs`), or the dict
     ``read_logs`` returns, or a list of record lists. Rewards of incomplete test sessions are left
-    out (the participant still counts in ``n`` and in ``incomplete``); so are those of aborted
-    sessions and of test sessions where every step timed out. Missing Likert answers are counted
-    (``likert_missing``, ``missing_reasons``), never averaged. ``U`` is scipy's statistic
-    for condition ``a``. ``suggestion_tests`` compare accepted vs rejected robot suggestions over
-    all test sessions (``session: "all"``) and per test session.
+    out (the participant still counts in ``n`` and in ``incomplete``), and so are those of test
+    sessions where every step timed out; an aborted participant is ``incomplete`` too. Missing
+    Likert answers are counted (``likert_missing``, ``missing_reasons``), never averaged. ``U``
+    is scipy's statistic for condition ``a``. ``suggestion_tests`` compare accepted vs rejected
+    robot suggestions over all test sessions (``session: "all"``) and per test session.
     """
     summaries = []
     for where, records in _load(paths_or_records):
