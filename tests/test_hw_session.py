@@ -149,3 +149,45 @@ def test_hardware_io_needs_a_port(capsys):
         == 2
     )
     assert "--port" in capsys.readouterr().err
+
+
+def test_the_hardware_questionnaire_is_never_invented(board):
+    _emu, link = board
+    io = HardwareIO(link, SpokenPartner(lambda *a: None))
+    assert io.ask({"a": "A?", "b": "B?"}, {}) == {"a": None, "b": None}
+    assert io.missing_reason == "not asked: hardware session has no questionnaire device"
+
+
+def direct_voice(partner):
+    """A rehearsal voice without speech: the simulated partner's choice as a parsed command."""
+
+    def speak(kind, turn, msg):
+        if kind == "open":
+            said = partner.initiate(turn)
+        elif kind == "respond":
+            said = partner.respond(turn, msg)
+        else:
+            said = Message("human", "update", partner.choose(turn, msg.robot_action), None)
+        return Command.from_message(said, turn.action_names)
+
+    return speak
+
+
+def test_a_hardware_session_logs_null_answers_with_the_reason(board, tmp_path):
+    from perturb_robot.experiments.analysis import participant_summary
+
+    emu, link = board
+    io = HardwareIO(link, SpokenPartner(direct_voice(make_partner("rational"))),
+                    press_hook=lambda fire: emu.press("H", fire))  # fmt: skip
+    path = tmp_path / "H1.jsonl"
+    cfg = CoLearningConfig(
+        condition="procedural-q", offline_episodes=3000, round_episodes=2000, decision_episodes=50
+    )
+    run_session("H1", "procedural-q", io, path, cfg=cfg, practice=False)
+    qs = [r for r in read_log(path) if r["kind"] == "questionnaire"]
+    assert len(qs) == 6
+    for q in qs:
+        assert set(q["answers"].values()) == {None}
+        assert q["missing_reason"] == "not asked: hardware session has no questionnaire device"
+    s = participant_summary(read_log(path))
+    assert s["likert"] == {} and sum(s["likert_missing"].values()) == 30
