@@ -356,9 +356,9 @@ def test_cli_console_with_closed_stdin_exits_3(tmp_path):
     cmd = [sys.executable, "-m", "perturb_robot", "session", "--participant", "K2",
            "--condition", "procedural-q", "--no-practice", "--quick",
            "--log-dir", str(tmp_path)]  # fmt: skip
-    proc = subprocess.run(
-        cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300, env=env
-    )
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                          timeout=300, env=env, cwd=root)  # fmt: skip
     assert proc.returncode == 3, proc.stderr[-2000:]
     err = [x for x in proc.stderr.splitlines() if not x.startswith("robot: ")]
     assert len(err) == 1 and "aborted: input closed" in err[0] and "--resume" in err[0]
