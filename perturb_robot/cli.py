@@ -219,7 +219,7 @@ def _colearning_kw(args: argparse.Namespace) -> dict:
 def cmd_session(args: argparse.Namespace) -> int:
     """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
     3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
-    from perturb_robot.team.colearning import CoLearningConfig, check_condition
+    from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig, check_condition
     from perturb_robot.team.log import set_aside, unfinished_header
     from perturb_robot.team.session import (
         SessionAborted,
@@ -232,8 +232,10 @@ def cmd_session(args: argparse.Namespace) -> int:
     path = participant_log_path(args.log_dir, args.participant)
     if not args.repair:
         if args.condition is None:
-            raise PerturbRobotError("--condition is required (except with --repair)")
-        check_condition(args.condition)
+            raise PerturbRobotError(
+                f"--condition is missing: expected one of {', '.join(CONDITIONS)}"
+            )
+        check_condition(args.condition)  # one line naming the valid ones
     if args.repair:
         if args.resume:
             raise PerturbRobotError("--repair and --resume exclude each other: repair first")
@@ -621,8 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument(
         "--condition",
-        choices=("perturbation-adapt", "perturbation-q", "procedural-q"),
-        help="required except with --repair",
+        help="perturbation-adapt, perturbation-q or procedural-q (required except with --repair)",
     )
     se.add_argument(
         "--partner",

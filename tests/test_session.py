@@ -641,11 +641,15 @@ def test_cli_resume_of_another_condition_exits_2(tmp_path, base, capsys):
     assert path.read_bytes() == before
 
 
-def test_cli_bad_condition_is_a_usage_error(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(session_argv(tmp_path, "--partner", "random", condition="nope"))
-    assert exc.value.code == 2
-    assert "nope" in capsys.readouterr().err
+@pytest.mark.parametrize("condition", ["telepathy", None])
+def test_cli_bad_condition_is_one_line_naming_the_valid_ones(tmp_path, capsys, condition):
+    argv = session_argv(tmp_path, "--partner", "random", condition=condition)
+    rc = main([x for x in argv if x is not None] if condition else argv[:3] + argv[5:])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert repr(condition) in err if condition else "--condition is missing" in err
+    assert "perturbation-adapt, perturbation-q, procedural-q" in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cli_session_simulated_end_to_end(tmp_path, capsys):
