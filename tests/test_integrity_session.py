@@ -295,6 +295,20 @@ def setup_unknown_condition(tmp: Path) -> tuple:
     return ("analyze", str(tmp / "logs"))
 
 
+def setup_session_unknown_condition(tmp: Path) -> tuple:
+    killed_log(tmp / "logs", "P9")
+    return session(tmp / "logs", "P1", "--partner", "random", condition="telepathy")
+
+
+def setup_log_dir_a_file(tmp: Path) -> tuple:
+    killed_log(tmp / "logs", "P9")
+    return session(tmp / "logs" / "P9.jsonl", "P1", "--partner", "random")
+
+
+def nothing_new(tmp: Path, proc) -> None:
+    assert sorted(p.name for p in (tmp / "logs").iterdir()) == ["P9.jsonl", "P9.jsonl.robot.npz"]
+
+
 ROWS = [
     Row("session --participant ../../x", setup_relative_id, 2,
         ("'../../x'", PARTICIPANT_ID_RULE), check=no_new_files),
@@ -319,6 +333,10 @@ ROWS = [
         check=one_advice_one_repair),
     Row("hardware session questionnaire", setup_hardware, 0, grows=("logs/R1.jsonl",),
         check=null_answers_with_reason, marks=(NEEDS_ESPEAK,)),
+    Row("session --condition telepathy", setup_session_unknown_condition, 2,
+        ("'telepathy'", ", ".join(CONDITIONS)), check=nothing_new),
+    Row("session --log-dir onto a log file", setup_log_dir_a_file, 2,
+        ("P9.jsonl' is not a directory",), check=nothing_new),
     Row("analyze a line of 100k '['", setup_deep_json, 2,
         ("D1.jsonl: line 2: JSON nested too deeply",)),
     Row("analyze an unknown condition", setup_unknown_condition, 2,
