@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import secrets
 import threading
 import time
@@ -28,27 +27,22 @@ from typing import Any
 from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
 from perturb_robot.outputs import check_output_dir, write_atomic
 from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
-from perturb_robot.team.log import read_log
-from perturb_robot.team.session import config_from_dict, run_session, schedule
+from perturb_robot.team.log import check_participant_id, read_log
+from perturb_robot.team.session import (
+    config_from_dict,
+    participant_log_path,
+    run_session,
+    schedule,
+)
 from perturb_robot.web.channel import Channel, SessionStopped
 from perturb_robot.web.live import LiveFrames
 from perturb_robot.web.participant import BrowserIO
 
-#: Participant ids: letters, digits, ``-`` and ``_``, 1 to 64 characters.
-ID_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
 REGISTRY = "station.json"
 #: What can embody a browser session: nothing (the abstract task) or the MuJoCo table.
 EMBODIMENTS = ("none", "tabletop")
 #: What the registry keeps of each participant (made by the station, never typed by them).
 PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment", "speech")
-
-
-def check_participant_id(pid: Any) -> str:
-    if not isinstance(pid, str) or not ID_PATTERN.fullmatch(pid):
-        raise InvalidParameterError(
-            f"participant id {pid!r} is not valid: expected 1-64 letters, digits, '-' or '_'"
-        )
-    return pid
 
 
 @dataclass
@@ -153,10 +147,7 @@ class Station:
 
     # -- the experimenter's actions -------------------------------------------------------------
     def log_path(self, participant: str) -> Path:
-        path = (self.log_dir / f"{check_participant_id(participant)}.jsonl").resolve()
-        if path.parent != self.log_dir.resolve():
-            raise InvalidParameterError(f"participant {participant!r} escapes {self.log_dir}")
-        return path
+        return participant_log_path(self.log_dir, participant)
 
     def next_condition(self) -> str:
         """Counterbalanced: the condition with the fewest participants so far (ties in order)."""
