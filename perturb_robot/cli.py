@@ -287,7 +287,7 @@ def cmd_session(args: argparse.Namespace) -> int:
     """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
     3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
     from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig, check_condition
-    from perturb_robot.team.log import set_aside, unfinished_header
+    from perturb_robot.team.log import check_participant_id, set_aside, unfinished_header
     from perturb_robot.team.session import (
         SessionAborted,
         SimulatedIO,
@@ -296,8 +296,9 @@ def cmd_session(args: argparse.Namespace) -> int:
         test_rewards,
     )
 
-    path = participant_log_path(args.log_dir, args.participant)
+    check_participant_id(args.participant)
     _check_session_outputs(args)
+    path = participant_log_path(args.log_dir, args.participant)
     if not args.repair:
         if args.condition is None:
             raise PerturbRobotError(

@@ -336,7 +336,7 @@ ROWS = [
     Row("session --condition telepathy", setup_session_unknown_condition, 2,
         ("'telepathy'", ", ".join(CONDITIONS)), check=nothing_new),
     Row("session --log-dir onto a log file", setup_log_dir_a_file, 2,
-        ("P9.jsonl' is not a directory",), check=nothing_new),
+        ("--log-dir", "P9.jsonl' is a file, not a folder"), check=nothing_new),
     Row("analyze a line of 100k '['", setup_deep_json, 2,
         ("D1.jsonl: line 2: JSON nested too deeply",)),
     Row("analyze an unknown condition", setup_unknown_condition, 2,

@@ -23,14 +23,15 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from perturb_robot.errors import PerturbRobotError
+from perturb_robot.team.session import SessionAborted
 
 #: Seconds a participant gets back on a prompt whose time ran low while their page was closed.
 MIN_RESUME_S = 3.0
 
 
-class SessionStopped(PerturbRobotError):
-    """The experimenter stopped the session (or the station shut down) while it waited."""
+class SessionStopped(SessionAborted):
+    """The experimenter stopped the session (or the station shut down) while it waited: the
+    log ends with a "session aborted" event and the session resumes from it."""
 
 
 class Channel:
