@@ -5,9 +5,11 @@ logs as every other embodiment.
 - :class:`SpokenPartner` is the human side of the protocol heard through speech: each turn one
   utterance is recognized and parsed into a typed command; anything else is "say again" (a few
   times), then no answer (the robot decides).
-- :class:`HardwareIO` shows the MDP state on the board after every step, requires the person's
-  button press for their action before the MDP steps, speaks the robot's messages, and can hand
-  the robot's own press to a :class:`~perturb_robot.tabletop.embodiment.TabletopIO`.
+- :class:`BoardEmbodiment` shows the MDP state on the board after every step and requires the
+  person's button press for their action before the MDP steps; :class:`VoiceEmbodiment` speaks
+  the robot's messages; the robot's own press can be a
+  :class:`~perturb_robot.tabletop.embodiment.TabletopEmbodiment` beside them.
+- :class:`SpokenParticipant` is the person beside the board, as the session's participant.
 
 For a rehearsal without a person, :func:`scripted_voice` makes a simulated partner *say* its
 choices (synthesized with espeak-ng, then recognized like a person) and press its buttons on an
@@ -30,7 +32,7 @@ from perturb_robot.hardware.speech.commands import (
 )
 from perturb_robot.team.partners import Partner, SimulatedPartner, Turn
 from perturb_robot.team.protocol import Message
-from perturb_robot.team.session import SessionIO
+from perturb_robot.team.roles import Embodiment, Participant
 
 #: What a voice returns for one turn: the parsed command, or SayAgain.
 Voice = Callable[[str, Turn, "Message | None"], "Command | SayAgain | None"]
@@ -135,38 +137,30 @@ def microphone_voice(recognizer, source=None) -> Voice:
     return hear
 
 
-class HardwareIO(SessionIO):
-    """Board lights and buttons, speech, and optionally the MuJoCo arm, around an inner IO."""
+class BoardEmbodiment(Embodiment):
+    """The board: its lights show every state, and the person's button press for their action is
+    required before the MDP steps (a press that does not come raises :class:`PressTimeoutError`,
+    so the MDP never steps without it)."""
+
+    name = "board"
 
     def __init__(
         self,
         link: BoardLink,
-        partner: Partner,
         *,
-        speaker=None,
-        tabletop=None,
         press_timeout: float = 10.0,
         press_hook: Callable[[int], None] | None = None,
     ) -> None:
-        self.link, self.partner, self.speaker = link, partner, speaker
-        self.tabletop = tabletop
+        self.link = link
         self.press_timeout = press_timeout
         self.press_hook = press_hook  # rehearsal: presses the partner's button on the board
         self.reports: list[dict] = []
 
-    def introduce(self, text: str) -> None:
-        if self.speaker:
-            self.speaker.say("Hello. Let us put out the fires together.")
-
     def round_started(self, rnd, task, state: int) -> None:
         self.link.show(decode_fire(state))
-        if self.tabletop:
-            self.tabletop.round_started(rnd, task, state)
 
     def perform(self, state: int, human_action: int, robot_action: int) -> dict:
         report: dict = {"human_press_registered": None}
-        if self.tabletop:
-            report.update(self.tabletop.perform(state, human_action, robot_action))
         if human_action != WAIT:
             if self.press_hook:
                 self.press_hook(human_action)
@@ -185,26 +179,53 @@ class HardwareIO(SessionIO):
         return report
 
     def step_done(self, task, result, texts) -> None:
-        if self.speaker:
-            for m in result.exchange.messages:
-                if m.sender == "robot":
-                    self.speaker.say(message_sentence(m, task.action_names))
         self.link.show(decode_fire(result.next_state))
-        if self.tabletop:
-            self.tabletop.step_done(task, result, texts)
-
-    def round_finished(self, rnd, team_reward: float, steps: int) -> None:
-        if self.speaker:
-            self.speaker.say(f"Round over. Our reward was {team_reward:g}.")
-
-    #: The board has no questionnaire device yet (a browser/tablet page comes later): the
-    #: answers are logged as null with this reason, never invented.
-    missing_reason = "not asked: hardware session has no questionnaire device"
-
-    def ask(self, statements, context) -> dict[str, int | None]:
-        return dict.fromkeys(statements)
 
     def close(self) -> None:
         self.link.close()
-        if self.tabletop:
-            self.tabletop.close()
+
+
+class VoiceEmbodiment(Embodiment):
+    """The robot's voice: it greets, says its messages every step and the round's reward."""
+
+    name = "voice"
+
+    def __init__(self, speaker) -> None:
+        self.speaker = speaker
+
+    def introduce(self, text: str) -> None:
+        self.speaker.say("Hello. Let us put out the fires together.")
+
+    def step_done(self, task, result, texts) -> None:
+        for m in result.exchange.messages:
+            if m.sender == "robot":
+                self.speaker.say(message_sentence(m, task.action_names))
+
+    def round_finished(self, rnd, team_reward: float, steps: int) -> None:
+        self.speaker.say(f"Round over. Our reward was {team_reward:g}.")
+
+
+class SpokenParticipant(Participant):
+    """The person beside the board, heard through speech (:class:`SpokenPartner`). The board has
+    no questionnaire device: the answers are logged as null with :attr:`missing_reason`, never
+    invented (a tablet with the station's page answers them in a browser session)."""
+
+    missing_reason = "not asked: hardware session has no questionnaire device"
+
+    def __init__(self, partner: Partner) -> None:
+        self.partner = partner
+
+    def introduce(self, text: str) -> None:
+        pass
+
+    def round_started(self, rnd, task, state: int) -> None:
+        pass
+
+    def step_done(self, task, result, texts) -> None:
+        pass
+
+    def round_finished(self, rnd, team_reward: float, steps: int) -> None:
+        pass
+
+    def ask(self, statements, context) -> dict[str, int | None]:
+        return dict.fromkeys(statements)

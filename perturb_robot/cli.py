@@ -332,28 +332,31 @@ def cmd_session(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     cfg = CoLearningConfig(condition=args.condition, **_colearning_kw(args))
     emulator = None
+    embodiments: list = []
+    if args.embodiment == "tabletop":
+        from perturb_robot.tabletop.embodiment import TabletopEmbodiment  # MuJoCo only if asked
+
+        embodiments.append(TabletopEmbodiment(video=args.video))
     if args.io == "hardware":
-        io, emulator = _hardware_io(args)
+        who, board, emulator = _hardware_io(args)
+        embodiments += board
     elif args.partner:
         from perturb_robot.team.partners import make_partner
 
-        io = SimulatedIO(
+        who = SimulatedIO(
             make_partner(args.partner), seed=args.seed, echo=print if args.echo else None
         )
     else:
         from perturb_robot.team.console import ConsoleIO
 
-        io = ConsoleIO()
-    if args.embodiment == "tabletop" and args.io != "hardware":
-        from perturb_robot.tabletop.embodiment import TabletopIO  # MuJoCo loads only when asked
-
-        io = TabletopIO(io, video=args.video)
+        who = ConsoleIO()
     try:
         res = run_session(
             args.participant,
             args.condition,
-            io,
+            who,
             path,
+            embodiments=embodiments,
             cfg=cfg,
             seed=args.seed,
             thresholds={"eps_sugg": args.eps_sugg, "eps_acc": args.eps_acc},
@@ -369,8 +372,8 @@ def cmd_session(args: argparse.Namespace) -> int:
         )
         return EXIT_ABORTED
     finally:
-        if hasattr(io, "close"):
-            io.close()
+        for e in embodiments:
+            e.close()
         if emulator is not None:
             emulator.stop()
     tests = test_rewards(res)
@@ -392,12 +395,14 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 
 def _hardware_io(args: argparse.Namespace):
-    """The board (``--port URL``, or ``emulator`` for one in this process), speech in and out,
-    and, with ``--embodiment tabletop``, the robot's presses on the MuJoCo table."""
+    """The person beside the board, heard (the participant), and the board and the robot's
+    voice (embodiments): ``--port URL``, or ``emulator`` for a board in this process."""
     from perturb_robot.hardware.link import BoardLink
     from perturb_robot.hardware.session_io import (
-        HardwareIO,
+        BoardEmbodiment,
+        SpokenParticipant,
         SpokenPartner,
+        VoiceEmbodiment,
         microphone_voice,
         scripted_voice,
     )
@@ -428,20 +433,8 @@ def _hardware_io(args: argparse.Namespace):
         if emulator is None:
             raise PerturbRobotError("a simulated partner presses its buttons on --port emulator")
         press = lambda fire: emulator.press("H", fire)  # noqa: E731
-    tabletop = None
-    if args.embodiment == "tabletop":
-        from perturb_robot.tabletop.embodiment import TabletopIO
-        from perturb_robot.team.session import SimulatedIO
-
-        tabletop = TabletopIO(SimulatedIO(SpokenPartner(voice)), video=args.video)
-    io = HardwareIO(
-        link,
-        SpokenPartner(voice, say=speaker.say),
-        speaker=speaker,
-        tabletop=tabletop,
-        press_hook=press,
-    )
-    return io, emulator
+    who = SpokenParticipant(SpokenPartner(voice, say=speaker.say))
+    return who, [BoardEmbodiment(link, press_hook=press), VoiceEmbodiment(speaker)], emulator
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:

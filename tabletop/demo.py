@@ -1,58 +1,62 @@
-"""The main job: train the robot with a simulated partner (perturbation-AdaPT, §7.2), then run one
-test task embodied on the MuJoCo table, writing ``demo.mp4`` (640×480), ``still.png`` and
-``summary.json``.
+"""The main job: the robot learns with a simulated partner the way the study's perturbation-AdaPT
+teams did (§7.2) — on the same session runner as every participant — and the test task is
+embodied on the MuJoCo table, writing ``demo.mp4`` (640×480), ``still.png`` and ``summary.json``.
 """
 
 from __future__ import annotations
 
-import json
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask, decode_fire
-from perturb_robot.tabletop.embodiment import TabletopIO
+from perturb_robot.domains.fire import WAIT, FireTask
+from perturb_robot.outputs import write_json
+from perturb_robot.tabletop.embodiment import TabletopEmbodiment
 from perturb_robot.tabletop.render import count_frames, save_png
-from perturb_robot.team.colearning import (
-    CoLearningConfig,
-    Robot,
-    Round,
-    approximate_model,
-    offline_base,
-    play_round,
-    round_seed,
-    training_schedule,
-)
+from perturb_robot.team.colearning import CoLearningConfig
+from perturb_robot.team.log import read_log
 from perturb_robot.team.partners import make_partner
-from perturb_robot.team.protocol import FixedThresholds
-from perturb_robot.team.session import SimulatedIO
+from perturb_robot.team.roles import Embodiment
+from perturb_robot.team.session import SimulatedIO, run_session
+
+#: The files the demo writes in its folder (name -> what an earlier one is).
+FILES = {"demo.mp4": "video", "still.png": "figure", "summary.json": "json"}
 
 
-def train_robot(cfg: CoLearningConfig, partner_kind: str, seed: int, progress=None) -> Robot:
-    """Offline base Q, then the six training rounds with the simulated partner (not embodied)."""
-    if progress:
-        progress(f"offline base Q: {cfg.offline_episodes:,} episodes")
-    robot = Robot(cfg.condition, *offline_base(cfg.offline_episodes, params=cfg.params, seed=seed))
-    partner = make_partner(partner_kind)
-    for i, rnd in enumerate(training_schedule(cfg.condition)):
-        if progress:
-            progress(
-                f"{rnd.session} round {rnd.round}: {cfg.round_episodes:,} episodes, then a "
-                "round with the partner"
-            )
-        model = FireTask(
-            *approximate_model(
-                rnd.task, cfg.model_noise, np.random.default_rng(round_seed(seed, i))
-            )
-        )
-        robot.active = rnd.variant
-        robot.simulate(model, cfg.round_episodes, cfg.params, round_seed(seed, i, -2))
-        play_round(
-            FireTask(*rnd.task), robot, partner, rnd, cfg, model=model, seed=round_seed(seed, i, -1)
-        )
-    return robot
+class _StillPicker(Embodiment):
+    """Marks the frame of the robot's first press (its finger on the button) for the still."""
+
+    name = "still"
+
+    def __init__(self, table: TabletopEmbodiment, fps: int) -> None:
+        self.table, self.fps = table, fps
+        self.target: int | None = None
+
+    def perform(self, state: int, human_action: int, robot_action: int) -> None:
+        if self.target is None and robot_action != WAIT and self.table._on:
+            self.target = self.table.frames + int(0.72 * self.fps)
+
+
+class _Rounds(Embodiment):
+    """Says which round runs (training is simulated, the test task embodied) and when the test
+    began."""
+
+    name = "rounds"
+
+    def __init__(self, cfg: CoLearningConfig, label: str, fps: int, say) -> None:
+        self.cfg, self.label, self.fps, self.say = cfg, label, fps, say
+        self.test_started: float | None = None
+
+    def round_started(self, rnd, task, state) -> None:
+        if rnd.test:
+            self.test_started = time.perf_counter()
+            self.say(f"test task {self.label} on the table (rendering {self.fps} fps)")
+        else:
+            self.say(f"{rnd.session} round {rnd.round}: {self.cfg.round_episodes:,} episodes, "
+                     "then a round with the partner")  # fmt: skip
 
 
 def run_demo(
@@ -67,85 +71,93 @@ def run_demo(
 ) -> dict:
     """Run the whole demo; returns the summary (also written to ``summary.json``)."""
     t_start = time.perf_counter()
-    cfg = cfg or CoLearningConfig(condition="perturbation-adapt")
     true_task = FireTask(*task)  # validates
+    base = cfg or CoLearningConfig(condition="perturbation-adapt")
+    cfg = CoLearningConfig(
+        condition="perturbation-adapt",
+        offline_episodes=base.offline_episodes,
+        round_episodes=base.round_episodes,
+        decision_episodes=base.decision_episodes,
+        model_noise=base.model_noise,
+        horizon_rounds=base.horizon_rounds,
+        test_tasks=((int(task[0]), int(task[1])),),
+        params=base.params,
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    robot = train_robot(cfg, partner, seed, progress)
-    t_train = time.perf_counter() - t_start
-    if progress:
-        progress(f"test task {true_task.task_label()} on the table (rendering {fps} fps)")
-    still: dict = {"target": None}
+    frames: dict[str, np.ndarray] = {}
 
     def grab(img: np.ndarray) -> None:
-        still["last"] = img
-        if still["target"] is not None and io.frames >= still["target"] and "press" not in still:
-            still["press"] = img  # the first robot press, finger on its button
+        frames["last"] = img
+        if still.target is not None and table.frames >= still.target and "press" not in frames:
+            frames["press"] = img  # the first robot press, finger on its button
 
-    io = TabletopIO(
-        SimulatedIO(make_partner(partner), seed=seed),
+    def say(msg: str) -> None:
+        if progress:
+            progress(msg)
+
+    table = TabletopEmbodiment(
         video=str(out / "demo.mp4"),
         fps=fps,
         on_frame=grab,
+        active=lambda rnd: rnd.test,  # training is simulated; the test task is embodied
     )
-    rnd = Round("test-1", 1, (int(task[0]), int(task[1])), -1, True, DEFAULT_INITIAL)
-    model = FireTask(
-        *approximate_model(rnd.task, cfg.model_noise, np.random.default_rng(round_seed(seed, 99)))
-    )
+    still = _StillPicker(table, fps)
+    rounds = _Rounds(cfg, true_task.task_label(), fps, say)
+
+    with tempfile.TemporaryDirectory(prefix="perturb-robot-demo-") as tmp:
+        log = Path(tmp) / "demo.jsonl"
+        try:
+            run_session(
+                "demo",
+                cfg.condition,
+                SimulatedIO(make_partner(partner), seed=seed),
+                log,
+                embodiments=[rounds, still, table],
+                cfg=cfg,
+                seed=seed,
+                practice=False,
+                progress=say,
+            )
+        finally:
+            table.close()
+        records = read_log(log)
+    steps = [r for r in records if r["kind"] == "step" and r["session"].startswith("test")]
+    names = true_task.action_names
     steps_out = []
-
-    def perform(state: int, a_h: int, a_r: int) -> dict:
-        if still["target"] is None and a_r != 5:
-            still["target"] = io.frames + int(0.72 * fps)
-        return io.perform(state, a_h, a_r)
-
-    def on_step(res) -> None:
-        emb = res.embodiment or {}
+    for r in steps:
+        emb = r.get("embodiment", {}).get("tabletop", {})
         steps_out.append(
             {
-                "state": list(decode_fire(res.state)),
-                "initiator": res.exchange.initiator,
-                "messages": [m.text(true_task.action_names) for m in res.exchange.messages],
-                "robot_action": true_task.action_names[res.exchange.robot_action],
-                "human_action": true_task.action_names[res.exchange.human_action],
+                "state": r["state"],
+                "initiator": r["initiator"],
+                "messages": [m.get("text", m["type"]) for m in r["messages"]],
+                "robot_action": names[r["joint_action"][1]],
+                "human_action": names[r["joint_action"][0]],
                 "robot_press_registered": emb.get("robot_press_registered"),
                 "human_press_registered": emb.get("human_press_registered"),
                 "press_attempts": emb.get("attempts"),
-                "next_state": list(decode_fire(res.next_state)),
-                "reward": res.reward,
-                "decision_seconds": res.decision_seconds,
+                "next_state": r["next_state"],
+                "reward": r["reward"],
+                "decision_seconds": r.get("decision_seconds"),
             }
         )
-        texts = [m.text(true_task.action_names) for m in res.exchange.messages]
-        io.step_done(true_task, res, texts)
-
-    io.round_started(rnd, true_task, true_task.initial_states()[0])
-    play_round(
-        true_task,
-        robot,
-        io.partner,
-        rnd,
-        cfg,
-        model=model,
-        seed=round_seed(seed, 98),
-        thresholds=FixedThresholds(),
-        on_step=on_step,
-        execute=perform,
-    )
-    frames = io.close()
-    if "last" in still:
-        save_png(still.get("press", still["last"]), out / "still.png")
+    if "last" in frames:
+        save_png(frames.get("press", frames["last"]), out / "still.png")
     summary = {
-        "task": list(rnd.task),
+        "task": [int(task[0]), int(task[1])],
         "partner": partner,
         "team_reward": float(sum(s["reward"] for s in steps_out)),
-        "video_frames": frames,
+        "video_frames": table.frames,
         "video_frames_decoded": count_frames(out / "demo.mp4"),
-        "lights_match_state": all(io.lights_checked),
-        "physics_steps": io.table.physics_steps,
-        "simulated_seconds": float(io.table.scene.data.time),
-        "seconds": {"training": t_train, "total": time.perf_counter() - t_start},
+        "lights_match_state": all(table.lights_checked),
+        "physics_steps": table.table.physics_steps,
+        "simulated_seconds": float(table.table.scene.data.time),
+        "seconds": {
+            "training": (rounds.test_started or time.perf_counter()) - t_start,
+            "total": time.perf_counter() - t_start,
+        },
         "steps": steps_out,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "summary.json", summary)
     return summary

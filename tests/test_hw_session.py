@@ -13,9 +13,11 @@ from perturb_robot.domains.fire import decode_fire
 from perturb_robot.hardware.emulator import Emulator
 from perturb_robot.hardware.link import BoardLink
 from perturb_robot.hardware.session_io import (
-    HardwareIO,
+    BoardEmbodiment,
     PressTimeoutError,
+    SpokenParticipant,
     SpokenPartner,
+    VoiceEmbodiment,
     scripted_voice,
 )
 from perturb_robot.hardware.speech.commands import Command, SayAgain
@@ -50,16 +52,14 @@ def test_a_whole_session_with_speech_and_buttons(board, tmp_path):
     emu, link = board
     heard = []
     voice = scripted_voice(make_partner("rational"), make_recognizer("pocketsphinx"), log=heard)
-    partner = SpokenPartner(voice)
-    io = HardwareIO(
-        link, partner, speaker=Speaker(play=False), press_hook=lambda fire: emu.press("H", fire)
-    )
+    board_ = BoardEmbodiment(link, press_hook=lambda fire: emu.press("H", fire))
     path = tmp_path / "P1.jsonl"
     res = run_session(
         "P1",
         "perturbation-adapt",
-        io,
+        SpokenParticipant(SpokenPartner(voice)),
         path,
+        embodiments=[board_, VoiceEmbodiment(Speaker(play=False))],
         cfg=CoLearningConfig(condition="perturbation-adapt", **SMALL),
         practice=False,
     )
@@ -71,7 +71,8 @@ def test_a_whole_session_with_speech_and_buttons(board, tmp_path):
         heard
     )
     # each step's human action was pressed on the board (WAIT needs no press)
-    assert all(r["human_press_registered"] in (True, None) for r in io.reports)
+    assert all(r["human_press_registered"] in (True, None) for r in board_.reports)
+    assert all(r["embodiment"]["board"]["human_press_registered"] in (True, None) for r in steps)
     # the board shows the last MDP state
     last = steps[-1]["next_state"]
     assert emu.lights == tuple(x if 1 <= x <= 3 else 0 for x in last)
@@ -97,7 +98,7 @@ def test_spoken_partner_maps_commands_to_messages():
 
 def test_no_press_within_the_timeout_stops_the_step(board):
     _emu, link = board
-    io = HardwareIO(link, SpokenPartner(lambda *a: None), press_timeout=0.2)
+    io = BoardEmbodiment(link, press_timeout=0.2)
     with pytest.raises(PressTimeoutError, match=r"fire B within 0\.2 s"):
         io.perform(0, 1, 5)
     assert io.perform(0, 5, 5) == {"human_press_registered": None}  # WAIT: no press needed
@@ -105,7 +106,7 @@ def test_no_press_within_the_timeout_stops_the_step(board):
 
 def test_step_done_shows_the_state_on_the_board(board):
     emu, link = board
-    io = HardwareIO(link, SpokenPartner(lambda *a: None))
+    io = BoardEmbodiment(link)
 
     class R:
         exchange = type("E", (), {"messages": []})()
@@ -151,9 +152,8 @@ def test_hardware_io_needs_a_port(capsys):
     assert "--port" in capsys.readouterr().err
 
 
-def test_the_hardware_questionnaire_is_never_invented(board):
-    _emu, link = board
-    io = HardwareIO(link, SpokenPartner(lambda *a: None))
+def test_the_hardware_questionnaire_is_never_invented():
+    io = SpokenParticipant(SpokenPartner(lambda *a: None))
     assert io.ask({"a": "A?", "b": "B?"}, {}) == {"a": None, "b": None}
     assert io.missing_reason == "not asked: hardware session has no questionnaire device"
 
@@ -177,13 +177,13 @@ def test_a_hardware_session_logs_null_answers_with_the_reason(board, tmp_path):
     from perturb_robot.experiments.analysis import participant_summary
 
     emu, link = board
-    io = HardwareIO(link, SpokenPartner(direct_voice(make_partner("rational"))),
-                    press_hook=lambda fire: emu.press("H", fire))  # fmt: skip
+    who = SpokenParticipant(SpokenPartner(direct_voice(make_partner("rational"))))
+    board_ = BoardEmbodiment(link, press_hook=lambda fire: emu.press("H", fire))
     path = tmp_path / "H1.jsonl"
     cfg = CoLearningConfig(
         condition="procedural-q", offline_episodes=3000, round_episodes=2000, decision_episodes=50
     )
-    run_session("H1", "procedural-q", io, path, cfg=cfg, practice=False)
+    run_session("H1", "procedural-q", who, path, embodiments=[board_], cfg=cfg, practice=False)
     qs = [r for r in read_log(path) if r["kind"] == "questionnaire"]
     assert len(qs) == 6
     for q in qs:

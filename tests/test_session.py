@@ -29,11 +29,11 @@ from perturb_robot.team.colearning import (
 )
 from perturb_robot.team.log import read_log
 from perturb_robot.team.partners import make_partner
+from perturb_robot.team.roles import Participant
 from perturb_robot.team.session import (
     LIKERT,
     PRACTICE_LIMITS,
     STEP_LIMIT,
-    SessionIO,
     SimulatedIO,
     run_session,
     schedule,
@@ -279,7 +279,7 @@ def test_simulated_io_echo_prints_the_session(tmp_path, base):
 
 
 def test_questionnaire_runs_while_the_robot_learns():
-    class IO(SessionIO):
+    class IO(Participant):
         partner = make_partner("random")
         introduce = round_started = step_done = round_finished = lambda *a: None
 

@@ -28,7 +28,7 @@ pytest.importorskip("dm_control")
 from perturb_robot.domains.fire import BURNED, HOUSES, WAIT, FireTask, decode_fire  # noqa: E402
 from perturb_robot.learning.q_learning import q_learning  # noqa: E402
 from perturb_robot.tabletop.buttons import PRESS_TRAVEL  # noqa: E402
-from perturb_robot.tabletop.embodiment import TabletopIO  # noqa: E402
+from perturb_robot.tabletop.embodiment import TabletopEmbodiment  # noqa: E402
 from perturb_robot.tabletop.table import (  # noqa: E402
     CYCLE,
     DT_REF,
@@ -45,7 +45,6 @@ from perturb_robot.team.colearning import (  # noqa: E402
     play_round,
 )
 from perturb_robot.team.partners import make_partner  # noqa: E402
-from perturb_robot.team.session import SimulatedIO  # noqa: E402
 
 ROBOT_ACTIONS = list(range(len(HOUSES)))
 TABLE_TOP_Z = 0.75
@@ -346,7 +345,8 @@ def test_lights_match_the_mdp_through_an_episode() -> None:
         condition="perturbation-q", offline_episodes=1, round_episodes=0, decision_episodes=1
     )
     rnd = Round("train-1", 1, (9, 2), 0)
-    io = TabletopIO(SimulatedIO(make_partner("rational"), seed=0))
+    io = TabletopEmbodiment()
+    partner = make_partner("rational")
     scene = io.table.scene
     s0 = task.initial_states()[0]
     io.round_started(rnd, task, s0)
@@ -362,7 +362,7 @@ def test_lights_match_the_mdp_through_an_episode() -> None:
         seen.append((r, scene.lights.read(), levels, charred))
 
     steps = play_round(
-        task, robot, io.partner, rnd, cfg, model=task, seed=1, on_step=on_step, execute=io.perform
+        task, robot, partner, rnd, cfg, model=task, seed=1, on_step=on_step, execute=io.perform
     )
     assert steps and len(seen) == len(steps) == len(io.reports)
     assert len(io.lights_checked) == len(steps) and all(io.lights_checked)
@@ -381,4 +381,5 @@ def test_lights_match_the_mdp_through_an_episode() -> None:
     for a, b in itertools.pairwise(steps):
         assert b.state == a.next_state
     assert steps[-1].done or len(steps) == cfg.horizon_rounds
-    assert io.close() == 0, "no renderer, no frames"
+    io.close()
+    assert io.frames == 0, "no renderer, no frames"

@@ -322,3 +322,57 @@ def test_server_restart_resumes_from_the_log(browser, tmp_path):
         ctx.close()
     finally:
         second.close()
+
+
+def test_speech_in_the_page_is_heard_then_confirmed(tmp_path):
+    """Chromium's fake microphone plays a synthesized "I will take fire bravo"; the server hears
+    it, the page shows "I heard", and only the participant's click makes it the answer."""
+    from perturb_robot.hardware.speech.audio import write_wav
+    from perturb_robot.hardware.speech.tts import synthesize
+
+    if shutil.which("espeak-ng") is None:
+        pytest.skip("espeak-ng (Debian) is not installed")
+    wav = tmp_path / "say.wav"
+    write_wav(wav, synthesize("I will take fire bravo"))
+    server = Server(tmp_path / "logs")
+    try:
+        with sync_playwright() as p:
+            b = p.chromium.launch(
+                executable_path=CHROMIUM,
+                headless=True,
+                args=[*ARGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
+                      f"--use-file-for-fake-audio-capture={wav}"],
+            )  # fmt: skip
+            ctx = b.new_context(permissions=["microphone"])
+            dash = ctx.new_page()
+            dash.goto(f"{server.url}/?token={TOKEN}")
+            dash.check("#speech")
+            link = _create_and_start(dash, "S01")
+            page = ctx.new_page()
+            page.goto(link)
+            page.click("#begin")
+            page.click("#mic")
+            page.wait_for_selector("#mic-state:text('listening')")
+            used = None
+            deadline = time.monotonic() + 120
+            while used is None and time.monotonic() < deadline:
+                page.wait_for_selector("body[data-kind='initiate'], body[data-kind='respond'], "
+                                       "body[data-kind='choose']", timeout=60_000)  # fmt: skip
+                kind = page.locator("body").get_attribute("data-kind")
+                pid = page.locator("body").get_attribute("data-prompt")
+                if kind == "respond":
+                    page.keyboard.press("y")
+                else:
+                    page.wait_for_selector("#use-heard:visible", timeout=30_000)
+                    assert "bravo" in page.locator("#heard-text").inner_text().lower()
+                    page.click("#use-heard")
+                    used = (kind, pid)
+                page.wait_for_function(f"document.body.dataset.prompt !== '{pid}'")
+            assert used is not None
+            server.station.stop("S01")
+            b.close()
+        steps = [r for r in read_log(server.station.log_path("S01")) if r["kind"] == "step"]
+        spoken = [r for r in steps if r["joint_action"][0] == 1 and not r["timed_out"]]
+        assert spoken, "the confirmed answer (B) reached the log"
+    finally:
+        server.close()

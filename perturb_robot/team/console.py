@@ -1,4 +1,4 @@
-"""A person at the keyboard: the session's :class:`~perturb_robot.team.session.SessionIO` on a
+"""A person at the keyboard: the session's :class:`~perturb_robot.team.roles.Participant` on a
 terminal, with short keys and a per-step countdown.
 
 Keys (letters A–E name fires, W is wait):
@@ -28,7 +28,8 @@ from typing import TextIO
 from perturb_robot.domains.fire import BURNED, HOUSES, FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
-from perturb_robot.team.session import SessionAborted, SessionIO, run_in_thread
+from perturb_robot.team.roles import Participant, run_in_thread
+from perturb_robot.team.session import SessionAborted
 
 INPUT_CLOSED = "input closed (end of file on the console)"
 
@@ -167,8 +168,8 @@ class KeyboardPartner(Partner):
         return self._ask("Your action (A-E, or W to wait):", turn.time_limit, parse)
 
 
-class ConsoleIO(SessionIO):
-    """SessionIO on a terminal (see module docstring)."""
+class ConsoleIO(Participant):
+    """The participant on a terminal (see module docstring)."""
 
     def __init__(self, stdin: TextIO | None = None, stdout: TextIO | None = None):
         self.out = stdout or sys.stdout

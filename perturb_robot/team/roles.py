@@ -93,8 +93,9 @@ class Participant(ABC):
         worker.join()
 
     def while_robot_learns(self, work: Callable[[], None], label: str) -> None:
-        """Run the robot's catch-up simulation when no questionnaire is due."""
-        run_in_thread(work, lambda t: self.wait_for(t, label))
+        """Run the robot's catch-up simulation when no questionnaire is due (here; a person's
+        front end runs it in a thread and shows :meth:`wait_for`)."""
+        work()
 
 
 class Embodiment:

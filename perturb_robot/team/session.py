@@ -1,9 +1,11 @@
 """A participant session (§7.2): introduction, two practice rounds, three training sessions of two
 rounds with a questionnaire between rounds, three test sessions — logged step by step.
 
-The engine talks to the person (or a simulated partner) and to the embodiment only through
-:class:`SessionIO`, so the console, the MuJoCo tabletop and the hardware table plug in without
-touching the protocol. Every step is one fsync'd record in the participant's JSONL log
+The engine talks to the participant (who decides and answers: the console, the browser, a
+synthetic or a spoken partner) and to a list of embodiments (what shows the state and performs
+the presses: the MuJoCo table, the hardware board, the robot's voice) through the roles of
+:mod:`perturb_robot.team.roles`, so each plugs in without touching the protocol or another.
+Every step is one fsync'd record in the participant's JSONL log
 (:mod:`perturb_robot.team.log`); the robot's knowledge is checkpointed when each round starts, so
 ``resume=True`` continues a killed session at the step after the last logged one, replaying the
 logged steps of the interrupted round to rebuild exactly the robot it had.
@@ -19,11 +21,9 @@ steps of every round after it. A session whose input ends (or Ctrl-C) stops with
 from __future__ import annotations
 
 import os
-import threading
 import zipfile
 import zlib
-from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +56,12 @@ from perturb_robot.team.log import (
 )
 from perturb_robot.team.partners import Partner
 from perturb_robot.team.protocol import FixedThresholds
+from perturb_robot.team.roles import (
+    Embodiment,
+    Participant,
+    Progress,
+    Team,
+)
 
 #: Seconds per step: first practice 15 s, from the second practice on 10 s (§7.2.1).
 PRACTICE_LIMITS = (15.0, 10.0)
@@ -110,78 +116,6 @@ def time_limit_for(rnd: Round) -> float:
     return STEP_LIMIT
 
 
-def run_in_thread(work: Callable[[], None], meanwhile: Callable[[threading.Thread], None]) -> None:
-    """Run ``work`` in a thread while ``meanwhile(thread)`` runs here; re-raise its error."""
-    errors: list[BaseException] = []
-
-    def target() -> None:
-        try:
-            work()
-        except BaseException as exc:  # handed to the caller below
-            errors.append(exc)
-
-    worker = threading.Thread(target=target, daemon=True)
-    worker.start()
-    try:
-        meanwhile(worker)
-    finally:
-        worker.join()
-    if errors:
-        raise errors[0]
-
-
-class SessionIO(ABC):
-    """What the session engine needs from the person and the embodiment."""
-
-    #: The human side of the protocol (a keyboard, or a simulated partner).
-    partner: Partner
-    #: Why an answer :meth:`ask` returns as None is missing (logged as ``missing_reason``).
-    missing_reason: str = "not answered"
-
-    @abstractmethod
-    def introduce(self, text: str) -> None: ...
-
-    @abstractmethod
-    def round_started(self, rnd: Round, task: FireTask, state: int) -> None: ...
-
-    @abstractmethod
-    def step_done(self, task: FireTask, result: StepResult, texts: list[str]) -> None:
-        """Show (and, for an embodiment, perform) the step: messages, joint action, new state."""
-
-    @abstractmethod
-    def round_finished(self, rnd: Round, team_reward: float, steps: int) -> None: ...
-
-    @abstractmethod
-    def ask(self, statements: dict[str, str], context: dict) -> dict[str, int | None]:
-        """The Likert answers (1–5) for one round; None (or leaving a statement out) for one the
-        participant was not asked, with :attr:`missing_reason` saying why. Never invent one."""
-
-    def questionnaire(self, statements, context, during=None, label: str = "") -> dict[str, int]:
-        """Ask the questionnaire while ``during`` (the robot's catch-up simulation) runs."""
-        if during is None:
-            return self.ask(statements, context)
-        out: dict = {}
-
-        def ask_then_wait(worker: threading.Thread) -> None:
-            out["answers"] = self.ask(statements, context)
-            self.wait_for(worker, label)
-
-        run_in_thread(during, ask_then_wait)
-        return out["answers"]
-
-    def wait_for(self, worker: threading.Thread, label: str) -> None:
-        worker.join()
-
-    def while_robot_learns(self, work: Callable[[], None], label: str) -> None:
-        """Run the robot's catch-up simulation when no questionnaire is due."""
-        work()
-
-    def perform(self, state: int, human_action: int, robot_action: int) -> dict | None:
-        """Carry out the joint action in the embodiment before the MDP steps (presses). The
-        abstract task has no embodiment: nothing to do. Raise to refuse the step."""
-        return None
-
-
 def _likert_from(team_reward: float, accepted: int, offered: int, rng) -> dict[str, int]:
     """A synthetic participant's answers: higher for better rounds (documented in readings)."""
     base = 1 + 4 / (1 + np.exp(-(team_reward + 150.0) / 60.0))
@@ -200,7 +134,7 @@ def _likert_from(team_reward: float, accepted: int, offered: int, rng) -> dict[s
     return out
 
 
-class SimulatedIO(SessionIO):
+class SimulatedIO(Participant):
     """A synthetic participant: a simulated partner, answers by :func:`_likert_from`, optional
     printing. Same code path as a person at the keyboard."""
 
@@ -392,320 +326,396 @@ _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 def run_session(
     participant: str,
     condition: str,
-    io: SessionIO,
+    who: Participant,
     log_path: str | os.PathLike,
     *,
+    embodiments: Sequence[Embodiment] = (),
     cfg: CoLearningConfig | None = None,
     thresholds: dict | None = None,
     seed: int = 0,
     practice: bool = True,
     resume: bool = False,
     base: tuple[np.ndarray, np.ndarray] | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> SessionResult:
     """Run (or, with ``resume``, continue) a whole session; returns each round's team reward.
 
-    ``base`` is the offline (Q, Q_local) if already computed (it depends only on the seed and
+    ``who`` decides and answers (console, browser, synthetic, spoken); ``embodiments`` show the
+    state and perform the presses (the MuJoCo table, the board, a voice — any combination). ``base``
+    is the offline (Q, Q_local) if already computed (it depends only on the seed and
     ``cfg.offline_episodes``). ``thresholds``: ``{"eps_sugg": .., "eps_acc": ..}`` (fixed).
     Raises :class:`SessionAborted` (after logging it) when the participant's input closes.
     """
-    check_participant_id(participant)
-    cfg = cfg or CoLearningConfig(condition=condition)
-    if cfg.condition != condition:
-        raise InvalidParameterError(f"cfg.condition {cfg.condition!r} != condition {condition!r}")
-    log_path = Path(log_path)
-    ckpt = _checkpoint_path(log_path)
-    th = FixedThresholds(**(thresholds or {}))
-    rounds = schedule(condition, cfg, practice)
-    config = {
-        "colearning": cfg.to_dict(),
-        "thresholds": th.to_dict(),
-        "seed": seed,
-        "practice": practice,
-        "partner": io.partner.describe(),
-    }
-    robot_state = None
-    if resume:
-        log = SessionLog.open_for_resume(log_path, repair_tail=False)
+    run = SessionRun(
+        participant,
+        condition,
+        Team(who, embodiments),
+        Path(log_path),
+        cfg=cfg,
+        thresholds=thresholds,
+        seed=seed,
+        practice=practice,
+        progress=progress,
+    )
+    return run.run(resume=resume, base=base)
+
+
+class SessionRun:
+    """One run of a participant's session, new or resumed, in named steps: :meth:`open` the log
+    (or :meth:`resume` it), build the robot, then per round :meth:`catch_up` (the robot's
+    simulation between rounds, with the questionnaire due meanwhile), :meth:`replay` what the
+    log has of the round, :meth:`play` the rest, and :meth:`questionnaire` at the end."""
+
+    def __init__(
+        self,
+        participant: str,
+        condition: str,
+        team: Team,
+        log_path: Path,
+        *,
+        cfg: CoLearningConfig | None,
+        thresholds: dict | None,
+        seed: int,
+        practice: bool,
+        progress: Progress | None,
+    ) -> None:
+        check_participant_id(participant)
+        cfg = cfg or CoLearningConfig(condition=condition)
+        if cfg.condition != condition:
+            raise InvalidParameterError(
+                f"cfg.condition {cfg.condition!r} != condition {condition!r}"
+            )
+        self.participant, self.condition, self.team = participant, condition, team
+        self.log_path, self.ckpt = log_path, _checkpoint_path(log_path)
+        self.cfg, self.seed, self.practice = cfg, seed, practice
+        self.th = FixedThresholds(**(thresholds or {}))
+        self.progress = progress
+        self.rounds = schedule(condition, cfg, practice)
+        self.log: SessionLog
+        self.robot: Robot
+        self.robot_state: dict | None = None
+        self.pending: dict | None = None  # a questionnaire due after a training round
+        self.rewards: dict[str, float] = {}
+
+    # -- opening ---------------------------------------------------------------------------------
+    def open(self) -> None:
+        """A new log, its header saying how the session runs."""
+        config = {
+            "colearning": self.cfg.to_dict(),
+            "thresholds": self.th.to_dict(),
+            "seed": self.seed,
+            "practice": self.practice,
+            "partner": self.team.partner.describe(),
+        }
+        self.log = SessionLog.create(
+            self.log_path, participant=self.participant, condition=self.condition, config=config
+        )
+
+    def resume(self) -> None:
+        """The existing log, its session's numbers, and the checkpoint verified to belong to it."""
+        log = SessionLog.open_for_resume(self.log_path, repair_tail=False)
         try:
-            if log.condition != condition or log.participant != participant:
+            if log.condition != self.condition or log.participant != self.participant:
                 raise InvalidParameterError(
-                    f"{log_path} belongs to participant {log.participant!r} ({log.condition}), "
-                    f"not {participant!r} ({condition})"
+                    f"{self.log_path} belongs to participant {log.participant!r} "
+                    f"({log.condition}), not {self.participant!r} ({self.condition})"
                 )
             # The session goes on as it started: its seed, practice, thresholds and numbers.
-            config = log.header.get("config", config)
-            seed, practice = config.get("seed", seed), config.get("practice", practice)
+            config = log.header.get("config", {})
+            self.seed = config.get("seed", self.seed)
+            self.practice = config.get("practice", self.practice)
             if "thresholds" in config:
-                th = FixedThresholds(
-                    config["thresholds"]["eps_sugg"], config["thresholds"]["eps_acc"]
-                )
+                t = config["thresholds"]
+                self.th = FixedThresholds(t["eps_sugg"], t["eps_acc"])
             if "colearning" in config:
-                cfg = config_from_dict(config["colearning"])
-            rounds = schedule(condition, cfg, practice)
-            robot_state = _load_checkpoint(ckpt, log, log.records, rounds)
+                self.cfg = config_from_dict(config["colearning"])
+            self.rounds = schedule(self.condition, self.cfg, self.practice)
+            self.robot_state = _load_checkpoint(self.ckpt, log, log.records, self.rounds)
             log.repair_tail()  # only now that the resume is accepted: a refusal changes nothing
         except BaseException:
             log.close()
             raise
-    else:
-        log = SessionLog.create(
-            log_path, participant=participant, condition=condition, config=config
-        )
-    try:
+        self.log = log
+
+    def build_robot(self, base: tuple[np.ndarray, np.ndarray] | None) -> int:
+        """The robot from the offline base, or as its checkpoint has it; the first round to run."""
         if base is None:
-            if progress:
-                progress(
-                    f"offline base Q ({cfg.offline_episodes:,} episodes on the deterministic "
+            if self.progress:
+                self.progress(
+                    f"offline base Q ({self.cfg.offline_episodes:,} episodes on the deterministic "
                     "base task)"
                 )
-            base = offline_base(cfg.offline_episodes, params=cfg.params, seed=seed)
-    except BaseException:
-        log.close()
-        raise
-    robot = Robot(condition, *base)
-    prior = log.records  # the log as it stood when the session (re)started: one copy
-    done_rounds: set[tuple[str, int]] = set()
-    starts: dict[tuple[str, int], int] = {}  # round -> seq of its (first) start marker
-    for r in prior:
-        if r["kind"] == "round" and r["phase"] == "end":
-            done_rounds.add((r["session"], r["round"]))
-        elif r["kind"] == "round":
-            starts.setdefault((r["session"], r["round"]), r["seq"])
-    rewards: dict[str, float] = {}
-    for r in prior:
-        if r["kind"] == "round" and r["phase"] == "end" and r.get("team_reward") is not None:
-            rewards[f"{r['session']}/{r['round']}"] = r["team_reward"]
-    resumed_from = log.last_position() if resume else None
-    start_index = 0
-    pending: dict | None = None  # a questionnaire due after a training round
-    loaded = robot_state is not None
-    if loaded:
-        robot.load_arrays(robot_state)
-        start_index = int(robot_state["index"])
+            base = offline_base(self.cfg.offline_episodes, params=self.cfg.params, seed=self.seed)
+        self.robot = Robot(self.condition, *base)
+        if self.robot_state is None:
+            return 0
+        self.robot.load_arrays(self.robot_state)
+        return int(self.robot_state["index"])
 
-    def has_record(kind: str, session: str, rnd_no: int) -> bool:
+    # -- what the log already has ------------------------------------------------------------------
+    def _read_prior(self) -> None:
+        self.prior = self.log.records  # the log as it stood when the session (re)started
+        self.done_rounds: set[tuple[str, int]] = set()
+        self.starts: dict[tuple[str, int], int] = {}  # round -> seq of its (first) start
+        for r in self.prior:
+            if r["kind"] != "round":
+                continue
+            key = (r["session"], r["round"])
+            if r["phase"] == "end":
+                self.done_rounds.add(key)
+                if r.get("team_reward") is not None:
+                    self.rewards[f"{r['session']}/{r['round']}"] = r["team_reward"]
+            else:
+                self.starts.setdefault(key, r["seq"])
+
+    def _has_record(self, kind: str, session: str, rnd_no: int) -> bool:
         return any(
             r["kind"] == kind and r.get("session") == session and r.get("round") == rnd_no
-            for r in prior
+            for r in self.prior
         )
 
-    def record_answers(due: dict, answers: dict, reason: str) -> None:
-        full = {k: answers.get(k) for k in LIKERT}
-        extra = {"missing_reason": reason} if None in full.values() else {}
-        log.questionnaire(due["session"], due["round"], full, **extra)
-
-    def questionnaire(due: dict, work=None, label: str = "") -> None:
+    # -- the named steps ---------------------------------------------------------------------------
+    def questionnaire(self, due: dict, work=None, label: str = "") -> None:
+        """The Likert questionnaire of round ``due`` (while ``work`` runs), logged as answered."""
+        who = self.team.participant
         try:
-            answers = io.questionnaire(LIKERT, due, during=work, label=label)
+            answers = who.questionnaire(LIKERT, due, during=work, label=label)
         except SessionAborted as exc:
             if exc.answers:  # what the participant did answer is kept
-                record_answers(due, exc.answers, f"not answered: {exc.reason}")
+                self._record_answers(due, exc.answers, f"not answered: {exc.reason}")
             raise
-        record_answers(due, answers, io.missing_reason)
+        self._record_answers(due, answers, who.missing_reason)
 
-    def checkpoint(index: int, position: LogPosition) -> None:
+    def _record_answers(self, due: dict, answers: dict, reason: str) -> None:
+        full = {k: answers.get(k) for k in LIKERT}
+        extra = {"missing_reason": reason} if None in full.values() else {}
+        self.log.questionnaire(due["session"], due["round"], full, **extra)
+
+    def _checkpoint(self, index: int, position: LogPosition) -> None:
         try:
-            _save_checkpoint(ckpt, robot, index, _stamp(log, position))
+            _save_checkpoint(self.ckpt, self.robot, index, _stamp(self.log, position))
         except OSError as exc:
-            at = f"{rounds[index].session} round {rounds[index].round}"
+            at = f"{self.rounds[index].session} round {self.rounds[index].round}"
             try:
-                log.event("session stopped: the robot checkpoint could not be written",
-                          error=str(exc), before=at)  # fmt: skip
+                self.log.event("session stopped: the robot checkpoint could not be written",
+                               error=str(exc), before=at)  # fmt: skip
             except LogFileError:  # the disk is full: the error below says it all
                 pass
             raise LogFileError(
-                f"cannot write the robot checkpoint {ckpt} ({exc.strerror or exc}): the session "
-                f"stopped before {at}; the log {log_path} is valid and no .part file is left: "
-                "free space, then continue with --resume"
+                f"cannot write the robot checkpoint {self.ckpt} ({exc.strerror or exc}): the "
+                f"session stopped before {at}; the log {self.log_path} is valid and no .part "
+                "file is left: free space, then continue with --resume"
             ) from None
 
-    try:
-        if resume:
-            later = sum(1 for r in rounds[start_index + 1 :] if (r.session, r.round) in starts)
-            if loaded and later and progress:
-                progress(
-                    f"the checkpoint is of round {start_index + 1}; rebuilding the robot by "
-                    f"replaying the {later} later rounds logged since"
-                )
-            log.event(
-                RESUMED,
-                last_position=list(resumed_from) if resumed_from else None,
-                checkpoint_round=start_index if loaded else None,
-                replayed_rounds=later,
+    def catch_up(
+        self, index: int, rnd: Round, model: FireTask, model_key: tuple, from_checkpoint: bool
+    ) -> None:
+        """Before round ``index``: the robot's simulation of the round's variant (training), with
+        the questionnaire due meanwhile; then the checkpoint and the round's start marker. A
+        round the log has but the checkpoint is older than is rolled forward exactly."""
+        key = (rnd.session, rnd.round)
+        if from_checkpoint:
+            # The robot is as it was when this round started; the log has what came after.
+            if key not in self.starts:
+                self._mark_start(rnd, model_key)
+            return
+        work = None
+        if rnd.session.startswith("train"):
+            self.robot.active = rnd.variant
+            sim_seed = round_seed(self.seed, index, -2)
+
+            def work() -> None:
+                self.robot.simulate(model, self.cfg.round_episodes, self.cfg.params, sim_seed)
+
+        if key in self.starts:  # replaying: the simulation the session ran then, with its seed
+            if work is not None:
+                work()
+            self._checkpoint(index, self.log.position(self.starts[key]))  # as it was then
+            return
+        label = f"robot simulates {self.cfg.round_episodes:,} episodes"
+        if self.pending is not None:
+            self.questionnaire(self.pending, work, label)
+            self.pending = None
+        elif work is not None:
+            self.team.participant.while_robot_learns(work, label)
+        self._checkpoint(index, self.log.position())
+        self._mark_start(rnd, model_key)
+
+    def _mark_start(self, rnd: Round, model_key: tuple) -> None:
+        self.log.round_marker(rnd.session, rnd.round, "start", list(rnd.task),
+                              model=list(model_key), variant=rnd.variant)  # fmt: skip
+
+    def replay(
+        self, rnd: Round, task: FireTask, model: FireTask, play_seed: int
+    ) -> tuple[list[dict], int, float]:
+        """The round's logged steps through the robot (after a kill), rebuilding it exactly;
+        returns them with the state and reward sum they reached."""
+        key = (rnd.session, rnd.round)
+        steps_logged = self.log.completed_steps(*key) if key in self.starts else []
+        s = task.initial_states()[0]
+        total = 0.0
+        cfg = self.cfg
+        for rec in steps_logged:
+            if rnd.test:
+                self.robot.decide(model, rec["step_state"], cfg.decision_episodes, cfg,
+                                  round_seed(play_seed, 20_000, rec["step"]))  # fmt: skip
+            if not rnd.session.startswith("practice"):
+                joint = task.joint_action(*rec["joint_action"])
+                self.robot.learn_step(rec["step_state"], joint, rec["reward"],
+                                      rec["next_state_index"], rec["done"], cfg.params,
+                                      task.n_actions, all_entries=rnd.test)  # fmt: skip
+            s = rec["next_state_index"]
+            total += rec["reward"]
+        return steps_logged, s, total
+
+    def play(
+        self,
+        rnd: Round,
+        task: FireTask,
+        model: FireTask,
+        play_seed: int,
+        steps_logged: list[dict],
+        state: int,
+        total: float,
+    ) -> None:
+        """The rest of the round with the participant and the embodiments, each step logged."""
+        cfg, log, team = self.cfg, self.log, self.team
+        start_step = steps_logged[-1]["step"] + 1 if steps_logged else 0
+        if steps_logged and steps_logged[-1]["done"]:
+            start_step = cfg.horizon_rounds
+        team.round_started(rnd, task, state)
+
+        def on_step(res: StepResult) -> None:
+            texts = [m.text(task.action_names) for m in res.exchange.messages]
+            log.step(
+                session=rnd.session,
+                round=rnd.round,
+                step=res.step,
+                state=list(decode_fire(res.state)),
+                step_state=res.state,
+                initiator=res.exchange.initiator,
+                messages=res.exchange.message_dicts(task.action_names),
+                joint_action=[res.exchange.human_action, res.exchange.robot_action],
+                next_state=list(decode_fire(res.next_state)),
+                next_state_index=res.next_state,
+                reward=res.reward,
+                done=res.done,
+                seconds=res.seconds,
+                decision_seconds=res.decision_seconds,
+                thresholds={
+                    "eps_sugg": res.exchange.thresholds["eps_sugg"],
+                    "eps_acc": res.exchange.thresholds["eps_acc"],
+                },
+                q_values=_finite(res.exchange.q_values),
+                timed_out=res.exchange.timed_out,
+                decided_by=res.exchange.decided_by,
+                robot_q=res.active,
+                **({"embodiment": res.embodiment} if res.embodiment else {}),
+                task=list(rnd.task),
             )
-        else:
-            io.introduce(INTRO)
-        for index, rnd in enumerate(rounds):
-            if index < start_index:
-                continue
-            key = (rnd.session, rnd.round)
-            task = FireTask(*rnd.task, initial=rnd.initial)
-            mrng = np.random.default_rng(round_seed(seed, index))
-            model_key = approximate_model(rnd.task, cfg.model_noise, mrng)
-            model = FireTask(*model_key, initial=rnd.initial)
-            play_seed = round_seed(seed, index, -1)
+            team.step_done(task, res, texts)
 
-            def mark_start(rnd=rnd, model_key=model_key) -> None:
-                log.round_marker(
-                    rnd.session,
-                    rnd.round,
-                    "start",
-                    list(rnd.task),
-                    model=list(model_key),
-                    variant=rnd.variant,
-                )
-
-            from_checkpoint = loaded and index == start_index
-            # A round the log has but the checkpoint is older than: rolled forward exactly.
-            replaying = resume and not from_checkpoint and key in starts
-            if from_checkpoint:
-                # The robot is as it was when this round started; the log has what came after.
-                if key not in starts:
-                    mark_start()
-            else:
-                work = None
-                if rnd.session.startswith("train"):
-                    robot.active = rnd.variant
-
-                    def work(robot=robot, model=model, index=index):
-                        robot.simulate(
-                            model, cfg.round_episodes, cfg.params, round_seed(seed, index, -2)
-                        )
-
-                label = f"robot simulates {cfg.round_episodes:,} episodes"
-                if replaying:
-                    if work is not None:
-                        work()  # the simulation the session ran then, with its seed
-                    checkpoint(index, log.position(starts[key]))  # as it was then
-                else:
-                    if pending is not None:
-                        questionnaire(pending, work, label)
-                        pending = None
-                    elif work is not None:
-                        io.while_robot_learns(work, label)
-                    checkpoint(index, log.position())
-                    mark_start()
-            steps_logged = log.completed_steps(*key) if key in starts else []
-            # Replay the logged steps of this round (after a kill) to rebuild the robot exactly.
-            s = task.initial_states()[0]
-            total = 0.0
-            for rec in steps_logged:
-                if rnd.test:
-                    robot.decide(
-                        model,
-                        rec["step_state"],
-                        cfg.decision_episodes,
-                        cfg,
-                        round_seed(play_seed, 20_000, rec["step"]),
-                    )
-                if not rnd.session.startswith("practice"):
-                    joint = task.joint_action(*rec["joint_action"])
-                    robot.learn_step(
-                        rec["step_state"],
-                        joint,
-                        rec["reward"],
-                        rec["next_state_index"],
-                        rec["done"],
-                        cfg.params,
-                        task.n_actions,
-                        all_entries=rnd.test,
-                    )
-                s = rec["next_state_index"]
-                total += rec["reward"]
-            if key in done_rounds:
-                # Finished before the kill: only its questionnaire may still be due.
-                if rnd.session.startswith("train") and not has_record(
-                    "questionnaire", rnd.session, rnd.round
-                ):
-                    pending = {"team_reward": total, "session": rnd.session, "round": rnd.round}
-                continue
-            start_step = steps_logged[-1]["step"] + 1 if steps_logged else 0
-            if steps_logged and steps_logged[-1]["done"]:
-                start_step = cfg.horizon_rounds
-            io.round_started(rnd, task, s)
-
-            def on_step(res: StepResult, rnd=rnd, task=task) -> None:
-                texts = [m.text(task.action_names) for m in res.exchange.messages]
-                log.step(
-                    session=rnd.session,
-                    round=rnd.round,
-                    step=res.step,
-                    state=list(decode_fire(res.state)),
-                    step_state=res.state,
-                    initiator=res.exchange.initiator,
-                    messages=res.exchange.message_dicts(task.action_names),
-                    joint_action=[res.exchange.human_action, res.exchange.robot_action],
-                    next_state=list(decode_fire(res.next_state)),
-                    next_state_index=res.next_state,
-                    reward=res.reward,
-                    done=res.done,
-                    seconds=res.seconds,
-                    decision_seconds=res.decision_seconds,
-                    thresholds={
-                        "eps_sugg": res.exchange.thresholds["eps_sugg"],
-                        "eps_acc": res.exchange.thresholds["eps_acc"],
-                    },
-                    q_values=_finite(res.exchange.q_values),
-                    timed_out=res.exchange.timed_out,
-                    decided_by=res.exchange.decided_by,
-                    robot_q=res.active,
-                    **({"embodiment": res.embodiment} if res.embodiment else {}),
-                    task=list(rnd.task),
-                )
-                io.step_done(task, res, texts)
-
-            try:
-                steps = play_round(
-                    task,
-                    robot,
-                    io.partner,
-                    rnd,
-                    cfg,
-                    model=model,
-                    seed=play_seed,
-                    thresholds=th,
-                    start_state=s,
-                    start_step=start_step,
-                    learn=not rnd.session.startswith("practice"),
-                    on_step=on_step,
-                    time_limit=time_limit_for(rnd),
-                    execute=io.perform,
-                )
-            except SessionAborted:
-                raise
-            except Exception as exc:
-                # e.g. a press that did not register: logged, never a silent MDP step
-                log.event(
-                    f"round stopped: {exc}",
-                    session=rnd.session,
-                    round=rnd.round,
-                    error=type(exc).__name__,
-                    report=getattr(exc, "report", None) or {},
-                )
-                raise
-            total += sum(x.reward for x in steps)
-            n_steps = len(steps_logged) + len(steps)
-            log.round_marker(
-                rnd.session, rnd.round, "end", list(rnd.task), team_reward=total, steps=n_steps
-            )
-            rewards[f"{rnd.session}/{rnd.round}"] = total
-            io.round_finished(rnd, total, n_steps)
-            if rnd.session.startswith("train"):
-                pending = {"team_reward": total, "session": rnd.session, "round": rnd.round}
-        if pending is not None:
-            questionnaire(pending)
-    except (SessionAborted, KeyboardInterrupt) as exc:
-        reason = exc.reason if isinstance(exc, SessionAborted) else "interrupted (Ctrl-C)"
-        last = log.last_position()
         try:
-            log.event(ABORTED, reason=reason, last_position=list(last) if last else None)
-        except LogFileError:  # pragma: no cover - the log says what it can
-            pass
-        raise
-    finally:
-        log.close()
-    return SessionResult(participant, condition, log_path, rewards, resumed_from)
+            steps = play_round(
+                task,
+                self.robot,
+                team.partner,
+                rnd,
+                cfg,
+                model=model,
+                seed=play_seed,
+                thresholds=self.th,
+                start_state=state,
+                start_step=start_step,
+                learn=not rnd.session.startswith("practice"),
+                on_step=on_step,
+                time_limit=time_limit_for(rnd),
+                execute=team.perform,
+            )
+        except SessionAborted:
+            raise
+        except Exception as exc:
+            # e.g. a press that did not register: logged, never a silent MDP step
+            log.event(f"round stopped: {exc}", session=rnd.session, round=rnd.round,
+                      error=type(exc).__name__,
+                      report=getattr(exc, "report", None) or {})  # fmt: skip
+            raise
+        total += sum(x.reward for x in steps)
+        n_steps = len(steps_logged) + len(steps)
+        log.round_marker(
+            rnd.session, rnd.round, "end", list(rnd.task), team_reward=total, steps=n_steps
+        )
+        self.rewards[f"{rnd.session}/{rnd.round}"] = total
+        team.round_finished(rnd, total, n_steps)
+        if rnd.session.startswith("train"):
+            self.pending = {"team_reward": total, "session": rnd.session, "round": rnd.round}
+
+    # -- the whole session -------------------------------------------------------------------------
+    def run(self, *, resume: bool = False, base=None) -> SessionResult:
+        self.resume() if resume else self.open()
+        try:
+            start_index = self.build_robot(base)
+        except BaseException:
+            self.log.close()
+            raise
+        loaded = self.robot_state is not None
+        self._read_prior()
+        resumed_from = self.log.last_position() if resume else None
+        try:
+            if resume:
+                self._note_resume(start_index, loaded, resumed_from)
+            else:
+                self.team.introduce(INTRO)
+            for index, rnd in enumerate(self.rounds):
+                if index < start_index:
+                    continue
+                task = FireTask(*rnd.task, initial=rnd.initial)
+                mrng = np.random.default_rng(round_seed(self.seed, index))
+                model_key = approximate_model(rnd.task, self.cfg.model_noise, mrng)
+                model = FireTask(*model_key, initial=rnd.initial)
+                play_seed = round_seed(self.seed, index, -1)
+                self.catch_up(index, rnd, model, model_key, loaded and index == start_index)
+                steps_logged, state, total = self.replay(rnd, task, model, play_seed)
+                if (rnd.session, rnd.round) in self.done_rounds:
+                    # Finished before the kill: only its questionnaire may still be due.
+                    if rnd.session.startswith("train") and not self._has_record(
+                        "questionnaire", rnd.session, rnd.round
+                    ):
+                        self.pending = {"team_reward": total, "session": rnd.session,
+                                        "round": rnd.round}  # fmt: skip
+                    continue
+                self.play(rnd, task, model, play_seed, steps_logged, state, total)
+            if self.pending is not None:
+                self.questionnaire(self.pending)
+        except (SessionAborted, KeyboardInterrupt) as exc:
+            reason = exc.reason if isinstance(exc, SessionAborted) else "interrupted (Ctrl-C)"
+            last = self.log.last_position()
+            try:
+                self.log.event(ABORTED, reason=reason, last_position=list(last) if last else None)
+            except LogFileError:  # pragma: no cover - the log says what it can
+                pass
+            raise
+        finally:
+            self.log.close()
+        return SessionResult(
+            self.participant, self.condition, self.log_path, self.rewards, resumed_from
+        )
+
+    def _note_resume(self, start_index: int, loaded: bool, resumed_from) -> None:
+        later = sum(
+            1 for r in self.rounds[start_index + 1 :] if (r.session, r.round) in self.starts
+        )
+        if loaded and later and self.progress:
+            self.progress(
+                f"the checkpoint is of round {start_index + 1}; rebuilding the robot by "
+                f"replaying the {later} later rounds logged since"
+            )
+        self.log.event(
+            RESUMED,
+            last_position=list(resumed_from) if resumed_from else None,
+            checkpoint_round=start_index if loaded else None,
+            replayed_rounds=later,
+        )
 
 
 def _finite(d: dict) -> dict:

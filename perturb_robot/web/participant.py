@@ -25,7 +25,7 @@ from typing import Any
 from perturb_robot.domains.fire import FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
-from perturb_robot.team.session import SessionIO, run_in_thread
+from perturb_robot.team.roles import Participant, run_in_thread
 from perturb_robot.web.channel import Channel
 
 
@@ -101,7 +101,7 @@ class BrowserPartner(Partner):
         return self.channel.ask("choose", payload, turn.time_limit, parse)
 
 
-class BrowserIO(SessionIO):
+class BrowserIO(Participant):
     """The session's participant on a web page (see module docstring)."""
 
     def __init__(self, channel: Channel, clock: Callable[[], float] = time.monotonic) -> None:

@@ -273,28 +273,29 @@ class Station:
             )
         return rows
 
-    def _make_io(self, entry: Entry):
-        """The participant's page, embodied on the MuJoCo table when asked (built in the
-        session's thread, where its GL context then lives)."""
-        io = BrowserIO(entry.channel)
+    def _make_io(self, entry: Entry) -> tuple[BrowserIO, list]:
+        """The participant's page, and the MuJoCo table when asked (built in the session's
+        thread, where its GL context then lives)."""
+        embodiments: list = []
         if self.embodiment == "tabletop":
-            from perturb_robot.tabletop.embodiment import TabletopIO
+            from perturb_robot.tabletop.embodiment import TabletopEmbodiment
 
             entry.live = entry.live or LiveFrames()
             entry.channel.show(live=True)
-            return TabletopIO(io, on_frame=entry.live.push, shadows=False)
-        return io
+            embodiments.append(TabletopEmbodiment(on_frame=entry.live.push, shadows=False))
+        return BrowserIO(entry.channel), embodiments
 
     # -- the session thread ----------------------------------------------------------------------
     def _run(self, entry: Entry, resume: bool) -> None:
-        io = self.make_io(entry)
+        who, embodiments = self.make_io(entry)
         cfg = CoLearningConfig(condition=entry.condition, **self.cfg)
         try:
             run_session(
                 entry.participant,
                 entry.condition,
-                io,
+                who,
                 self.log_path(entry.participant),
+                embodiments=embodiments,
                 cfg=cfg,
                 seed=entry.seed,
                 practice=self.practice,
@@ -312,3 +313,6 @@ class Station:
         except Exception as exc:  # shown to the experimenter; the log stays as it was
             entry.state, entry.error = "error", f"{type(exc).__name__}: {exc}"
             entry.channel.show(phase="error", message=entry.error)
+        finally:
+            for e in embodiments:
+                e.close()

@@ -23,7 +23,7 @@ $("create").onsubmit = async (ev) => {
   ev.preventDefault();
   const out = $("create-result");
   try {
-    const doc = await api("/api/participants", { participant: $("pid").value, condition: $("condition").value });
+    const doc = await api("/api/participants", { participant: $("pid").value, condition: $("condition").value, speech: $("speech").checked });
     out.className = "";
     out.textContent = `created ${doc.participant} (${doc.condition}, ${doc.assignment})`;
     $("pid").value = "";
