@@ -15,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("playwright.sync_api")
@@ -333,7 +334,8 @@ def test_speech_in_the_page_is_heard_then_confirmed(tmp_path):
     if shutil.which("espeak-ng") is None:
         pytest.skip("espeak-ng (Debian) is not installed")
     wav = tmp_path / "say.wav"
-    write_wav(wav, synthesize("I will take fire bravo"))
+    quiet = np.zeros(16_000, np.int16)  # a second of silence around it: utterances end
+    write_wav(wav, np.concatenate([quiet, synthesize("I will take fire bravo"), quiet]))
     server = Server(tmp_path / "logs")
     try:
         with sync_playwright() as p:

@@ -100,13 +100,19 @@ class PageListener:
         self.mic = PageMicrophone()
         self._recognizer = recognizer
         self.heard: list[dict] = []
+        self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="page-speech", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         from perturb_robot.hardware.speech.recognizer import make_recognizer
 
-        rec = self._recognizer or make_recognizer()
+        try:
+            rec = self._recognizer or make_recognizer()
+        except Exception as exc:  # shown on the page: speech is unavailable, clicks still work
+            self.error = exc
+            self.channel.show(speech_error=str(exc))
+            return
         try:
             for hyp in rec.listen(self.mic):
                 command = hyp.command
