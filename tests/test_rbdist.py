@@ -15,6 +15,7 @@ from perturb_robot.learning.rbdist import (
     RBM,
     RBMParams,
     _sigmoid,
+    fit_batched,
     rbdist_errors,
     train_source_rbms,
     transition_data,
@@ -103,6 +104,54 @@ def test_cd_k_with_several_steps_trains(sources):
     rbm.fit(data, RBMParams(cd_steps=3, epochs=5), rng)
     assert np.all(np.isfinite(rbm.W))
     assert rbm.reconstruction_error(data) < before
+
+
+# -- batched against reference ------------------------------------------------------------------
+#: Batched (float32) and reference (float64) reconstruction errors agree to this relative
+#: tolerance; a sampled unit can flip where a uniform lies within float32 rounding of its
+#: probability, after which the two trainings drift apart slightly (measured ≤ 1.3e-3).
+BATCHED_RTOL = 1e-2
+
+
+@pytest.mark.parametrize(
+    "n, hidden, params",
+    [
+        (N_SAMPLES, N_HIDDEN, RBMParams()),
+        (500, 7, RBMParams(cd_steps=3, epochs=3, batch_size=33)),  # CD-3, a short last batch
+    ],
+)
+def test_batched_and_reference_choose_the_same_source(sources, n, hidden, params):
+    ref = train_source_rbms(sources, n, hidden, rbm=params, seed=0, method="reference")
+    bat = train_source_rbms(sources, n, hidden, rbm=params, seed=0, method="batched")
+    assert bat[0].W.dtype == np.float32 and ref[0].W.dtype == np.float64
+    for target in [*sources, FireTask(1, 5), FireTask(7, 3)]:
+        e_ref = rbdist_errors(target, ref, n, seed=3)
+        e_bat = rbdist_errors(target, bat, n, seed=3)
+        np.testing.assert_allclose(e_bat, e_ref, rtol=BATCHED_RTOL)
+        assert int(np.argmin(e_bat)) == int(np.argmin(e_ref)), (e_ref, e_bat)
+
+
+def test_batched_consumes_each_generator_as_the_reference_does(sources):
+    """Same initial weights, orders and uniforms: the generators end in the same state, and
+    with no flipped sample (CD-2, few steps) the weights agree to float32 rounding."""
+    params = RBMParams(cd_steps=2, epochs=2, batch_size=40)
+    data = np.stack([transition_data(m, 130, start="random", horizon=30, seed=i)
+                     for i, m in enumerate(sources)])  # fmt: skip
+    ref_rngs = [np.random.default_rng(10 + i) for i in range(3)]
+    ref = [RBM(data.shape[2], 9, r, params.init_scale).fit(d, params, r)
+           for d, r in zip(data, ref_rngs, strict=True)]  # fmt: skip
+    bat_rngs = [np.random.default_rng(10 + i) for i in range(3)]
+    bat = fit_batched(data, 9, params, bat_rngs)
+    for a, b, ra, rb in zip(ref, bat, ref_rngs, bat_rngs, strict=True):
+        assert ra.bit_generator.state == rb.bit_generator.state
+        np.testing.assert_allclose(b.W, a.W, atol=1e-5)
+        np.testing.assert_allclose(b.b, a.b, atol=1e-5)
+        np.testing.assert_allclose(b.c, a.c, atol=1e-5)
+
+
+def test_unknown_method_is_refused(sources):
+    with pytest.raises(InvalidParameterError, match="unknown RBDist method 'gpu'"):
+        train_source_rbms(sources, 100, 2, method="gpu")
 
 
 # -- RBDist -------------------------------------------------------------------------------------

@@ -9,6 +9,13 @@ samples, and seeds PRQL with the Q of the lowest-error source.
 
 Samples are binary codes (one-hot state digits, per-agent actions, next-state digits: see each
 domain's ``transition_features``), drawn under uniformly random joint actions.
+
+Two implementations of the same CD-k training (``method``): ``"batched"`` (default) trains all
+source RBMs at once as stacked float32 matrix products on one BLAS thread, drawing each RBM's
+uniforms from the same generator stream, in the same order, as ``"reference"`` — the plain float64
+one-RBM-at-a-time loop kept as the specification. They differ only by float32 rounding (a sampled
+unit flips where a uniform falls within rounding of its probability); tests/test_rbdist.py checks
+that both choose the same source and agree on reconstruction errors.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
@@ -23,9 +31,31 @@ from perturb_robot.learning.evaluation import sample_transitions
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.prql import PRQLResult, prql
 
+METHODS = ("batched", "reference")
+#: BLAS threads for RBDist: its products are small (a 50-row minibatch), so a second thread only
+#: adds contention — measured 5–10× slower than one thread on the shared 2-core machine.
+BLAS_THREADS = 1
+
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))  # overflow-free logistic
+
+
+def _sigmoid_(x: np.ndarray) -> np.ndarray:
+    """In-place :func:`_sigmoid` (keeps the dtype)."""
+    x *= 0.5
+    np.tanh(x, out=x)
+    x += 1.0
+    x *= 0.5
+    return x
+
+
+def check_method(method: str) -> str:
+    if method not in METHODS:
+        raise InvalidParameterError(
+            f"unknown RBDist method {method!r}: expected one of {', '.join(METHODS)}"
+        )
+    return method
 
 
 @dataclass(frozen=True)
@@ -57,6 +87,12 @@ class RBM:
         self.W = rng.normal(0.0, scale, size=(n_visible, n_hidden))
         self.b = np.zeros(n_visible)  # visible bias
         self.c = np.zeros(n_hidden)  # hidden bias
+
+    @classmethod
+    def from_arrays(cls, W: np.ndarray, b: np.ndarray, c: np.ndarray) -> RBM:
+        rbm = cls.__new__(cls)
+        rbm.W, rbm.b, rbm.c = W, b, c
+        return rbm
 
     def hidden_probs(self, v: np.ndarray) -> np.ndarray:
         return _sigmoid(v @ self.W + self.c)
@@ -92,10 +128,111 @@ class RBM:
         return self
 
     def reconstruction_error(self, data: np.ndarray) -> float:
-        """Mean squared error between v and its mean-field reconstruction p(v | p(h | v))."""
-        data = np.asarray(data, dtype=np.float64)
+        """Mean squared error between v and its mean-field reconstruction p(v | p(h | v)),
+        computed in the RBM's dtype and summed in float64."""
+        data = np.asarray(data, dtype=self.W.dtype)
         recon = self.visible_probs(self.hidden_probs(data))
-        return float(np.mean(np.sum((data - recon) ** 2, axis=1)))
+        recon -= data
+        recon *= recon
+        return float(np.mean(np.sum(recon, axis=1, dtype=np.float64)))
+
+
+def _visible_bias(data: np.ndarray) -> np.ndarray:
+    """The reference's initial visible bias: the log-odds of each unit's mean (clipped)."""
+    p = np.clip(data.mean(axis=-2), 1e-3, 1 - 1e-3)
+    return np.log(p) - np.log1p(-p)
+
+
+class _Stream:
+    """One RBM's generator, consumed exactly as the reference's loop consumes it. The reference
+    draws a last hidden sample in each CD-k chain that no update reads; this skips it with PCG64's
+    ``advance`` and keeps the buffered 32-bit half that the next permutation reads."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng, self.bg = rng, rng.bit_generator
+        self._buffer: tuple | None = None
+
+    def permutation(self, n: int) -> np.ndarray:
+        if self._buffer is not None:  # advance() dropped the buffered half: put it back
+            st = self.bg.state
+            st["has_uint32"], st["uinteger"] = self._buffer
+            self.bg.state = st
+        order = self.rng.permutation(n)
+        st = self.bg.state
+        self._buffer = (st["has_uint32"], st["uinteger"]) if "has_uint32" in st else None
+        return order
+
+    def skip(self, k: int) -> None:
+        if self._buffer is not None and hasattr(self.bg, "advance"):
+            self.bg.advance(k)
+        else:
+            self.bg.random_raw(k)
+
+    def finish(self) -> None:
+        self.permutation(0)  # restores the buffer; an empty permutation draws nothing
+
+
+def fit_batched(
+    data: np.ndarray,
+    n_hidden: int,
+    params: RBMParams,
+    rngs: list[np.random.Generator],
+    dtype: type = np.float32,
+) -> list[RBM]:
+    """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
+    with generator ``rngs[i]``: the same initial weights, minibatch orders, CD-k chains and
+    momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, as stacked products."""
+    S, n, nv = data.shape
+    nh, bs, k = n_hidden, params.batch_size, params.cd_steps
+    lr, mom, wd = params.learning_rate, params.momentum, params.weight_decay
+    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(dtype)
+    b = _visible_bias(data).astype(dtype)[:, None, :]  # (S, 1, nv)
+    c = np.zeros((S, 1, nh), dtype=dtype)
+    vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
+    X = np.asarray(data, dtype=dtype)
+    streams = [_Stream(r) for r in rngs]
+    rows = np.arange(S)[:, None]
+    n_draw = bs * nh + (k - 1) * bs * (nv + nh) + bs * nv  # all but the unread last sample
+    U = np.empty((S, n_draw))
+    for _ in range(params.epochs):
+        orders = np.stack([st.permutation(n) for st in streams])
+        for start in range(0, n, bs):
+            m = min(bs, n - start)
+            draw = m * nh + (k - 1) * m * (nv + nh) + m * nv
+            for i, st in enumerate(streams):
+                st.rng.random(out=U[i, :draw])
+                st.skip(m * nh)
+            v0 = X[rows, orders[:, start : start + m]]  # (S, m, nv)
+            ph0 = _sigmoid_(np.matmul(v0, W) + c)
+            pos = 0
+            h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph0).astype(dtype)
+            pos += m * nh
+            Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
+            for step in range(k):
+                pv = _sigmoid_(np.matmul(h, Wt) + b)
+                v = (U[:, pos : pos + m * nv].reshape(S, m, nv) < pv).astype(dtype)
+                pos += m * nv
+                ph = _sigmoid_(np.matmul(v, W) + c)
+                if step < k - 1:
+                    h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph).astype(dtype)
+                    pos += m * nh
+            # positive minus negative statistics as one product: [v0; −v]ᵀ [ph0; ph]
+            V2 = np.concatenate((v0, np.negative(v)), axis=1)
+            grad = np.matmul(V2.transpose(0, 2, 1), np.concatenate((ph0, ph), axis=1))
+            grad *= lr / m
+            vW *= mom
+            vW += grad
+            vW -= (lr * wd) * W
+            vb *= mom
+            vb += (lr / m) * V2.sum(axis=1, keepdims=True)
+            vc *= mom
+            vc += (lr / m) * (ph0.sum(axis=1, keepdims=True) - ph.sum(axis=1, keepdims=True))
+            W += vW
+            b += vb
+            c += vc
+    for st in streams:
+        st.finish()
+    return [RBM.from_arrays(W[i], b[i, 0], c[i, 0]) for i in range(S)]
 
 
 def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
@@ -112,18 +249,25 @@ def train_source_rbms(
     rbm: RBMParams = RBMParams(),
     horizon: int = 30,
     seed: int = 0,
+    method: str = "batched",
 ) -> list[RBM]:
-    """One RBM per source task, each on ``n_samples`` samples from its random start states."""
+    """One RBM per source task, each on ``n_samples`` samples from its random start states
+    (``method``: see the module docstring; both consume the same seeds the same way)."""
     n_hidden = check_positive_int("n_hidden", n_hidden)
+    check_method(method)
     seeds = np.random.SeedSequence(seed).generate_state(2 * len(sources))
-    out = []
-    for i, mdp in enumerate(sources):
-        data = transition_data(
-            mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i])
-        )
-        rng = np.random.default_rng(int(seeds[2 * i + 1]))
-        out.append(RBM(data.shape[1], n_hidden, rng, rbm.init_scale).fit(data, rbm, rng))
-    return out
+    datas = [
+        transition_data(mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i]))
+        for i, mdp in enumerate(sources)
+    ]
+    rngs = [np.random.default_rng(int(seeds[2 * i + 1])) for i in range(len(sources))]
+    with threadpool_limits(BLAS_THREADS, user_api="blas"):
+        if method == "batched":
+            return fit_batched(np.stack(datas), n_hidden, rbm, rngs)
+        return [
+            RBM(d.shape[1], n_hidden, r, rbm.init_scale).fit(d, rbm, r)
+            for d, r in zip(datas, rngs, strict=True)
+        ]
 
 
 @dataclass
@@ -151,7 +295,8 @@ def rbdist_errors(
 ) -> np.ndarray:
     """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM."""
     data = transition_data(target, n_samples, start=start, horizon=horizon, seed=seed)
-    return np.array([r.reconstruction_error(data) for r in rbms])
+    with threadpool_limits(BLAS_THREADS, user_api="blas"):
+        return np.array([r.reconstruction_error(data) for r in rbms])
 
 
 def prql_rbdist(
@@ -168,9 +313,11 @@ def prql_rbdist(
     params: QParams = QParams(),
     transfer: TransferParams = TransferParams(),
     seed: int = 0,
+    method: str = "batched",
 ) -> RBDistResult:
     """The whole PRQL-RBDist pipeline: RBMs on the sources (unless ``rbms`` are given, trained
-    with ``n_hidden`` units), the target's samples scored, PRQL seeded with the winner."""
+    with ``n_hidden`` units by ``method``), the target's samples scored, PRQL seeded with the
+    winner."""
     if len(sources) != len(library):
         raise InvalidParameterError(
             f"{len(sources)} source tasks but {len(library)} library Q's: one Q per source"
@@ -178,8 +325,9 @@ def prql_rbdist(
     s_rbm, s_target, s_prql = (int(x) for x in np.random.SeedSequence(seed).generate_state(3))
     if rbms is None:
         rbms = train_source_rbms(
-            sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm
-        )
+            sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
+            method=method,
+        )  # fmt: skip
     errors = rbdist_errors(
         target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target
     )
