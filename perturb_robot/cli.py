@@ -23,11 +23,11 @@ PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # t
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
 
-def _bar(desc: str, total: int):
-    """A tqdm progress bar on stderr (silent when stderr is not a terminal)."""
-    from tqdm import tqdm
+def _bar(desc: str, total: int, unit: str = "run"):
+    """Progress on stderr: a bar on a terminal, else a line every 10 s and at the end."""
+    from perturb_robot.progress import progress
 
-    return tqdm(total=total, desc=desc, unit="run", disable=None, leave=False, file=sys.stderr)
+    return progress(desc, total, unit=unit)
 
 
 def _write_json(path: str | None, doc: dict) -> None:
@@ -178,15 +178,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         pass
 
     names = args.only or list(CASES)
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=len(names) + (0 if args.no_compile else 1),
-        desc="bench",
-        disable=None,
-        leave=False,
-        file=sys.stderr,
-    )
+    bar = _bar("bench", len(names) + (0 if args.no_compile else 1), unit="case")
 
     def progress(name: str) -> None:
         bar.set_postfix_str(name)
