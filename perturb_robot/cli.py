@@ -170,6 +170,32 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
+    if args.scaling:
+        from perturb_robot.experiments.bench import (
+            SCALING_HIDDEN,
+            SCALING_K,
+            SCALING_N,
+            SCALING_SAMPLES,
+            format_scaling,
+            plot_scaling,
+            run_scaling,
+        )  # fmt: skip
+
+        total = len(SCALING_N) + len(SCALING_K) + len(SCALING_SAMPLES) + len(SCALING_HIDDEN)
+        bar = _bar("bench --scaling", total, unit="point")
+
+        def step(name: str) -> None:
+            bar.set_postfix_str(name)
+            bar.update(1)
+
+        out = run_scaling(repeats=args.repeats, progress=step)
+        bar.close()
+        print(format_scaling(out))
+        return _finish(args, out, plot_scaling)
+    if args.plot:
+        print("perturb-robot bench: error: --plot needs --scaling", file=sys.stderr)
+        return EXIT_USAGE
+
     try:  # the MuJoCo layer adds its measures when it is installed
         from perturb_robot.tabletop.bench import register_all
 
@@ -567,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
+    b.add_argument("--scaling", action="store_true", help="cost growth: AdaPT vs N, K; RBDist "
+                   "vs samples, hidden units; fitted log-log exponents")  # fmt: skip
+    b.add_argument("--plot", metavar="PNG", help="with --scaling: the log-log plot")
     b.add_argument("--json", metavar="PATH")
     b.set_defaults(func=cmd_bench)
 

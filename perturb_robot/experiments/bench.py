@@ -100,6 +100,19 @@ def _decision_fire(ctx):
     return lambda: adapt(task, lib.Q, 1500, library_local=lib.Q_local.copy(), seed=next(it))
 
 
+def _decision_budget_fire(ctx):
+    from perturb_robot.learning import adapt
+
+    lib, task, it = _library(ctx, "fire"), _fire_task(), iter(range(10**9))
+    return lambda: adapt(task, lib.Q, DECISION_EPISODES, library_local=lib.Q_local.copy(),
+                         seed=next(it))  # fmt: skip
+
+
+#: The robot's decision budget (issue 13): this many AdaPT fire episodes inside the paper's
+#: 250 ms human reaction time (§7.2), i.e. <= 2.5 µs per episode.
+DECISION_EPISODES = 100_000
+
+
 def _rbdist(domain: str, hidden: int):
     def setup(ctx):
         from perturb_robot.learning import prql_rbdist
@@ -154,6 +167,17 @@ register(
         0.25,
         "§7.2: 250 ms reaction time",
         0.010,
+    )
+)
+register(
+    BenchCase(
+        "decision_budget_fire",
+        f"{DECISION_EPISODES:,} AdaPT fire episodes (3 Q's and local Q's) in the reaction time",
+        _decision_budget_fire,
+        0.25,
+        "§7.2: 250 ms reaction time",
+        0.25,
+        repeats=7,
     )
 )
 register(
@@ -293,11 +317,12 @@ def run_bench(
         fn = case.setup(ctx)
         if case.warm:
             fn()  # first call: any lazy compile or allocation outside the timing
-        times, metrics = [], {}
+        times, cpu, metrics = [], [], {}
         for _ in range(case.repeats or repeats):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             out = fn()
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             if isinstance(out, dict) and "bench_metrics" in out:
                 metrics = out["bench_metrics"]
         sec = float(np.median(times))
@@ -306,6 +331,9 @@ def run_bench(
             "what": case.what,
             "seconds": sec,
             "min_seconds": float(min(times)),
+            # this process's CPU time: on a shared machine, wall time also counts other jobs
+            "cpu_seconds": float(np.median(cpu)),
+            "load": os.getloadavg()[0],
             "repeats": len(times),
             "paper_seconds": case.paper_seconds,
             "paper_note": case.paper_note,
@@ -349,14 +377,21 @@ def _fmt_s(x: float | None) -> str:
 
 
 def format_bench(out: dict) -> str:
-    lines = [f"{'name':<22} {'measured':>11} {'paper':>10} {'target':>10}  {'ok':<4} speed-up"]
+    lines = [
+        f"{'name':<24} {'measured':>11} {'cpu':>10} {'paper':>10} {'target':>10}  {'ok':<4} "
+        "speed-up"
+    ]
     for r in out["results"]:
         ok = {None: "", True: "yes", False: "NO"}[r["meets_target"]]
         sp = "" if r["speedup_vs_paper"] is None else f"{r['speedup_vs_paper']:,.0f}×"
         lines.append(
-            f"{r['name']:<22} {_fmt_s(r['seconds']):>11} {_fmt_s(r['paper_seconds']):>10} "
-            f"{_fmt_s(r['target_seconds']):>10}  {ok:<4} {sp}"
+            f"{r['name']:<24} {_fmt_s(r['seconds']):>11} {_fmt_s(r.get('cpu_seconds')):>10} "
+            f"{_fmt_s(r['paper_seconds']):>10} {_fmt_s(r['target_seconds']):>10}  {ok:<4} {sp}"
         )
+    loads = [r["load"] for r in out["results"] if "load" in r]
+    if loads:
+        lines.append(f"load average while measuring: {min(loads):.1f}–{max(loads):.1f} "
+                     f"on {out.get('machine', {}).get('cpus', '?')} CPUs")  # fmt: skip
     if "compile" in out:
         c = out["compile"]
         lines.append(
@@ -364,3 +399,159 @@ def format_bench(out: dict) -> str:
             f"later processes (cached): {c['warm']['process_seconds']:.1f} s"
         )
     return "\n".join(lines)
+
+
+# -- cost growth (bench --scaling) ------------------------------------------------------------
+#: AdaPT: library sizes N (at K = 2,000) and episode counts K (at N = 3), fire task.
+SCALING_N = (3, 6, 12, 24)
+SCALING_K = (1000, 2000, 4000, 8000)
+#: RBDist (train the source RBMs + score the target), fire: samples (at 100 hidden units) and
+#: hidden units (at 5,000 samples).
+SCALING_SAMPLES = (1250, 2500, 5000, 10000)
+SCALING_HIDDEN = (5, 25, 100, 500)
+SCALING_BASE = {"K": 2000, "N": 3, "samples": 5000, "hidden": 100}
+
+
+def fit_exponent(x: Sequence[float], y: Sequence[float]) -> dict:
+    """Least-squares fit of log y = b log x + log a: ``{"exponent": b, "coefficient": a}``."""
+    lx, ly = np.log(np.asarray(x, dtype=float)), np.log(np.asarray(y, dtype=float))
+    b, log_a = np.polyfit(lx, ly, 1)
+    return {"exponent": float(b), "coefficient": float(np.exp(log_a))}
+
+
+def _time(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``repeats`` calls."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def _series(name: str, param: str, values, make, repeats: int, progress) -> dict:
+    points = []
+    for v in values:
+        if progress:
+            progress(f"{name} {param}={v}")
+        fn = make(v)
+        fn()  # a first call outside the timing (compile, allocation)
+        wall, cpu = _time(fn, repeats)
+        points.append({param: v, "seconds": wall, "cpu_seconds": cpu})
+    xs = [p[param] for p in points]
+    return {
+        "name": name,
+        "param": param,
+        "points": points,
+        "fit": fit_exponent(xs, [p["seconds"] for p in points]),
+        "fit_cpu": fit_exponent(xs, [p["cpu_seconds"] for p in points]),
+    }
+
+
+def run_scaling(
+    *,
+    n_values: Sequence[int] = SCALING_N,
+    k_values: Sequence[int] = SCALING_K,
+    sample_values: Sequence[int] = SCALING_SAMPLES,
+    hidden_values: Sequence[int] = SCALING_HIDDEN,
+    repeats: int = 3,
+    rbdist_repeats: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Time AdaPT against the library size N and the episodes K, and RBDist against its samples
+    and hidden units (fire task, the paper's library), and fit each log-log exponent. A library
+    of N > 3 repeats the three learned source Q's."""
+    from perturb_robot.learning import adapt
+    from perturb_robot.learning.rbdist import rbdist_errors, train_source_rbms
+    from perturb_robot.learning.warmup import warm_up
+
+    repeats = check_positive_int("repeats", repeats)
+    rbdist_repeats = check_positive_int("rbdist_repeats", rbdist_repeats)
+    for label, vals in (("N", n_values), ("K", k_values), ("samples", sample_values),
+                        ("hidden", hidden_values)):  # fmt: skip
+        if len(vals) < 2 or any(int(v) != v or v < 1 for v in vals):
+            raise InvalidParameterError(
+                f"{label} values {list(vals)}: need at least two positive integers to fit"
+            )
+    warm_up()
+    ctx: dict = {}
+    lib, task = _library(ctx, "fire"), _fire_task()
+    base = SCALING_BASE
+
+    def adapt_n(n: int):
+        Q = np.concatenate([lib.Q] * -(-n // len(lib.Q)))[:n]
+        it = iter(range(10**9))
+        return lambda: adapt(task, Q, base["K"], seed=next(it))
+
+    def adapt_k(k: int):
+        it = iter(range(10**9))
+        return lambda: adapt(task, lib.Q[: base["N"]], k, seed=next(it))
+
+    def rbdist(samples: int, hidden: int):
+        it = iter(range(10**9))
+
+        def run():
+            seed = next(it)
+            rbms = train_source_rbms(lib.tasks, samples, hidden, seed=seed)
+            return rbdist_errors(task, rbms, samples, seed=seed + 1)
+
+        return run
+
+    series = [
+        _series("adapt", "N", n_values, adapt_n, repeats, progress),
+        _series("adapt", "K", k_values, adapt_k, repeats, progress),
+        _series("rbdist", "samples", sample_values,
+                lambda n: rbdist(n, base["hidden"]), rbdist_repeats, progress),
+        _series("rbdist", "hidden", hidden_values,
+                lambda h: rbdist(base["samples"], h), rbdist_repeats, progress),
+    ]  # fmt: skip
+    return {
+        "series": series,
+        "fixed": dict(base),
+        "library_training_seconds": ctx.get("library_fire_seconds"),
+        "machine": machine_info(),
+        "load": os.getloadavg()[0],
+    }
+
+
+def format_scaling(out: dict) -> str:
+    """One line per series: the points and the fitted exponent (wall and CPU time)."""
+    fixed = out["fixed"]
+    held = {
+        "N": f"K={fixed['K']:,}",
+        "K": f"N={fixed['N']}",
+        "samples": f"{fixed['hidden']} hidden",
+        "hidden": f"{fixed['samples']:,} samples",
+    }
+    lines = []
+    for s in out["series"]:
+        pts = ", ".join(f"{p[s['param']]:,}: {_fmt_s(p['seconds'])}" for p in s["points"])
+        lines.append(
+            f"{s['name']:<6} vs {s['param']:<7} ({held[s['param']]}): exponent "
+            f"{s['fit']['exponent']:.2f} (cpu {s['fit_cpu']['exponent']:.2f})  [{pts}]"
+        )
+    lines.append(f"load average {out['load']:.1f} on {out['machine']['cpus']} CPUs")
+    return "\n".join(lines)
+
+
+def plot_scaling(out: dict, path) -> object:
+    """Log-log panels, one per series, with the fitted power law."""
+    from perturb_robot.experiments.plots import _pyplot, save_figure
+
+    plt = _pyplot()
+    series = out["series"]
+    fig, axes = plt.subplots(1, len(series), figsize=(3.2 * len(series), 3.2), dpi=120)
+    for ax, s in zip(np.atleast_1d(axes), series, strict=True):
+        x = np.array([p[s["param"]] for p in s["points"]], dtype=float)
+        y = np.array([p["seconds"] for p in s["points"]])
+        ax.loglog(x, y, "o", color="#1b9e77" if s["name"] == "adapt" else "#d95f02")
+        f = s["fit"]
+        xs = np.geomspace(x.min(), x.max(), 50)
+        ax.loglog(xs, f["coefficient"] * xs ** f["exponent"], "-", color="black", lw=0.8,
+                  label=f"slope {f['exponent']:.2f}")  # fmt: skip
+        ax.set_xlabel(s["param"])
+        ax.set_ylabel("seconds")
+        ax.set_title("AdaPT" if s["name"] == "adapt" else "RBDist", fontsize=9)
+        ax.legend(fontsize=8)
+    return save_figure(fig, path)
