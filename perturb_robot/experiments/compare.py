@@ -6,20 +6,16 @@ library, then its learned Q is scored by the mean return of greedy executions of
 mean over runs, PRQL's mean and min–max over its priors (uninformative, then each source's Q) and
 PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do.
 
-Runs are independent and seeded from ``(seed, run)``, so ``jobs > 1`` gives results identical to
-a serial run. The source RBMs of PRQL-RBDist do not depend on the target, so each run trains them
-once and reuses them across its test tasks; the time reported for a PRQL-RBDist call still
-includes that training.
+Runs are independent and seeded from ``(seed, run)``, so ``jobs > 1`` or a Ray cluster gives
+results identical to a serial run. The source RBMs of PRQL-RBDist do not depend on the target, so
+each run trains them once and reuses them across its test tasks; the time reported for a
+PRQL-RBDist call still includes that training.
 """
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing as mp
-import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -28,6 +24,8 @@ from perturb_robot.domains import START_MODES, TeamMDP, check_domain, make_task
 from perturb_robot.domains import fire as fire_mod
 from perturb_robot.domains import gridworld as grid_mod
 from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.executor import check_cluster, run_map
+from perturb_robot.executor import single_threaded_blas_env as single_threaded_blas_env
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.evaluation import EVAL_MODES, evaluate
 from perturb_robot.learning.library import QLibrary, train_library
@@ -202,31 +200,9 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
     return {"values": values, "seconds": seconds}
 
 
-_WORKER: dict = {}
-_BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def single_threaded_blas_env():
-    old = {k: os.environ.get(k) for k in _BLAS_VARS}
-    os.environ.update({k: "1" for k in _BLAS_VARS})
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-def _worker_init(cfg: CompareConfig, library: QLibrary) -> None:
-    _WORKER["cfg"], _WORKER["library"] = cfg, library
-    warm_up()
-
-
-def _worker_run(run: int) -> tuple[int, dict]:
-    return run, run_once(_WORKER["cfg"], _WORKER["library"], run)
+def _run_item(shared: tuple, run: int) -> dict:
+    cfg, library = shared
+    return run_once(cfg, library, run)
 
 
 def get_library(cfg: CompareConfig, library: QLibrary | None, progress=None) -> QLibrary:
@@ -247,37 +223,27 @@ def compare(
     library: QLibrary | None = None,
     *,
     jobs: int = 1,
+    cluster: str | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Run the comparison; returns the JSON-ready result (see module docstring).
 
     ``library`` defaults to one trained on the paper's source tasks with ``train_episodes``.
+    The runs go through :func:`perturb_robot.executor.run_map`: ``jobs`` local processes, or
+    ``cluster`` ("ray", "ray://HOST:PORT"); the results are the serial run's either way.
     ``progress`` is called with 1 after each finished run.
     """
     jobs = check_positive_int("jobs", jobs)
+    cluster = check_cluster(cluster)
     warm_up()
     t0 = time.perf_counter()
     library = get_library(cfg, library)
     train_seconds = time.perf_counter() - t0
-    runs: dict[int, dict] = {}
-    if jobs == 1 or cfg.runs == 1:
-        for r in range(cfg.runs):
-            runs[r] = run_once(cfg, library, r)
-            if progress:
-                progress(1)
-    else:
-        # Fresh interpreters with one BLAS thread each: jobs processes share the cores without
-        # oversubscription, and numba's cache makes their start cheap.
-        pool = ProcessPoolExecutor(
-            max_workers=min(jobs, cfg.runs), mp_context=mp.get_context("spawn"),
-            initializer=_worker_init, initargs=(cfg, library),
-        )  # fmt: skip
-        with single_threaded_blas_env(), pool:
-            for r, res in pool.map(_worker_run, range(cfg.runs)):
-                runs[r] = res
-                if progress:
-                    progress(1)
-    result = aggregate(cfg, library, [runs[r] for r in range(cfg.runs)])
+    runs = run_map(
+        _run_item, range(cfg.runs), shared=(cfg, library), jobs=jobs, cluster=cluster,
+        init=warm_up, progress=progress,
+    )  # fmt: skip
+    result = aggregate(cfg, library, runs)
     result["seconds"]["library_training"] = train_seconds
     result["seconds"]["total"] = time.perf_counter() - t0
     return result

@@ -64,6 +64,7 @@ def reproduce(
     profile: str = "quick",
     seed: int = 0,
     jobs: int = 1,
+    cluster: str | None = None,
     alternatives: bool = True,
     overrides: dict | None = None,
     progress_factory: Callable[[str, int], Callable[[int], None]] | None = None,
@@ -72,7 +73,8 @@ def reproduce(
 
     ``overrides`` (optional) are CompareConfig fields applied to every comparison (e.g. fewer
     episodes for a smoke test). ``progress_factory(label, total)`` (optional) returns a callback
-    advanced once per run.
+    advanced once per run. ``jobs``/``cluster``: where the runs go (see
+    :func:`perturb_robot.executor.run_map`); the results do not depend on it.
     """
     from perturb_robot.experiments.plots import plot_compare
 
@@ -92,7 +94,7 @@ def reproduce(
         if lib_prog:
             lib_prog(1)
         prog = progress_factory(f"{domain} compare", cfg.runs) if progress_factory else None
-        res = compare(cfg, libraries[domain], jobs=jobs, progress=prog)
+        res = compare(cfg, libraries[domain], jobs=jobs, cluster=cluster, progress=prog)
         plot_compare(res, out_dir / f"{domain}.png")
         doc["domains"][domain] = res
     if alternatives:
@@ -112,7 +114,7 @@ def reproduce(
                 "algorithms": ("adapt", "prql", "q_learning"),
             }
             cfg = CompareConfig(**kw)
-            res = compare(cfg, libraries["fire"], jobs=jobs, progress=prog)
+            res = compare(cfg, libraries["fire"], jobs=jobs, cluster=cluster, progress=prog)
             rows.append(
                 {
                     "start": start,

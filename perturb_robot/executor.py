@@ -1,0 +1,159 @@
+"""One executor for independent runs: in this process, in local worker processes, or on an
+existing Ray cluster.
+
+``run_map(fn, items, shared=...)`` returns ``[fn(shared, item) for item in items]`` in item order
+whatever the backend and the number of workers: each run takes its seed from its item (never from
+which worker ran it or when), so a parallel or cluster run gives the serial run's results.
+
+Backends (``cluster``): ``None`` — local; ``jobs == 1`` runs here, ``jobs > 1`` in that many fresh
+interpreters with one BLAS thread each. ``"ray"`` — the Ray instance this process already started
+(``ray.init``), else the cluster that ``RAY_ADDRESS`` or a local ``ray start`` names;
+``"ray://HOST:PORT"`` — a remote cluster through Ray Client. Ray is an optional extra
+(``pip install 'perturb-robot[cluster]'``). ``fn`` must be a module-level function.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+from perturb_robot.errors import InvalidParameterError, check_positive_int
+
+BACKENDS = ("local", "ray", "ray://HOST:PORT")
+_BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+_WORKER: dict = {}
+
+
+def check_cluster(cluster: str | None) -> str | None:
+    """``None``/``"local"`` → ``None``; ``"ray"`` or ``"ray://HOST:PORT"`` as given."""
+    if cluster in (None, "", "local"):
+        return None
+    if cluster == "ray":
+        return cluster
+    if isinstance(cluster, str) and cluster.startswith("ray://"):
+        host, _, port = cluster.removeprefix("ray://").rpartition(":")
+        if host and port.isdigit():
+            return cluster
+    raise InvalidParameterError(
+        f"cluster {cluster!r}: expected one of local, ray, ray://HOST:PORT (e.g. ray://head:10001)"
+    )
+
+
+@contextlib.contextmanager
+def single_threaded_blas_env() -> Iterator[None]:
+    """Worker processes started inside get one BLAS thread each (no oversubscription)."""
+    old = {k: os.environ.get(k) for k in _BLAS_VARS}
+    os.environ.update({k: "1" for k in _BLAS_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _init(shared: Any, init: Callable[[], None] | None) -> None:
+    _WORKER["shared"] = shared
+    if init is not None:
+        init()
+
+
+def _call(fn: Callable, item: Any) -> Any:
+    return fn(_WORKER["shared"], item)
+
+
+def run_map(
+    fn: Callable[[Any, Any], Any],
+    items: Sequence[Any],
+    *,
+    shared: Any = None,
+    jobs: int = 1,
+    cluster: str | None = None,
+    init: Callable[[], None] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list:
+    """``[fn(shared, item) for item in items]`` on the chosen backend (module docstring).
+
+    ``shared`` is sent once per worker (once per cluster for Ray); ``init`` runs once per worker
+    process before its first item (e.g. loading compiled kernels); ``progress(1)`` follows each
+    finished item. ``jobs`` is the number of local workers; Ray schedules every item on the
+    cluster's CPUs, one CPU each.
+    """
+    jobs = check_positive_int("jobs", jobs)
+    cluster = check_cluster(cluster)
+    items = list(items)
+    if cluster is not None:
+        return _run_ray(fn, items, shared, jobs, cluster, init, progress)
+    out: list = [None] * len(items)
+    if jobs == 1 or len(items) <= 1:
+        if init is not None:
+            init()
+        for i, item in enumerate(items):
+            out[i] = fn(shared, item)
+            if progress:
+                progress(1)
+        return out
+    pool = ProcessPoolExecutor(
+        max_workers=min(jobs, len(items)), mp_context=mp.get_context("spawn"),
+        initializer=_init, initargs=(shared, init),
+    )  # fmt: skip
+    with single_threaded_blas_env(), pool:
+        futures = {pool.submit(_call, fn, item): i for i, item in enumerate(items)}
+        for f in as_completed(futures):
+            out[futures[f]] = f.result()
+            if progress:
+                progress(1)
+    return out
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError as exc:
+        raise InvalidParameterError(
+            "cluster 'ray' needs Ray: pip install 'perturb-robot[cluster]' (or use local)"
+        ) from exc
+    return ray
+
+
+def connect_ray(cluster: str):
+    """The Ray module, connected: the instance already started here, else ``cluster``'s."""
+    ray = _ray()
+    if not ray.is_initialized():
+        address = "auto" if cluster == "ray" else cluster
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    return ray
+
+
+_RAY_TASK: dict = {}
+
+
+def _ray_body(fn: Callable, shared: Any, init: Callable[[], None] | None, item: Any) -> Any:
+    # Runs in a Ray worker process; ``init`` once per process.
+    if init is not None and not _WORKER.get("ray_init_done"):
+        init()
+        _WORKER["ray_init_done"] = True
+    return fn(shared, item)
+
+
+def _run_ray(fn, items, shared, jobs, cluster, init, progress) -> list:
+    ray = connect_ray(cluster)
+    if "task" not in _RAY_TASK:
+        _RAY_TASK["task"] = ray.remote(num_cpus=1)(_ray_body)
+    task = _RAY_TASK["task"]
+    ref = ray.put(shared)
+    pending = {task.remote(fn, ref, init, item): i for i, item in enumerate(items)}
+    out: list = [None] * len(items)
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for d in done:
+            out[pending.pop(d)] = ray.get(d)
+            if progress:
+                progress(1)
+    return out

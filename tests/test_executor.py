@@ -1,0 +1,82 @@
+"""One executor for independent runs: the serial results, in item order, whatever the backend
+(this process, local worker processes, a local Ray instance)."""
+
+from __future__ import annotations
+
+import operator
+import os
+
+import pytest
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.executor import check_cluster, run_map, single_threaded_blas_env
+
+
+def test_serial_map_in_order_with_progress():
+    calls = []
+    assert run_map(operator.pow, [3, 0, 2], shared=2, progress=calls.append) == [8, 1, 4]
+    assert calls == [1, 1, 1]
+    assert run_map(operator.add, [], shared=1) == []
+
+
+def test_local_processes_keep_item_order():
+    calls = []
+    items = list(range(7))
+    out = run_map(operator.mul, items, shared=3, jobs=2, progress=calls.append)
+    assert out == [3 * i for i in items] and calls == [1] * 7
+
+
+@pytest.mark.parametrize("good", [None, "", "local", "ray", "ray://head:10001", "ray://[::1]:1"])
+def test_cluster_values(good):
+    assert check_cluster(good) == (None if good in (None, "", "local") else good)
+
+
+@pytest.mark.parametrize("bad", ["dask", "ray://head", "ray://:10001", "ray://h:port", "rays"])
+def test_bad_cluster_values_are_refused(bad):
+    with pytest.raises(InvalidParameterError, match=r"expected one of local, ray, ray://HOST:PORT"):
+        check_cluster(bad)
+
+
+def test_bad_jobs_are_refused():
+    with pytest.raises(InvalidParameterError, match="jobs"):
+        run_map(operator.add, [1], shared=1, jobs=0)
+
+
+def test_blas_env_is_restored(monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "4")
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    with single_threaded_blas_env():
+        assert os.environ["OMP_NUM_THREADS"] == os.environ["OPENBLAS_NUM_THREADS"] == "1"
+    assert os.environ["OMP_NUM_THREADS"] == "4" and "OPENBLAS_NUM_THREADS" not in os.environ
+
+
+# -- a local Ray instance -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ray_local():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_map_in_order(ray_local):
+    calls = []
+    out = run_map(operator.mul, list(range(6)), shared=5, cluster="ray", progress=calls.append)
+    assert out == [0, 5, 10, 15, 20, 25] and calls == [1] * 6
+
+
+def test_ray_compare_equals_the_serial_run(ray_local):
+    from perturb_robot.experiments.compare import CompareConfig, compare, get_library
+
+    cfg = CompareConfig(
+        domain="fire", tasks=[(1, 9)], runs=3, episodes=40, train_episodes=2000,
+        eval_episodes=5, hidden=(2,), rbdist_samples=100, seed=5,
+    )  # fmt: skip
+    library = get_library(cfg, None)
+    serial = compare(cfg, library, jobs=1)
+    on_ray = compare(cfg, library, cluster="ray")
+    local = compare(cfg, library, jobs=2)
+    assert on_ray["tasks"] == serial["tasks"] == local["tasks"]
+    assert [t["algorithms"]["adapt"]["runs"] for t in on_ray["tasks"]] == [
+        t["algorithms"]["adapt"]["runs"] for t in serial["tasks"]
+    ]
