@@ -413,10 +413,18 @@ SCALING_BASE = {"K": 2000, "N": 3, "samples": 5000, "hidden": 100}
 
 
 def fit_exponent(x: Sequence[float], y: Sequence[float]) -> dict:
-    """Least-squares fit of log y = b log x + log a: ``{"exponent": b, "coefficient": a}``."""
-    lx, ly = np.log(np.asarray(x, dtype=float)), np.log(np.asarray(y, dtype=float))
-    b, log_a = np.polyfit(lx, ly, 1)
-    return {"exponent": float(b), "coefficient": float(np.exp(log_a))}
+    """Least-squares fits of log y = b log x + log a (``exponent`` b, ``coefficient`` a) and of
+    y = c + d x (``fixed_seconds`` c, ``seconds_per_unit`` d: a fixed cost beside a linear one
+    shows as a log-log exponent below 1)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    b, log_a = np.polyfit(np.log(x), np.log(y), 1)
+    d, c = np.polyfit(x, y, 1)
+    return {
+        "exponent": float(b),
+        "coefficient": float(np.exp(log_a)),
+        "fixed_seconds": float(c),
+        "seconds_per_unit": float(d),
+    }
 
 
 def _time(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
@@ -515,6 +523,9 @@ def run_scaling(
     }
 
 
+_UNITS = {"N": "library Q", "K": "episode", "samples": "sample", "hidden": "hidden unit"}
+
+
 def format_scaling(out: dict) -> str:
     """One line per series: the points and the fitted exponent (wall and CPU time)."""
     fixed = out["fixed"]
@@ -527,9 +538,12 @@ def format_scaling(out: dict) -> str:
     lines = []
     for s in out["series"]:
         pts = ", ".join(f"{p[s['param']]:,}: {_fmt_s(p['seconds'])}" for p in s["points"])
+        f = s["fit"]
         lines.append(
             f"{s['name']:<6} vs {s['param']:<7} ({held[s['param']]}): exponent "
-            f"{s['fit']['exponent']:.2f} (cpu {s['fit_cpu']['exponent']:.2f})  [{pts}]"
+            f"{f['exponent']:.2f} (cpu {s['fit_cpu']['exponent']:.2f}); linear fit "
+            f"{_fmt_s(f['fixed_seconds'])} + {f['seconds_per_unit'] * 1e6:,.1f} µs per "
+            f"{_UNITS[s['param']]}  [{pts}]"
         )
     lines.append(f"load average {out['load']:.1f} on {out['machine']['cpus']} CPUs")
     return "\n".join(lines)
@@ -550,6 +564,8 @@ def plot_scaling(out: dict, path) -> object:
         xs = np.geomspace(x.min(), x.max(), 50)
         ax.loglog(xs, f["coefficient"] * xs ** f["exponent"], "-", color="black", lw=0.8,
                   label=f"slope {f['exponent']:.2f}")  # fmt: skip
+        ax.set_xticks(x, [f"{int(v):,}" for v in x])
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.set_xlabel(s["param"])
         ax.set_ylabel("seconds")
         ax.set_title("AdaPT" if s["name"] == "adapt" else "RBDist", fontsize=9)
