@@ -33,8 +33,8 @@ def _is_tty(stream: TextIO) -> bool:
 class Progress:
     """Counts finished units of one job (``update(n)``) and shows them on ``stream`` (stderr by
     default): as a tqdm bar when the stream is a terminal (``tty=None`` asks the stream), otherwise
-    as a line every ``every`` seconds of ``clock`` and one on ``close()``. ``total=None``: an
-    open-ended count (no percentage, no ETA)."""
+    as a line every ``every`` seconds of ``clock`` and one on ``close()`` (or on reaching
+    ``total``). ``total=None``: an open-ended count (no percentage, no ETA)."""
 
     def __init__(
         self,
@@ -60,14 +60,20 @@ class Progress:
             self._bar = tqdm(total=total, desc=what, unit=unit, leave=False, file=self.stream)
 
     def update(self, n: int = 1) -> None:
+        """Count ``n`` more finished units; reaching ``total`` closes (the last line is then
+        written when the job ended, not when its caller gets round to ``close()``)."""
+        if self._closed:
+            return
         self.done += n
         if self._bar is not None:
             self._bar.update(n)
-            return
-        now = self.clock()
-        if now - self._last >= self.every:
-            self._last = now
-            self._write(now)
+        if self.total is not None and self.done >= self.total:
+            self.close()
+        elif self._bar is None:
+            now = self.clock()
+            if now - self._last >= self.every:
+                self._last = now
+                self._write(now)
 
     def set_postfix_str(self, note: str) -> None:
         """A short note on what is running now (shown on the bar and in the next line)."""

@@ -36,12 +36,15 @@ def test_lines_at_most_every_ten_seconds_and_at_the_end():
         "fire runs: 10/50 runs (20 %), 25 s elapsed, ETA 1 min 40 s"
     )
     clock.t = 100 + 3725
-    p.update(40)  # the 10 s clock restarted at the last line
+    p.update(40)  # reaching the total closes: the last line carries the job's own end
+    clock.t = 100 + 9999
     p.close()
-    p.close()  # closing twice writes once
+    p.close()  # closing again writes nothing
+    p.update(1)  # nor does counting after the end
     lines = out.getvalue().splitlines()
-    assert len(lines) == 4
+    assert len(lines) == 3
     assert lines[-1] == "fire runs: 50/50 runs (100 %), 1 h 02 min elapsed, done"
+    assert p.done == 50
 
 
 def test_open_ended_count_and_note():
