@@ -170,6 +170,22 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
+    def counting(bar):
+        # told as each item starts: count the one before as finished, name the one running
+        started = []
+
+        def progress(name: str) -> None:
+            if started:
+                bar.update(1)
+            started.append(name)
+            bar.set_postfix_str(name)
+
+        def close() -> None:
+            bar.update(1 if started else 0)
+            bar.close()
+
+        return progress, close
+
     if args.scaling:
         from perturb_robot.experiments.bench import (
             SCALING_HIDDEN,
@@ -179,17 +195,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
             format_scaling,
             plot_scaling,
             run_scaling,
-        )  # fmt: skip
+        )
 
         total = len(SCALING_N) + len(SCALING_K) + len(SCALING_SAMPLES) + len(SCALING_HIDDEN)
-        bar = _bar("bench --scaling", total, unit="point")
-
-        def step(name: str) -> None:
-            bar.set_postfix_str(name)
-            bar.update(1)
-
-        out = run_scaling(repeats=args.repeats, progress=step)
-        bar.close()
+        progress, close = counting(_bar("bench --scaling", total, unit="point"))
+        out = run_scaling(repeats=args.repeats, progress=progress)
+        close()
         print(format_scaling(out))
         return _finish(args, out, plot_scaling)
     if args.plot:
@@ -204,16 +215,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         pass
 
     names = args.only or list(CASES)
-    bar = _bar("bench", len(names) + (0 if args.no_compile else 1), unit="case")
-
-    def progress(name: str) -> None:
-        bar.set_postfix_str(name)
-        bar.update(1)
-
+    progress, close = counting(_bar("bench", len(names) + (not args.no_compile), unit="case"))
     out = run_bench(
         names, repeats=args.repeats, compile_times=not args.no_compile, progress=progress
     )
-    bar.close()
+    close()
     print(format_bench(out))
     _write_json(args.json, out)
     return 0
