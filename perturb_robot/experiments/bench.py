@@ -187,6 +187,7 @@ register(
         _rbdist("fire", 500),
         77.79,
         "§5.1.2",
+        3.9,
         repeats=1,
     )
 )
@@ -197,6 +198,7 @@ register(
         _rbdist("fire", 1),
         1.573,
         "§5.1.2",
+        1.573 / 20,
         repeats=1,
     )
 )
@@ -207,6 +209,7 @@ register(
         _rbdist("grid", 1),
         4.214,
         "§5.2",
+        4.214 / 20,
         repeats=1,
     )
 )
@@ -217,6 +220,7 @@ register(
         _rbdist("grid", 500),
         17.112,
         "§5.2",
+        0.85,
         repeats=1,
     )
 )
