@@ -11,11 +11,12 @@ Samples are binary codes (one-hot state digits, per-agent actions, next-state di
 domain's ``transition_features``), drawn under uniformly random joint actions.
 
 Two implementations of the same CD-k training (``method``): ``"batched"`` (default) trains all
-source RBMs at once as stacked float32 matrix products on one BLAS thread, drawing each RBM's
-uniforms from the same generator stream, in the same order, as ``"reference"`` — the plain float64
-one-RBM-at-a-time loop kept as the specification. They differ only by float32 rounding (a sampled
-unit flips where a uniform falls within rounding of its probability); tests/test_rbdist.py checks
-that both choose the same source and agree on reconstruction errors.
+source RBMs at once in float32 — the dense hidden-to-visible product on one BLAS thread, the
+products with the binary visible units as compiled row sums — drawing each RBM's uniforms from
+the same generator stream, in the same order, as ``"reference"``: the plain float64
+one-RBM-at-a-time numpy loop kept as the specification. They differ only by float32 rounding
+(a sampled unit flips where a uniform falls within rounding of its probability);
+tests/test_rbdist.py checks that both choose the same source and agree on reconstruction errors.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from perturb_robot._jit import njit
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
@@ -172,6 +174,48 @@ class _Stream:
         self.permutation(0)  # restores the buffer; an empty permutation draws nothing
 
 
+@njit
+def _binary_product(V, W, c, out):
+    """out[s] = V[s] @ W[s] + c[s] for a binary V (a minibatch of visible units): each row sums
+    the rows of W its units select, so the one-hot data cost ~1/10 of a dense product."""
+    S, m, nv = V.shape
+    nh = W.shape[2]
+    for s in range(S):
+        for r in range(m):
+            for k in range(nh):
+                out[s, r, k] = c[s, 0, k]
+            for j in range(nv):
+                x = V[s, r, j]
+                if x != 0.0:
+                    for k in range(nh):
+                        out[s, r, k] += x * W[s, j, k]
+    return out
+
+
+@njit
+def _momentum_step(v0, ph0, v, ph, W, vW, mom, scale, decay):
+    """vW ← mom·vW − decay·W + scale·(v0ᵀph0 − vᵀph), then W ← W + vW, reading only the
+    active visible units of the binary v0 and v; one visible row of vW at a time, so the row
+    stays in cache while its samples are added."""
+    S, m, nv = v0.shape
+    nh = W.shape[2]
+    for s in range(S):
+        for j in range(nv):
+            for k in range(nh):
+                vW[s, j, k] = mom * vW[s, j, k] - decay * W[s, j, k]
+            for r in range(m):
+                if v0[s, r, j] != 0.0:
+                    g = scale * v0[s, r, j]
+                    for k in range(nh):
+                        vW[s, j, k] += g * ph0[s, r, k]
+                if v[s, r, j] != 0.0:
+                    g = scale * v[s, r, j]
+                    for k in range(nh):
+                        vW[s, j, k] -= g * ph[s, r, k]
+            for k in range(nh):
+                W[s, j, k] += vW[s, j, k]
+
+
 def fit_batched(
     data: np.ndarray,
     n_hidden: int,
@@ -181,7 +225,9 @@ def fit_batched(
 ) -> list[RBM]:
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
     with generator ``rngs[i]``: the same initial weights, minibatch orders, CD-k chains and
-    momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, as stacked products."""
+    momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``. The products with binary
+    visible units (the data, the reconstructions) add up the rows they select; the one with the
+    dense hidden sample is a BLAS product."""
     S, n, nv = data.shape
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
     lr, mom, wd = params.learning_rate, params.momentum, params.weight_decay
@@ -194,6 +240,7 @@ def fit_batched(
     rows = np.arange(S)[:, None]
     n_draw = bs * nh + (k - 1) * bs * (nv + nh) + bs * nv  # all but the unread last sample
     U = np.empty((S, n_draw))
+    f_mom, f_decay = dtype(mom), dtype(lr * wd)
     for _ in range(params.epochs):
         orders = np.stack([st.permutation(n) for st in streams])
         for start in range(0, n, bs):
@@ -203,31 +250,26 @@ def fit_batched(
                 st.rng.random(out=U[i, :draw])
                 st.skip(m * nh)
             v0 = X[rows, orders[:, start : start + m]]  # (S, m, nv)
-            ph0 = _sigmoid_(np.matmul(v0, W) + c)
+            ph0 = _sigmoid_(_binary_product(v0, W, c, np.empty((S, m, nh), dtype)))
             pos = 0
             h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph0).astype(dtype)
             pos += m * nh
             Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
             for step in range(k):
-                pv = _sigmoid_(np.matmul(h, Wt) + b)
+                pv = np.matmul(h, Wt)  # h is dense: BLAS
+                pv += b
+                pv = _sigmoid_(pv)
                 v = (U[:, pos : pos + m * nv].reshape(S, m, nv) < pv).astype(dtype)
                 pos += m * nv
-                ph = _sigmoid_(np.matmul(v, W) + c)
+                ph = _sigmoid_(_binary_product(v, W, c, np.empty((S, m, nh), dtype)))
                 if step < k - 1:
                     h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph).astype(dtype)
                     pos += m * nh
-            # positive minus negative statistics as one product: [v0; −v]ᵀ [ph0; ph]
-            V2 = np.concatenate((v0, np.negative(v)), axis=1)
-            grad = np.matmul(V2.transpose(0, 2, 1), np.concatenate((ph0, ph), axis=1))
-            grad *= lr / m
-            vW *= mom
-            vW += grad
-            vW -= (lr * wd) * W
             vb *= mom
-            vb += (lr / m) * V2.sum(axis=1, keepdims=True)
+            vb += (lr / m) * (v0.sum(axis=1, keepdims=True) - v.sum(axis=1, keepdims=True))
             vc *= mom
             vc += (lr / m) * (ph0.sum(axis=1, keepdims=True) - ph.sum(axis=1, keepdims=True))
-            W += vW
+            _momentum_step(v0, ph0, v, ph, W, vW, f_mom, dtype(lr / m), f_decay)
             b += vb
             c += vc
     for st in streams:
