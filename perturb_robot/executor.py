@@ -127,7 +127,13 @@ def connect_ray(cluster: str):
     ray = _ray()
     if not ray.is_initialized():
         address = "auto" if cluster == "ray" else cluster
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, TimeoutError) as exc:
+            raise InvalidParameterError(
+                f"cluster {cluster!r}: no Ray cluster answered ({exc}); start one with "
+                "`ray start --head`, give ray://HOST:PORT, or run locally"
+            ) from exc
     return ray
 
 

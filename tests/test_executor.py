@@ -80,3 +80,26 @@ def test_ray_compare_equals_the_serial_run(ray_local):
     assert [t["algorithms"]["adapt"]["runs"] for t in on_ray["tasks"]] == [
         t["algorithms"]["adapt"]["runs"] for t in serial["tasks"]
     ]
+
+
+def test_no_ray_cluster_is_one_clear_error(monkeypatch):
+    import sys
+    import types
+
+    fake = types.SimpleNamespace(is_initialized=lambda: False)
+
+    def init(**kw):
+        raise ConnectionError("Could not find any running Ray instance")
+
+    fake.init = init
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    with pytest.raises(InvalidParameterError, match=r"cluster 'ray': no Ray cluster answered"):
+        run_map(operator.add, [1], shared=1, cluster="ray")
+
+
+def test_missing_ray_names_the_extra(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray → ImportError
+    with pytest.raises(InvalidParameterError, match=r"perturb-robot\[cluster\]"):
+        run_map(operator.add, [1], shared=1, cluster="ray://head:10001")
