@@ -37,11 +37,11 @@ PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # t
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
 
-def _bar(desc: str, total: int):
-    """A tqdm progress bar on stderr (silent when stderr is not a terminal)."""
-    from tqdm import tqdm
+def _bar(desc: str, total: int, unit: str = "run"):
+    """Progress on stderr: a bar on a terminal, else a line every 10 s and at the end."""
+    from perturb_robot.progress import progress
 
-    return tqdm(total=total, desc=desc, unit="run", disable=None, leave=False, file=sys.stderr)
+    return progress(desc, total, unit=unit)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -224,7 +224,44 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.bench import CASES, format_bench, run_bench
 
+    def counting(bar):
+        # told as each item starts: count the one before as finished, name the one running
+        started = []
+
+        def progress(name: str) -> None:
+            if started:
+                bar.update(1)
+            started.append(name)
+            bar.set_postfix_str(name)
+
+        def close() -> None:
+            bar.update(1 if started else 0)
+            bar.close()
+
+        return progress, close
+
+    if args.plot and not args.scaling:
+        print("perturb-robot bench: error: --plot needs --scaling", file=sys.stderr)
+        return EXIT_USAGE
     _check_outputs(args)
+    if args.scaling:
+        from perturb_robot.experiments.bench import (
+            SCALING_HIDDEN,
+            SCALING_K,
+            SCALING_N,
+            SCALING_SAMPLES,
+            format_scaling,
+            plot_scaling,
+            run_scaling,
+        )
+
+        total = len(SCALING_N) + len(SCALING_K) + len(SCALING_SAMPLES) + len(SCALING_HIDDEN)
+        progress, close = counting(_bar("bench --scaling", total, unit="point"))
+        out = run_scaling(repeats=args.repeats, progress=progress)
+        close()
+        print(format_scaling(out))
+        return _finish(args, out, plot_scaling)
+
     try:  # the MuJoCo layer adds its measures when it is installed
         from perturb_robot.tabletop.bench import register_all
 
@@ -233,24 +270,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         pass
 
     names = args.only or list(CASES)
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=len(names) + (0 if args.no_compile else 1),
-        desc="bench",
-        disable=None,
-        leave=False,
-        file=sys.stderr,
-    )
-
-    def progress(name: str) -> None:
-        bar.set_postfix_str(name)
-        bar.update(1)
-
+    progress, close = counting(_bar("bench", len(names) + (not args.no_compile), unit="case"))
     out = run_bench(
         names, repeats=args.repeats, compile_times=not args.no_compile, progress=progress
     )
-    bar.close()
+    close()
     print(format_bench(out))
     _write_json(args.json, out)
     return 0
@@ -718,6 +742,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
+    b.add_argument("--scaling", action="store_true", help="cost growth: AdaPT vs N, K; RBDist "
+                   "vs samples, hidden units; fitted log-log exponents")  # fmt: skip
+    b.add_argument("--plot", metavar="PNG", help="with --scaling: the log-log plot")
     b.add_argument("--json", metavar="PATH")
     b.set_defaults(func=cmd_bench)
 
