@@ -30,7 +30,9 @@ from perturb_robot.team.colearning import (
     training_schedule,
 )
 from perturb_robot.team.colearning import test_schedule as make_test_schedule
+from perturb_robot.team.compiled import learn_alone
 from perturb_robot.team.partners import RandomPartner, make_partner
+from perturb_robot.team.protocol import LOCAL_VALUES, ProtocolOptions, max_local
 
 SMALL = {"offline_episodes": 3000, "round_episodes": 2000, "decision_episodes": 50}
 N_ACTIONS = 6  # A-E and WAIT
@@ -245,10 +247,11 @@ def test_library_sizes(base):
     assert adapt_robot.uses_adapt
     assert adapt_robot.Qs.shape == (3, *Q.shape)
     assert adapt_robot.Qrs.shape == (3, *Qr.shape)
+    assert adapt_robot.counts.shape == (3125, N_ACTIONS, N_ACTIONS)
     assert adapt_robot.active == 0
-    for i in range(3):  # every entry starts from the base Q
+    for i in range(3):  # every entry starts from the base Q; the stored local value from it too
         np.testing.assert_array_equal(adapt_robot.Qs[i], Q)
-        np.testing.assert_array_equal(adapt_robot.Qrs[i], Qr)
+        np.testing.assert_array_equal(adapt_robot.Qrs[i], max_local(Q, N_ACTIONS))
     for c in ("perturbation-q", "procedural-q"):
         r = Robot(c, Q, Qr)
         assert not r.uses_adapt
@@ -266,8 +269,9 @@ def test_offline_base_is_q_learning_on_the_deterministic_task(base):
     assert not np.array_equal(Q, Q2)
 
 
-def test_simulate_changes_only_the_active_entry(base):
-    robot = Robot("perturbation-adapt", *base)
+@pytest.mark.parametrize("local", LOCAL_VALUES)
+def test_simulate_changes_only_the_active_entry(base, local):
+    robot = Robot("perturbation-adapt", *base, options=ProtocolOptions(local_value=local))
     robot.active = 1
     Qs0, Qrs0 = robot.Qs.copy(), robot.Qrs.copy()
     model, params = FireTask(6, 0), QParams()
@@ -275,9 +279,19 @@ def test_simulate_changes_only_the_active_entry(base):
     for i in (0, 2):
         np.testing.assert_array_equal(robot.Qs[i], Qs0[i])
         np.testing.assert_array_equal(robot.Qrs[i], Qrs0[i])
-    ref = q_learning(model, 400, Q=Qs0[1], Q_local=Qrs0[1], start="random", params=params, seed=3)
-    np.testing.assert_array_equal(robot.Qs[1], ref.Q)
-    np.testing.assert_array_equal(robot.Qrs[1], ref.Q_local)
+    if local == "stored":  # the stored table learns with the joint Q (compiled loop)
+        ref = learn_alone(model, Qs0[[1]], Qrs0[[1]], 400, start="random", params=params, seed=3)
+        np.testing.assert_array_equal(robot.Qs[1], ref.library[0])
+        np.testing.assert_array_equal(robot.Qrs[1], ref.library_local[0])
+        assert not np.array_equal(robot.Qrs[1], Qrs0[1])
+    else:  # Q(s, a_r) is derived from the joint Q: no table to learn
+        ref = q_learning(model, 400, Q=Qs0[1], start="random", params=params, seed=3)
+        np.testing.assert_array_equal(robot.Qs[1], ref.Q)
+        np.testing.assert_array_equal(robot.Qrs[1], Qrs0[1])
+    # the same joint Q either way: the stored table never steers the robot-only learning
+    np.testing.assert_array_equal(
+        robot.Qs[1], q_learning(model, 400, Q=Qs0[1], start="random", params=params, seed=3).Q
+    )
     assert not np.array_equal(robot.Qs[1], Qs0[1])
     # the caller's base arrays are never touched
     np.testing.assert_array_equal(Qs0[0], base[0])
@@ -291,9 +305,10 @@ def test_simulate_zero_episodes_is_a_no_op(base):
     np.testing.assert_array_equal(robot.Qrs, Qrs0)
 
 
-def _robot_with(background: int, n_entries: int = 3) -> Robot:
+def _robot_with(background: int, n_entries: int = 3, local: str = "stored") -> Robot:
     rng = np.random.default_rng(background)
-    robot = Robot("perturbation-adapt", np.zeros((3125, 36)), np.zeros((3125, 6)))
+    robot = Robot("perturbation-adapt", np.zeros((3125, 36)), np.zeros((3125, 6)),
+                  options=ProtocolOptions(local_value=local))  # fmt: skip
     robot.Qs = rng.normal(size=(n_entries, 3125, 36))
     robot.Qrs = rng.normal(size=(n_entries, 3125, 6))
     return robot
@@ -310,18 +325,29 @@ def test_learn_step_is_the_q_learning_rule_on_the_active_entry_only():
     robot.Qs[1, s2, 7] = 10.0  # max_a' Q(s2, a') = 10
     robot.Qrs[1, s, a_r] = 1.0
     robot.Qrs[1, s2, :] = -5.0
-    robot.Qrs[1, s2, 3] = 20.0  # max Q_local(s2, ·) = 20
+    robot.Qrs[1, s2, 3] = 20.0  # max Q_local(s2, ·) = 20: not the target any more (issue 9)
     Qs0, Qrs0 = robot.Qs.copy(), robot.Qrs.copy()
     params = QParams(alpha=0.25, gamma=0.9)
     robot.learn_step(s, joint, -13.0, s2, False, params, N_ACTIONS, all_entries=False)
     # Q:       2 + 0.25 * (-13 + 0.9 * 10 - 2) = 0.5
-    # Q_local: 1 + 0.25 * (-13 + 0.9 * 20 - 1) = 2.0
+    # Q_local: 1 + 0.25 * (-13 + 0.9 * 10 - 1) = -0.25 (the joint Q's target)
     assert robot.Qs[1, s, joint] == pytest.approx(0.5, abs=1e-12)
-    assert robot.Qrs[1, s, a_r] == pytest.approx(2.0, abs=1e-12)
+    assert robot.Qrs[1, s, a_r] == pytest.approx(-0.25, abs=1e-12)
     changed_q = np.argwhere(robot.Qs != Qs0)
     changed_r = np.argwhere(robot.Qrs != Qrs0)
     assert changed_q.tolist() == [[1, s, joint]]
     assert changed_r.tolist() == [[1, s, a_r]]
+    assert robot.counts.sum() == 0  # not observed: nothing counted
+
+
+def test_learn_step_keeps_no_table_when_the_local_value_is_derived():
+    for local in ("max", "expected"):
+        robot = _robot_with(4, local=local)
+        Qrs0 = robot.Qrs.copy()
+        robot.learn_step(5, 8, -10.0, 6, False, QParams(), N_ACTIONS, all_entries=True,
+                         observed=True)  # fmt: skip
+        np.testing.assert_array_equal(robot.Qrs, Qrs0)
+        assert robot.counts[5, 8 % N_ACTIONS, 8 // N_ACTIONS] == 1.0 and robot.counts.sum() == 1
 
 
 def test_learn_step_at_a_terminal_transition_ignores_the_next_state():
@@ -345,7 +371,7 @@ def test_learn_step_all_entries_updates_each_entry_with_its_own_values():
     robot.learn_step(s, joint, r, s2, False, params, N_ACTIONS, all_entries=True)
     for i in range(3):
         want_q = Qs0[i, s, joint] + 0.05 * (r + Qs0[i, s2].max() - Qs0[i, s, joint])
-        want_r = Qrs0[i, s, 1] + 0.05 * (r + Qrs0[i, s2].max() - Qrs0[i, s, 1])
+        want_r = Qrs0[i, s, 1] + 0.05 * (r + Qs0[i, s2].max() - Qrs0[i, s, 1])
         assert robot.Qs[i, s, joint] == pytest.approx(want_q, rel=1e-12)
         assert robot.Qrs[i, s, 1] == pytest.approx(want_r, rel=1e-12)
     assert np.argwhere(robot.Qs != Qs0).tolist() == [[i, s, joint] for i in range(3)]
@@ -367,25 +393,106 @@ def test_decide_with_adapt_picks_the_max_weight_entry_and_adapts_the_library(bas
     model = FireTask(2, 9)
     s = model.initial_states()[0]
     Qs0, Qrs0 = robot.Qs.copy(), robot.Qrs.copy()
-    ref = adapt(
-        model,
-        Qs0,
-        50,
-        library_local=Qrs0,
-        start=[s],
-        params=cfg.params,
-        transfer=cfg.transfer,
-        seed=7,
-    )
+    ref = adapt(model, Qs0, 50, start=[s], params=cfg.params, transfer=cfg.transfer, seed=7)
     robot.active = (ref.index + 1) % 3  # decide must move it
     robot.decide(model, s, 50, cfg, seed=7)
     assert robot.active == ref.index == max_weight_index(ref.W, ref.U)
     assert ref.W[ref.index] == ref.W[ref.U > 0].max()
     np.testing.assert_array_equal(robot.Qs, ref.library)
-    np.testing.assert_array_equal(robot.Qrs, ref.library_local)
+    np.testing.assert_array_equal(robot.Qrs, Qrs0)  # no stored table with the default
     assert not np.array_equal(robot.Qs, Qs0)
     np.testing.assert_array_equal(robot.Q, robot.Qs[robot.active])
+
+
+def test_decide_with_a_stored_local_value_adapts_it_with_the_library(base):
+    opts = ProtocolOptions(local_value="stored")
+    robot = Robot("perturbation-adapt", *base, options=opts)
+    cfg = small_cfg(protocol=opts)
+    model = FireTask(2, 9)
+    s = model.initial_states()[0]
+    Qs0, Qrs0 = robot.Qs.copy(), robot.Qrs.copy()
+    ref = learn_alone(model, Qs0, Qrs0, 50, start=[s], params=cfg.params, transfer=cfg.transfer,
+                      seed=7)  # fmt: skip
+    robot.decide(model, s, 50, cfg, seed=7)
+    assert robot.active == ref.index
+    np.testing.assert_array_equal(robot.Qs, ref.library)
+    np.testing.assert_array_equal(robot.Qrs, ref.library_local)
     np.testing.assert_array_equal(robot.Q_local, robot.Qrs[robot.active])
+
+
+def test_local_value_max_is_exactly_the_max_over_human_actions(base):
+    robot = Robot("perturbation-q", *base, options=ProtocolOptions(local_value="max"))
+    q = robot.Q.reshape(-1, N_ACTIONS, N_ACTIONS)
+    np.testing.assert_array_equal(robot.Q_local, q.max(axis=1))
+    task = FireTask(5, 5)
+    for s in task.random_start_states()[::97]:
+        f = task.feasible_actions(int(s))
+        qr, belief = robot.local(int(s), f)
+        assert belief is None
+        np.testing.assert_array_equal(qr, q[s][f].max(axis=0))  # over the feasible a_h
+
+
+def test_local_value_expected_converges_to_the_partners_empirical_distribution(base):
+    """P(a_h | s, a_r) from counts: uniform over the feasible a_h at first, then the partner's
+    empirical frequencies; Q(s, a_r) is the expectation of the joint Q under it."""
+    opts = ProtocolOptions(local_value="expected", prior=1.0)
+    robot = Robot("perturbation-q", *base, options=opts)
+    task = FireTask(5, 5)
+    s = int(task.initial_states()[0])
+    f = task.feasible_actions(s)
+    q = robot.Q[s].reshape(N_ACTIONS, N_ACTIONS)
+    qr, belief = robot.local(s, f)
+    np.testing.assert_allclose(belief[:, f], 1 / len(f))
+    np.testing.assert_allclose(qr, q[f].mean(axis=0))
+    # a partner who, given a_r = 0, takes f[0] 60 %, f[1] 30 %, f[-1] 10 % of the time
+    rng = np.random.default_rng(0)
+    want = np.zeros(N_ACTIONS)
+    want[[f[0], f[1], f[-1]]] = [0.6, 0.3, 0.1]
+    for a_h in rng.choice(N_ACTIONS, size=20000, p=want):
+        robot.observe(s, int(a_h), 0)
+    qr, belief = robot.local(s, f)
+    emp = robot.counts[s, 0] / robot.counts[s, 0].sum()
+    np.testing.assert_allclose(belief[0], emp, atol=1e-3)
+    np.testing.assert_allclose(belief[0], want, atol=0.02)
+    assert qr[0] == pytest.approx(float(belief[0] @ q[:, 0]))
+    np.testing.assert_allclose(belief[1:, f], 1 / len(f))  # other a_r: still the prior
+
+
+def test_play_round_counts_only_the_partners_own_choices(base):
+    opts = ProtocolOptions(local_value="expected")
+    task = FireTask(6, 0)
+    robot = Robot("perturbation-q", *base, options=opts)
+    steps = play_round(task, robot, make_partner("random"), TRAIN, small_cfg(protocol=opts),
+                       model=task, seed=5)  # fmt: skip
+    own = [x for x in steps if x.exchange.decided_by == "partner"]
+    assert robot.counts.sum() == len(own)
+    for x in own:
+        assert robot.counts[x.state, x.exchange.robot_action, x.exchange.human_action] >= 1
+
+
+def test_play_round_refuses_a_robot_built_with_other_options(base):
+    robot = Robot("perturbation-q", *base, options=ProtocolOptions(local_value="max"))
+    with pytest.raises(InvalidParameterError, match=r"options=cfg\.protocol"):
+        play_round(FireTask(6, 0), robot, make_partner("random"), TRAIN, small_cfg(),
+                   model=FireTask(6, 0), seed=5)  # fmt: skip
+
+
+def test_once_per_task_decides_before_the_first_step_only(base):
+    task = FireTask(0, 0, initial=TEST_BASE_INITIAL)
+    cfg = small_cfg(decision="once_per_task")
+    ticks = [0.0]
+    robot = _trained_library(base)
+    calls = _spy_decide(robot, ticks)
+    steps = play_round(task, robot, make_partner("semi-rational"), TEST, cfg, model=task, seed=1,
+                       clock=lambda: ticks[0])  # fmt: skip
+    assert len(steps) > 1 and calls == [steps[0].state]
+    assert cfg.decides_at(0) and not cfg.decides_at(3)
+    assert small_cfg().decides_at(3)
+    with pytest.raises(InvalidParameterError, match="decision='sometimes'"):
+        small_cfg(decision="sometimes")
+    d = cfg.to_dict()
+    assert d["decision"] == "once_per_task" and d["protocol"]["local_value"] == "expected"
+    assert CoLearningConfig(**{**d, "params": QParams()}).protocol == cfg.protocol
 
 
 def _reachable(task: FireTask, s: int) -> set[int]:
@@ -410,9 +517,9 @@ def test_decide_in_a_q_condition_learns_from_the_given_state_only(base, conditio
     Q0, Qr0 = robot.Qs[0].copy(), robot.Qrs[0].copy()
     robot.decide(model, s, 50, cfg, seed=4)
     assert robot.active == 0
-    ref = q_learning(model, 50, Q=Q0, Q_local=Qr0, start=[s], params=cfg.params, seed=4)
+    ref = q_learning(model, 50, Q=Q0, start=[s], params=cfg.params, seed=4)
     np.testing.assert_array_equal(robot.Qs[0], ref.Q)
-    np.testing.assert_array_equal(robot.Qrs[0], ref.Q_local)
+    np.testing.assert_array_equal(robot.Qrs[0], Qr0)
     changed = set(np.flatnonzero((robot.Qs[0] != Q0).any(axis=1)).tolist())
     assert s in changed
     assert changed <= _reachable(model, s)
@@ -570,9 +677,11 @@ def test_training_round_learning_is_one_learn_step_per_executed_step(base):
             cfg.params,
             N_ACTIONS,
             all_entries=False,
+            observed=x.exchange.decided_by == "partner",
         )
     np.testing.assert_array_equal(robot.Qs, replica.Qs)
     np.testing.assert_array_equal(robot.Qrs, replica.Qrs)
+    np.testing.assert_array_equal(robot.counts, replica.counts)
     for i in (0, 2):  # training touches only the entry being trained
         np.testing.assert_array_equal(robot.Qs[i], base[0])
 

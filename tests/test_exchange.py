@@ -26,6 +26,7 @@ from perturb_robot.team.protocol import (
     AdaptiveThresholds,
     FixedThresholds,
     Message,
+    ProtocolOptions,
     joint_values,
 )
 
@@ -428,12 +429,15 @@ def test_suggestion_outcome_on_hand_built_exchanges():
 
 # -- simulated partners and a real fire state ------------------------------------------------
 def test_rational_partner_accepts_every_robot_suggestion_when_values_are_shared():
+    # (issue 9: a simulated partner answers a suggestion only with line4="answered")
     rng = np.random.default_rng(7)
+    answered = ProtocolOptions(line4="answered")
     for i in range(200):
         q = rng.normal(size=(4, 4)) * 10
         qr = rng.normal(size=4)
         turn = Turn(0, q, [0, 1, 2, 3], [0, 1, 2, 3], np.random.default_rng(i))
-        ex = communicate("robot", q, qr, RationalPartner(), turn, FixedThresholds(0.0, 0.0))
+        ex = communicate("robot", q, qr, RationalPartner(), turn, FixedThresholds(0.0, 0.0),
+                         options=answered)  # fmt: skip
         assert ex.messages[0].type == "suggest"
         assert ex.suggestion_outcome == "accepted"
         assert (ex.human_action, ex.robot_action) == np.unravel_index(np.argmax(q), q.shape)
@@ -496,3 +500,81 @@ def test_partner_decided_human_actions_are_feasible_in_a_fire_state(initiator, p
             if m.sender == "human":
                 text = m.text(FIRE.action_names)
                 assert "fire C" not in text and "fire E" not in text
+
+
+# -- issue 9: Fig. 9 line 4 as printed, feasible robot actions, the belief -------------------------
+class Answering(RandomPartner):
+    """A simulated partner that records whether it was asked to answer."""
+
+    def __init__(self):
+        super().__init__(p_accept=0.0)
+        self.asked = 0
+
+    def respond(self, turn, suggestion):
+        self.asked += 1
+        return super().respond(turn, suggestion)
+
+
+def test_line4_returns_the_suggestion_with_a_simulated_partner():
+    q = np.zeros((3, 3))
+    q[1, 2] = 10.0
+    partner = Answering()
+    turn = turn_for(q, seed=3)
+    ex = communicate("robot", q, np.zeros(3), partner, turn, FixedThresholds(0.0, 0.0))
+    assert partner.asked == 0
+    assert (ex.human_action, ex.robot_action, ex.decided_by) == (1, 2, "robot")
+    assert [m.type for m in ex.messages] == ["suggest"] and not ex.timed_out
+    returned = ProtocolOptions(line4="returned")
+    ex2 = communicate("robot", q, np.zeros(3), partner, turn, FixedThresholds(0, 0),
+                      options=returned)  # fmt: skip
+    assert partner.asked == 0 and (ex2.human_action, ex2.robot_action) == (1, 2)
+
+
+def test_line4_answered_lets_the_partner_reject_and_auto_answers_for_people():
+    q = np.zeros((3, 3))
+    q[1, 2] = 10.0
+    partner = Answering()
+    ex = communicate("robot", q, np.zeros(3), partner, turn_for(q), FixedThresholds(0, 0),
+                     options=ProtocolOptions(line4="answered"))  # fmt: skip
+    assert partner.asked == 1 and ex.messages[1].type == "reject" and ex.human_action != 1
+    person = Scripted(reply=Message("human", "accept", 1, 2))  # not a SimulatedPartner
+    ex = communicate("robot", q, np.zeros(3), person, turn_for(q), FixedThresholds(0, 0))
+    assert person.calls[0][0] == "respond" and ex.decided_by == "partner"
+
+
+def test_a_returned_suggestion_is_not_graded_as_the_partners_choice():
+    q = np.zeros((3, 3))
+    q[1, 2] = 30.0  # gap 30 > ε = 10: the robot suggests
+    th = AdaptiveThresholds()
+    ex = communicate("robot", q, np.zeros(3), RationalPartner(), turn_for(q), th)
+    assert ex.decided_by == "robot" and th.n_observed == 0
+
+
+@pytest.mark.parametrize("opens", ["robot", "human"])
+def test_the_robot_never_picks_an_infeasible_action(opens):
+    """Burned-out / extinguished fires have tempting values; the robot must not take them."""
+    rng = np.random.default_rng(21)
+    for i in range(300):
+        q = rng.normal(size=(N, N)) * 10
+        infeasible = sorted(rng.choice(5, size=rng.integers(1, 5), replace=False).tolist())
+        feas = [a for a in range(N) if a not in infeasible]
+        q[:, infeasible] += 100.0  # the robot's infeasible columns look best
+        turn = Turn(0, q, feas, feas, np.random.default_rng(i), NAMES)
+        for partner in (RationalPartner(p_suggest=0.5), RandomPartner()):
+            for eps in (0.0, 5.0, 1e9):
+                for line4 in ("returned", "answered"):
+                    ex = communicate(opens, q, q.max(axis=0), partner, turn,
+                                     FixedThresholds(eps, eps),
+                                     options=ProtocolOptions(line4=line4))  # fmt: skip
+                    assert ex.robot_action in feas and ex.human_action in feas
+
+
+def test_the_expectation_of_line3_uses_the_belief_when_given():
+    q = np.array([[0.0, 4.0], [8.0, 0.0]])
+    belief = np.array([[0.25, 0.75], [1.0, 0.0]])  # P(a_h | a_r): row a_r
+    qr = np.array([6.0, 4.0])  # Q(s, a_r) = Σ_h P(h | r) q[h, r]
+    ex = communicate("robot", q, qr, RationalPartner(), turn_for(q), FixedThresholds(1.9, 0),
+                     belief=belief)  # fmt: skip
+    assert ex.q_values["a_local"] == 0
+    assert ex.q_values["value_expected"] == pytest.approx(6.0)  # 0.25·0 + 0.75·8
+    assert ex.q_values["gap"] == pytest.approx(2.0) and ex.q_values["suggest"]

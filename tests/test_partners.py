@@ -267,6 +267,23 @@ def test_random_rejection_names_a_different_action():
         assert m.human_action != 1
 
 
+@pytest.mark.parametrize("feasible", [[0, 1, 2], [0, 4, 5], [0, 1, 2, 3, 4, 5], [2, 5]])
+def test_random_accepts_with_the_uniform_feasible_probability(feasible):
+    """Issue 9, §6.2.1 "chooses one of the feasible actions with uniform probability": by default
+    the random partner accepts exactly when its uniform pick is the suggested a*_h (1/|F|), and a
+    rejection names its pick — so its executed a_h is uniform over F either way."""
+    p = RandomPartner()
+    assert p.p_accept is None and p.describe()["p_accept"] is None
+    t = turn(Q6, feasible_h=feasible, seed=31)
+    sugg = Message("robot", "suggest", feasible[0], 0)
+    replies = [p.respond(t, sugg) for _ in range(DRAWS)]
+    k = sum(m.type == "accept" for m in replies)
+    assert binomtest(k, DRAWS, 1 / len(feasible)).pvalue > P_MIN
+    own = [m.human_action for m in replies]
+    assert all(m.human_action != feasible[0] for m in replies if m.type == "reject")
+    assert_uniform(own, feasible)
+
+
 # -- noisy-rational ------------------------------------------------------------------------------
 @pytest.mark.parametrize("beta", [1.0, 2.0, 5.0])
 def test_noisy_rational_matches_softmax(beta):

@@ -17,12 +17,15 @@ from perturb_robot.experiments.sweep import (
     THRESHOLDS,
     SweepConfig,
     control_tables,
+    count_tasks,
     format_sweep,
     format_tables,
+    outcome,
     plot_sweep,
     sweep_comm,
 )
 from perturb_robot.learning import QLibrary, train_library
+from perturb_robot.team.protocol import ProtocolOptions
 
 TASKS = [(2, 9), (9, 2)]
 
@@ -88,7 +91,10 @@ def test_json_shape(doc, library):
             assert set(c) >= {"eps_sugg", "eps_acc", "mean", "std"}
             assert np.isfinite(c["mean"]) and c["mean"] < 0 and c["std"] >= 0
         assert set(t) >= {"mean", "std_across_conditions", "cv", "adaptive"}
-        assert set(t["adaptive"]) == {"mean", "std"}
+        assert set(t["adaptive"]) == {"mean", "std", "se"}
+        for c in conds:
+            assert c["se"] == pytest.approx(c["std"] * np.sqrt(2) / np.sqrt(2 * 1))  # ddof=1, n=2
+        assert t["robot_minus_human"]["outcome"] in ("win", "tie", "loss")
     cfg = doc["config"]
     assert cfg["runs"] == 2 and cfg["episodes"] == 50 and cfg["seed"] == 0
     assert cfg["thresholds"] == list(THRESHOLDS) and cfg["start"] == "random"
@@ -166,10 +172,44 @@ def test_other_partners(library, partner):
     assert d["partner"] == partner and len(d["tasks"][0]["conditions"]) == 16
 
 
-def test_the_library_needs_local_q(library):
+def test_the_library_needs_no_local_q(library):
+    """Issue 9: the local value comes from the joint Q (or a table started from it)."""
     bare = QLibrary(library.domain, library.tasks, library.Q, None, library.meta)
-    with pytest.raises(ValueError, match="local"):
-        sweep_comm(small(), bare)
+    assert sweep_comm(small(tasks=[(2, 9)], runs=1), bare) == sweep_comm(
+        small(tasks=[(2, 9)], runs=1), library
+    )
+
+
+@pytest.mark.parametrize("local", ["max", "expected", "stored"])
+@pytest.mark.parametrize("learning", ["with_partner", "alone"])
+def test_every_local_value_runs_and_is_recorded(library, local, learning):
+    cfg = small(tasks=[(2, 9)], runs=1, learning=learning,
+                protocol=ProtocolOptions(local_value=local))  # fmt: skip
+    d = sweep_comm(cfg, library)
+    assert d["config"]["protocol"]["local_value"] == local
+    assert all(np.isfinite(c["mean"]) for c in d["tasks"][0]["conditions"])
+
+
+def test_the_local_value_changes_what_the_team_does(library):
+    docs = [sweep_comm(small(tasks=[(2, 9)], protocol=ProtocolOptions(local_value=m)), library)
+            for m in ("max", "expected")]  # fmt: skip
+    assert docs[0]["tasks"] != docs[1]["tasks"]
+
+
+def test_line4_answered_is_an_option_of_the_sweep(library):
+    a = sweep_comm(small(tasks=[(9, 2)], runs=1), library)
+    b = sweep_comm(small(tasks=[(9, 2)], runs=1, protocol=ProtocolOptions(line4="answered")),
+                   library)  # fmt: skip
+    assert a["config"]["protocol"]["line4"] == "auto"
+    assert b["config"]["protocol"]["line4"] == "answered"
+    assert a["tasks"] != b["tasks"]
+
+
+def test_protocol_must_be_protocol_options():
+    with pytest.raises(InvalidParameterError, match="protocol"):
+        SweepConfig(protocol={"local_value": "max"})
+    with pytest.raises(InvalidParameterError, match="local_value='mean'"):
+        ProtocolOptions(local_value="mean")
 
 
 def test_sweep_leaves_the_library_unchanged(library):
@@ -190,11 +230,25 @@ def test_control_tables(doc, library):
         "control_rational",
         "partners_robot_control",
         "partners_human_control",
+        "counts",
     }
     assert tables["control_random"] == {
         "robot": [t["robot_control"] for t in doc["tasks"]],
         "human": [t["human_control"] for t in doc["tasks"]],
+        "robot_se": [t["robot_control_se"] for t in doc["tasks"]],
+        "human_se": [t["human_control_se"] for t in doc["tasks"]],
     }
+    c = tables["counts"]
+    assert set(c) == {
+        "robot_vs_human_random",
+        "robot_vs_human_rational",
+        "rational_vs_random_robot_control",
+        "rational_vs_random_human_control",
+    }
+    assert c["robot_vs_human_random"] == doc["robot_vs_human"]
+    pairs = zip(doc["tasks"], other["tasks"], strict=True)
+    d = [b["human_control"] - a["human_control"] for a, b in pairs]
+    assert c["rational_vs_random_human_control"]["k"] == sum(x >= 0 for x in d)
     assert tables["partners_robot_control"] == {
         "random": [t["robot_control"] for t in doc["tasks"]],
         "rational": [t["robot_control"] for t in other["tasks"]],
@@ -302,6 +356,7 @@ def test_cli_sweep_comm_two_partners(lib_file, tmp_path):
         "control_rational",
         "partners_robot_control",
         "partners_human_control",
+        "counts",
     }
     assert d["tables"] == json.loads(json.dumps(control_tables(d["partners"])))
 
@@ -326,3 +381,32 @@ def test_cli_sweep_comm_missing_library_exits_2(tmp_path, capsys):
     rc = main(["sweep-comm", "--tasks", "2,9", "--library", str(tmp_path / "none.npz")])
     assert rc == 2
     assert "none.npz" in capsys.readouterr().err
+
+
+# --- statistics -----------------------------------------------------------------------------
+
+
+def test_outcome_at_two_standard_errors():
+    assert outcome(5.0, 2.0) == "win" and outcome(-5.0, 2.0) == "loss"
+    assert outcome(4.0, 2.0) == "tie" and outcome(-4.0, 2.0) == "tie"
+    assert outcome(0.1, 0.0) == "win" and outcome(0.0, 0.0) == "tie"
+
+
+def test_count_tasks_counts_splits_and_carries_a_standard_error():
+    c = count_tasks([10.0, 0.5, -0.5, -10.0, 0.0], [1.0, 1.0, 1.0, 1.0, 0.0])
+    assert (c["k"], c["n"]) == (3, 5)  # >= 0, as the paper's "equal or better"
+    assert (c["wins"], c["ties"], c["losses"]) == (1, 3, 1)
+    # Φ(10)≈1, Φ(.5)=.691, Φ(-.5)=.309, Φ(-10)≈0, certain: SE² = 2 · .691 · .309
+    assert c["k_se"] == pytest.approx(np.sqrt(2 * 0.6915 * 0.3085), abs=1e-3)
+    assert count_tasks([1.0, -1.0], [0.0, 0.0])["k_se"] == 0.0
+
+
+def test_robot_vs_human_is_the_paired_difference(doc):
+    for t in doc["tasks"]:
+        rh = t["robot_minus_human"]
+        assert rh["mean"] == pytest.approx(t["robot_control"] - t["human_control"])
+        assert rh["outcome"] == outcome(rh["mean"], rh["se"])
+    c = doc["robot_vs_human"]
+    assert c["wins"] + c["ties"] + c["losses"] == c["n"] == len(doc["tasks"])
+    assert doc["robot_at_least_human"] == c["k"]
+    assert doc["cv_se"] is not None and doc["cv_se"] >= 0

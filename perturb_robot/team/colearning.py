@@ -13,11 +13,21 @@ variant (the wind and dryness it is told, off by up to ``model_noise`` levels). 
 
 During a round every executed step updates the robot's Q in use (and, in tests with AdaPT, every
 library entry, as Update-QValues does). At test time the robot decides each step after
-``decision_episodes`` = 1,500 episodes from the current state (the 250 ms reaction time).
+``decision_episodes`` = 1,500 episodes from the current state (the 250 ms reaction time;
+``decision="every_step"``), or — the reading of the Figs. 13/14 captions, "after the robot
+simulated on the test task for 1,500 iterations" — once, before the first step of each test task
+(``decision="once_per_task"``).
+
+The robot's local value Q(s, a_r) follows ``protocol.local_value`` (§4; docs/readings.md):
+derived from the joint Q (``max``), an expectation under P(a_h | s, a_r) counted from the
+partner's own choices (``expected``: the steps the partner decided — not a returned robot
+suggestion, not a timeout), or a stored table (``stored``) that starts as max_{a_h} Q and is
+updated on the executed robot action with the joint Q's next-state value as its target.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -31,9 +41,18 @@ from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import q_learning
 from perturb_robot.team.exchange import Exchange, communicate, next_initiator
 from perturb_robot.team.partners import Partner, Turn
-from perturb_robot.team.protocol import FixedThresholds, joint_values
+from perturb_robot.team.protocol import (
+    FixedThresholds,
+    ProtocolOptions,
+    belief_matrix,
+    joint_values,
+    local_values,
+    max_local,
+)
 
 CONDITIONS = ("perturbation-adapt", "perturbation-q", "procedural-q")
+#: When the robot simulates at test time: before every step, or once before each test task.
+DECISIONS = ("every_step", "once_per_task")
 BASE_TASK = (0, 0)
 #: The perturbations of §7.2.1: some wind (w = 6), then some dryness (d = 6).
 PERTURBATIONS = ((6, 0), (0, 6))
@@ -97,11 +116,19 @@ class CoLearningConfig:
     model_noise: int = 1
     horizon_rounds: int = 30
     test_tasks: tuple = STUDY_TEST_TASKS
+    decision: str = "every_step"
+    protocol: ProtocolOptions = field(default_factory=ProtocolOptions)
     params: QParams = field(default_factory=QParams)
     transfer: TransferParams = field(default_factory=TransferParams)
 
     def __post_init__(self) -> None:
         check_condition(self.condition)
+        if self.decision not in DECISIONS:
+            raise InvalidParameterError(
+                f"decision={self.decision!r}: expected one of {', '.join(DECISIONS)}"
+            )
+        if isinstance(self.protocol, dict):  # from a log header's to_dict()
+            self.protocol = ProtocolOptions(**self.protocol)
         self.offline_episodes = check_positive_int("offline_episodes", self.offline_episodes)
         self.round_episodes = check_positive_int(
             "round_episodes", self.round_episodes, allow_zero=True
@@ -122,8 +149,14 @@ class CoLearningConfig:
             "model_noise": self.model_noise,
             "horizon_rounds": self.horizon_rounds,
             "test_tasks": [list(t) for t in self.test_tasks],
+            "decision": self.decision,
+            "protocol": self.protocol.to_dict(),
             "params": self.params.to_dict(),
         }
+
+    def decides_at(self, step: int) -> bool:
+        """Whether the robot simulates before test step ``step`` (0-based)."""
+        return self.decision == "every_step" or step == 0
 
 
 def deterministic_base_task() -> FireTask:
@@ -149,17 +182,30 @@ def approximate_model(key: Sequence[int], noise: int, rng: np.random.Generator) 
 
 
 class Robot:
-    """The robot's knowledge: a library of joint Q's with their local Q(s, a_r).
+    """The robot's knowledge: a library of joint Q's, their stored local Q(s, a_r) (used with
+    ``local_value="stored"``), and the counts N(s, a_r, a_h) of its partner's choices.
 
     ``perturbation-adapt`` keeps one entry per training variant; the Q conditions keep one.
-    ``active`` is the entry in use.
+    ``active`` is the entry in use. With ``stored`` the local tables start as max_{a_h} Q (the
+    given ``Q_local`` is not used: a table learned apart from the joint Q disagrees with it).
     """
 
-    def __init__(self, condition: str, Q: np.ndarray, Q_local: np.ndarray, *, n_variants=3):
+    def __init__(
+        self,
+        condition: str,
+        Q: np.ndarray,
+        Q_local: np.ndarray | None = None,
+        *,
+        n_variants=3,
+        options: ProtocolOptions | None = None,
+    ):
         self.condition = check_condition(condition)
+        self.options = options if options is not None else ProtocolOptions()
         n = n_variants if condition == "perturbation-adapt" else 1
+        self.n_actions = math.isqrt(np.shape(Q)[1])
         self.Qs = np.stack([Q] * n).astype(np.float64)
-        self.Qrs = np.stack([Q_local] * n).astype(np.float64)
+        self.Qrs = np.stack([max_local(Q, self.n_actions)] * n)
+        self.counts = np.zeros((self.Qs.shape[1], self.n_actions, self.n_actions))
         self.active = 0
 
     @property
@@ -167,53 +213,75 @@ class Robot:
         return self.condition == "perturbation-adapt"
 
     @property
+    def stores_local(self) -> bool:
+        return self.options.local_value == "stored"
+
+    @property
     def Q(self) -> np.ndarray:
         return self.Qs[self.active]
 
     @property
     def Q_local(self) -> np.ndarray:
-        return self.Qrs[self.active]
+        """Q(s, a_r) for every state (over every a_h; :meth:`local` restricts to feasible)."""
+        mode, n = self.options.local_value, self.n_actions
+        if mode == "stored":
+            return self.Qrs[self.active]
+        if mode == "max":
+            return max_local(self.Q, n)
+        q = self.Q.reshape(-1, n, n)
+        P = self.counts + self.options.prior / n
+        P = P / P.sum(axis=2, keepdims=True)
+        return np.einsum("srh,shr->sr", P, q)
+
+    def local(self, s: int, feasible_h) -> tuple[np.ndarray, np.ndarray | None]:
+        """Q(s, ·) over a_r and, with ``expected``, the belief P(a_h | s, a_r) it averages by."""
+        q = joint_values(self.Q, s, self.n_actions)
+        mode = self.options.local_value
+        belief = None
+        if mode == "expected":
+            belief = belief_matrix(self.counts[s], feasible_h, self.options.prior)
+        qr = local_values(q, mode, feasible_h, belief=belief, stored=self.Qrs[self.active, s])
+        return qr, belief
+
+    def observe(self, s: int, a_h: int, a_r: int) -> None:
+        """Count the partner's own choice a_h next to the robot's a_r (for P(a_h | s, a_r))."""
+        self.counts[s, a_r, a_h] += 1.0
+
+    def _learn_stored(self, model: FireTask, entries: list[int], episodes: int, start,
+                      params: QParams, transfer: TransferParams, seed: int):  # fmt: skip
+        """Robot-only learning (it picks both actions, Fig. 5) over ``entries``, the stored local
+        tables updated toward the joint Q's target (compiled ``learn_alone``)."""
+        from perturb_robot.team.compiled import learn_alone
+
+        res = learn_alone(model, self.Qs[entries], self.Qrs[entries], episodes, start=start,
+                          params=params, transfer=transfer, seed=seed)  # fmt: skip
+        self.Qs[entries], self.Qrs[entries] = res.library, res.library_local
+        return res
 
     def simulate(self, model: FireTask, episodes: int, params: QParams, seed: int) -> None:
         """Between rounds: Q-learning on the approximate model for the active entry."""
         if episodes == 0:
             return
-        res = q_learning(
-            model,
-            episodes,
-            Q=self.Q,
-            Q_local=self.Q_local,
-            start="random",
-            params=params,
-            seed=seed,
-        )
-        self.Qs[self.active], self.Qrs[self.active] = res.Q, res.Q_local
+        if self.stores_local:
+            self._learn_stored(model, [self.active], episodes, "random", params,
+                               TransferParams(), seed)  # fmt: skip
+            return
+        res = q_learning(model, episodes, Q=self.Q, start="random", params=params, seed=seed)
+        self.Qs[self.active] = res.Q
 
     def decide(self, model: FireTask, s: int, episodes: int, cfg: CoLearningConfig, seed: int):
         """Test time: learn ``episodes`` from the current state, then pick the entry to use."""
-        if self.uses_adapt:
-            res = adapt(
-                model,
-                self.Qs,
-                episodes,
-                library_local=self.Qrs,
-                start=[s],
-                params=cfg.params,
-                transfer=cfg.transfer,
-                seed=seed,
-            )
-            self.Qs, self.Qrs, self.active = res.library, res.library_local, res.index
+        if self.stores_local:
+            entries = list(range(len(self.Qs)))
+            res = self._learn_stored(model, entries, episodes, [s], cfg.params, cfg.transfer, seed)
+            self.active = res.index if self.uses_adapt else 0
+        elif self.uses_adapt:
+            res = adapt(model, self.Qs, episodes, start=[s], params=cfg.params,
+                        transfer=cfg.transfer, seed=seed)  # fmt: skip
+            self.Qs, self.active = res.library, res.index
         else:
-            res = q_learning(
-                model,
-                episodes,
-                Q=self.Q,
-                Q_local=self.Q_local,
-                start=[s],
-                params=cfg.params,
-                seed=seed,
-            )
-            self.Qs[0], self.Qrs[0] = res.Q, res.Q_local
+            res = q_learning(model, episodes, Q=self.Q, start=[s], params=cfg.params, seed=seed)
+            self.Qs[0] = res.Q
 
     def learn_step(
         self,
@@ -225,20 +293,30 @@ class Robot:
         params: QParams,
         n_actions: int,
         all_entries: bool,
+        *,
+        observed: bool = False,
     ) -> None:
-        """The executed step's Q-learning update (every entry when ``all_entries``)."""
+        """The executed step's Q-learning update (every entry when ``all_entries``); the stored
+        local value of a_r moves toward the same target (bootstrapped from the joint Q);
+        ``observed``: the partner chose a_h itself (it is counted)."""
         entries = range(len(self.Qs)) if all_entries else [self.active]
         a_r = joint % n_actions
         for i in entries:
-            for Q, a in ((self.Qs[i], joint), (self.Qrs[i], a_r)):
-                target = r if done else r + params.gamma * Q[s2].max()
-                Q[s, a] += params.alpha * (target - Q[s, a])
+            target = r if done else r + params.gamma * self.Qs[i][s2].max()
+            if self.stores_local:
+                self.Qrs[i][s, a_r] += params.alpha * (target - self.Qrs[i][s, a_r])
+            self.Qs[i][s, joint] += params.alpha * (target - self.Qs[i][s, joint])
+        if observed:
+            self.observe(s, joint // n_actions, a_r)
 
     def arrays(self) -> dict:
-        return {"Qs": self.Qs, "Qrs": self.Qrs, "active": np.array(self.active)}
+        return {"Qs": self.Qs, "Qrs": self.Qrs, "counts": self.counts,
+                "active": np.array(self.active)}  # fmt: skip
 
     def load_arrays(self, d) -> None:
         self.Qs, self.Qrs, self.active = np.array(d["Qs"]), np.array(d["Qrs"]), int(d["active"])
+        if "counts" in d:
+            self.counts = np.array(d["counts"])
 
 
 @dataclass
@@ -291,6 +369,11 @@ def play_round(
 
     clock = clock or time.perf_counter
     th = thresholds if thresholds is not None else FixedThresholds()
+    if robot.options != cfg.protocol:
+        raise InvalidParameterError(
+            f"the robot's protocol options {robot.options.to_dict()} differ from the "
+            f"configuration's {cfg.protocol.to_dict()}: build the Robot with options=cfg.protocol"
+        )
     rng = np.random.default_rng(round_seed(seed, 10_000 + rnd.round, start_step))
     s = task.initial_states()[0] if start_state is None else int(start_state)
     initiator = first_initiator if start_step % 2 == 0 else next_initiator(first_initiator)
@@ -303,27 +386,22 @@ def play_round(
         if task.is_goal(s):
             break
         t0 = clock()
-        if rnd.test:
+        if rnd.test and cfg.decides_at(step):
             robot.decide(model, s, cfg.decision_episodes, cfg, round_seed(seed, 20_000, step))
         t_dec = clock() - t0
         q = joint_values(robot.Q, s, n)
-        turn = Turn(
-            s,
-            q,
-            task.feasible_actions(s),
-            task.feasible_actions(s),
-            rng,
-            task.action_names,
-            time_limit,
-        )
-        ex = communicate(initiator, q, robot.Q_local[s], partner, turn, th)
+        feasible = task.feasible_actions(s)
+        turn = Turn(s, q, feasible, feasible, rng, task.action_names, time_limit)
+        qr, belief = robot.local(s, feasible)
+        ex = communicate(initiator, q, qr, partner, turn, th, options=cfg.protocol, belief=belief)
         joint = task.joint_action(ex.human_action, ex.robot_action)
         emb = execute(s, ex.human_action, ex.robot_action) if execute else None
         seed_kernel(int(rng.integers(2**31)))
         s2, r, done = env_step(kind, p, cells, work, s, joint)
         s2, r, done = int(s2), float(r), bool(done)
         if learn:
-            robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test)
+            robot.learn_step(s, joint, r, s2, done, cfg.params, n, all_entries=rnd.test,
+                             observed=ex.decided_by == "partner")  # fmt: skip
         res = StepResult(step, s, ex, joint, s2, r, done, clock() - t0, t_dec, robot.active, emb)
         out.append(res)
         if on_step:

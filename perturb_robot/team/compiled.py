@@ -6,7 +6,11 @@ human input ⟨a*_h, a*_r⟩ is passed into our communication algorithm").
 The kernels mirror :mod:`~perturb_robot.team.protocol` (Fig. 9) and
 :mod:`~perturb_robot.team.partners` (the same choice rules, codes :data:`PARTNER_CODES`) decision
 for decision; the tests check them against the Python versions. Exploration (Update-QValues line
-4, a random joint action with probability ε) stays outside the exchange.
+4, a random joint action with probability ε) stays outside the exchange. Every argmax over a_r
+ranges over the robot's feasible actions; the local value Q(s, a_r) and Fig. 9 line 4 follow
+:class:`~perturb_robot.team.protocol.ProtocolOptions` (vector :func:`options_vector`). The counts
+N(s, a_r, a_h) of the partner's own choices (for ``local_value="expected"``) grow in place, and a
+stored local table moves toward the joint Q's target (:func:`local_update_joint`).
 """
 
 from __future__ import annotations
@@ -20,8 +24,9 @@ from perturb_robot.learning.kernels import (
     WORK_SIZE,
     env_reset,
     env_step,
-    local_update,
+    epsilon_greedy,
     q_update,
+    row_max,
     softmax_choice,
 )
 from perturb_robot.learning.params import QParams, TransferParams
@@ -31,24 +36,48 @@ from perturb_robot.team.partners import (
     SemiRationalPartner,
     SimulatedPartner,
 )
-from perturb_robot.team.protocol import AdaptiveThresholds, FixedThresholds
+from perturb_robot.team.protocol import (
+    LOCAL_VALUES,
+    AdaptiveThresholds,
+    FixedThresholds,
+    ProtocolOptions,
+    max_local,
+)
 
 PARTNER_CODES = {"rational": 0, "semi-rational": 1, "random": 2, "noisy-rational": 3}
-# Partner parameter vector: [code, p_suggest, top, p_accept, beta]
+#: No partner: the robot picks the joint action itself (Update-QValues line 6).
+SELF = -1
+# Partner parameter vector: [code, p_suggest, top, p_accept (-1: from the choice rule), beta]
 # Threshold vector: [adaptive?, eps_sugg, eps_acc, eps_max, scale, rate]
+# Options vector: [local value (index in LOCAL_VALUES), prior κ, line 4 returned?, keep on reject?]
+LOCAL_MAX, LOCAL_EXPECTED, LOCAL_STORED = range(3)
 
 
 def partner_vector(partner: SimulatedPartner) -> np.ndarray:
     if partner.kind not in PARTNER_CODES:
         raise InvalidParameterError(f"no compiled rule for partner {partner.kind!r}")
-    v = np.array([PARTNER_CODES[partner.kind], partner.p_suggest, 3.0, 0.5, 1.0])
+    v = np.array([PARTNER_CODES[partner.kind], partner.p_suggest, 3.0, -1.0, 1.0])
     if isinstance(partner, SemiRationalPartner):
         v[2] = partner.top
-    if isinstance(partner, RandomPartner):
+    if isinstance(partner, RandomPartner) and partner.p_accept is not None:
         v[3] = partner.p_accept
     if isinstance(partner, NoisyRationalPartner):
         v[4] = partner.beta
     return v
+
+
+def self_vector() -> np.ndarray:
+    """The partner vector of no partner: the robot chooses both actions."""
+    return np.array([float(SELF), 0.0, 3.0, -1.0, 1.0])
+
+
+def options_vector(options: ProtocolOptions, simulated: bool = True) -> np.ndarray:
+    return np.array([
+        float(LOCAL_VALUES.index(options.local_value)),
+        options.prior,
+        1.0 if options.suggestion_returned(simulated) else 0.0,
+        1.0 if options.on_reject == "keep" else 0.0,
+    ])  # fmt: skip
 
 
 def threshold_vector(th) -> np.ndarray:
@@ -183,6 +212,9 @@ def partner_respond(pv, Q, s, n, a_h, a_r, feas, nf):
     """The partner's answer to the robot's suggestion: −1 to accept, else its own action."""
     code = int(pv[0])
     if code == 2:
+        if pv[3] < 0.0:  # its uniform pick: accept when it is a*_h
+            own = feas[np.random.randint(nf)]
+            return -1 if own == a_h else own
         if nf <= 1 or np.random.random() < pv[3]:
             return -1
         k = np.random.randint(nf - 1)  # another feasible action
@@ -216,45 +248,87 @@ def partner_respond(pv, Q, s, n, a_h, a_r, feas, nf):
 
 
 @njit
-def communicate_k(robot_opens, Q, Qr, s, n, pv, eps_sugg, eps_acc, feas, nf):
-    """Fig. 9 against the compiled partner; returns the joint action (a_h · n + a_r)."""
+def local_value_k(Q, Qr, C, s, n, a_r, mode, prior, feas, nf):
+    """Q(s, a_r): max over the feasible a_h, the expectation under P(a_h | s, a_r) smoothed by
+    κ = ``prior`` (C holds the counts N(s, a_r, a_h)), or the stored table."""
+    if mode == LOCAL_STORED:
+        return Qr[s, a_r]
+    if mode == LOCAL_MAX:
+        best = -np.inf
+        for k in range(nf):
+            best = max(best, Q[s, feas[k] * n + a_r])
+        return best
+    acc = 0.0
+    total = prior
+    for k in range(nf):
+        h = feas[k]
+        acc += (C[s, a_r, h] + prior / nf) * Q[s, h * n + a_r]
+        total += C[s, a_r, h]
+    return acc / total
+
+
+@njit
+def best_response_k(Q, s, n, a_h, feas, nf):
+    """argmax over the feasible a_r of Q(s, a_h, a_r) (first maximum)."""
+    br = feas[0]
+    for k in range(1, nf):
+        if Q[s, a_h * n + feas[k]] > Q[s, a_h * n + br]:
+            br = feas[k]
+    return br
+
+
+@njit
+def communicate_k(robot_opens, Q, Qr, C, s, n, pv, eps_sugg, eps_acc, ov, feas, nf):
+    """Fig. 9 against the compiled partner; returns (joint action a_h · n + a_r, whether the
+    partner chose a_h itself)."""
+    mode, prior = int(ov[0]), ov[1]
     if robot_opens:
-        a_local = 0  # line 2
-        for a in range(1, n):
-            if Qr[s, a] > Qr[s, a_local]:
-                a_local = a
-        best_j = feas[0] * n
-        for k in range(nf):  # ⟨a*_h, a*_r⟩ among the partner's feasible actions
-            for a in range(n):
-                j = feas[k] * n + a
+        a_local = feas[0]  # line 2, over the feasible a_r
+        v_local = local_value_k(Q, Qr, C, s, n, a_local, mode, prior, feas, nf)
+        for k in range(1, nf):
+            v = local_value_k(Q, Qr, C, s, n, feas[k], mode, prior, feas, nf)
+            if v > v_local:
+                a_local, v_local = feas[k], v
+        best_j = feas[0] * n + feas[0]
+        for k in range(nf):  # ⟨a*_h, a*_r⟩ among the feasible pairs
+            for kk in range(nf):
+                j = feas[k] * n + feas[kk]
                 if Q[s, j] > Q[s, best_j]:
                     best_j = j
-        expected = 0.0
-        for k in range(nf):
-            expected += Q[s, feas[k] * n + a_local]
-        expected /= nf
+        if mode == LOCAL_EXPECTED:  # E_{a_h} under the belief P(a_h | s, a'_r)
+            expected = v_local
+        else:
+            expected = 0.0
+            for k in range(nf):
+                expected += Q[s, feas[k] * n + a_local]
+            expected /= nf
         if Q[s, best_j] - expected > eps_sugg:  # line 3: suggest
+            if ov[2] > 0.5:  # line 4: the suggestion is the joint action
+                return best_j, False
             a_h, a_r = best_j // n, best_j % n
             h = partner_respond(pv, Q, s, n, a_h, a_r, feas, nf)
             if h < 0:
-                return best_j
-            br = 0
-            for a in range(1, n):
-                if Q[s, h * n + a] > Q[s, h * n + br]:
-                    br = a
-            return h * n + br
+                return best_j, True
+            if ov[3] > 0.5:
+                return h * n + a_r, True
+            return h * n + best_response_k(Q, s, n, h, feas, nf), True
         h = partner_pick(pv, Q, s, n, a_local, feas, nf)  # line 6
-        return h * n + a_local
+        return h * n + a_local, True
     a_h, a_r = partner_pair(pv, Q, s, n, feas, nf)
-    br = 0
-    for a in range(1, n):
-        if Q[s, a_h * n + a] > Q[s, a_h * n + br]:
-            br = a
+    br = best_response_k(Q, s, n, a_h, feas, nf)  # line 8
     if np.random.random() >= pv[1]:  # an update: line 10
-        return a_h * n + br
+        return a_h * n + br, True
     if Q[s, a_h * n + br] - Q[s, a_h * n + a_r] > eps_acc:  # line 12
-        return a_h * n + br
-    return a_h * n + a_r
+        return a_h * n + br, True
+    return a_h * n + a_r, True
+
+
+@njit
+def local_update_joint(Qr, Q, s, a_r, r, s2, done, alpha, gamma):
+    """The stored Q(s, a_r) toward r + γ max_{a_h, a_r} Q(s', ·): the joint Q's target, so the
+    table estimates E[Q(s, a_h, a_r)] under the executed a_h and cannot run ahead of Q."""
+    target = r if done else r + gamma * row_max(Q, s2)
+    Qr[s, a_r] = (1.0 - alpha) * Qr[s, a_r] + alpha * target
 
 
 @njit
@@ -264,6 +338,7 @@ def adapt_comm_kernel(
     cells,
     Qs,
     Qrs,
+    C,
     starts,
     K,
     H,
@@ -275,13 +350,15 @@ def adapt_comm_kernel(
     n,
     pv,
     tv,
+    ov,
     seed,
     W,
     U,
     returns,
     chosen,
 ):
-    """AdaPT (Fig. 3) whose Update-QValues line 6 is a Human-Robot-Communicate exchange."""
+    """AdaPT (Fig. 3) whose Update-QValues line 6 is a Human-Robot-Communicate exchange (or, with
+    the partner code ``SELF``, the robot's own ε-greedy joint choice)."""
     np.random.seed(seed)
     work = np.zeros(WORK_SIZE, dtype=np.int64)
     feas = np.zeros(n, dtype=np.int64)
@@ -291,6 +368,8 @@ def adapt_comm_kernel(
     eps_sugg, eps_acc = tv[1], tv[2]
     regret = 0.0
     N = Qs.shape[0]
+    mode = int(ov[0])
+    alone = int(pv[0]) == SELF
     for k in range(K):
         c = softmax_choice(W, tau)
         s = starts[np.random.randint(starts.shape[0])]
@@ -299,12 +378,18 @@ def adapt_comm_kernel(
         disc = 1.0
         robot_opens = True
         for _ in range(H):
-            if np.random.random() < eps:  # line 4
+            if alone:
+                a = epsilon_greedy(Qs[c], s, eps)  # lines 3-6
+            elif np.random.random() < eps:  # line 4
                 a = np.random.randint(n * n)
             else:
                 nf = feasible_actions_k(kind, s, n, feas)
-                a = communicate_k(robot_opens, Qs[c], Qrs[c], s, n, pv, eps_sugg, eps_acc, feas, nf)
-                if adaptive:
+                a, chose = communicate_k(
+                    robot_opens, Qs[c], Qrs[c], C, s, n, pv, eps_sugg, eps_acc, ov, feas, nf
+                )
+                if chose and mode == LOCAL_EXPECTED:
+                    C[s, a % n, a // n] += 1.0
+                if adaptive and chose:
                     a_r = a % n
                     best = -np.inf
                     for h in range(n):
@@ -314,8 +399,9 @@ def adapt_comm_kernel(
             robot_opens = not robot_opens
             s2, r, done = env_step(kind, p, cells, work, s, a)
             for i in range(N):
+                if mode == LOCAL_STORED:
+                    local_update_joint(Qrs[i], Qs[i], s, a % n, r, s2, done, alpha, gamma)
                 q_update(Qs[i], s, a, r, s2, done, alpha, gamma)
-                local_update(Qrs[i], s, a % n, r, s2, done, alpha, gamma)
             total += disc * r
             disc *= gamma
             s = s2
@@ -328,10 +414,48 @@ def adapt_comm_kernel(
         chosen[k] = c
 
 
+def _run(mdp, library, library_local, pv, th, ov, counts, episodes, start, params, transfer,
+         seed):  # fmt: skip
+    from perturb_robot.learning.adapt import AdaPTResult, max_weight_index
+
+    episodes = check_positive_int("episodes", episodes)
+    if mdp.n_agents != 2:
+        raise InvalidParameterError(f"communication is between two agents, not {mdp.n_agents}")
+    Qs = np.ascontiguousarray(library, dtype=np.float64).copy()
+    if Qs.ndim != 3 or Qs.shape[1:] != (mdp.n_states, mdp.n_joint):
+        raise InvalidParameterError(f"library shape {Qs.shape} does not fit {mdp!r}")
+    if library_local is None:
+        Qrs = np.stack([max_local(Q, mdp.n_actions) for Q in Qs])
+    else:
+        Qrs = np.ascontiguousarray(library_local, dtype=np.float64).copy()
+    if Qrs.shape != (Qs.shape[0], mdp.n_states, mdp.n_actions):
+        raise InvalidParameterError(f"library_local shape {Qrs.shape} does not fit the library")
+    n = mdp.n_actions
+    if counts is None:
+        counts = np.zeros((mdp.n_states, n, n))
+    elif counts.shape != (mdp.n_states, n, n) or counts.dtype != np.float64:
+        raise InvalidParameterError(
+            f"counts has shape {counts.shape} ({counts.dtype}): expected float64 "
+            f"({mdp.n_states}, {n}, {n})"
+        )
+    W = np.zeros(Qs.shape[0])
+    U = np.zeros(Qs.shape[0], dtype=np.int64)
+    returns = np.zeros(episodes)
+    chosen = np.zeros(episodes, dtype=np.int64)
+    kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
+    adapt_comm_kernel(
+        kind, p, cells, Qs, Qrs, counts, mdp.start_states(start), episodes, params.horizon,
+        params.alpha, params.gamma, params.epsilon, transfer.tau, transfer.delta_tau, n, pv,
+        threshold_vector(th), ov, seed, W, U, returns, chosen,
+    )  # fmt: skip
+    idx = max_weight_index(W, U)
+    return AdaPTResult(Qs[idx].copy(), idx, Qrs[idx].copy(), W, U, Qs, Qrs, returns, chosen)
+
+
 def adapt_with_partner(
     mdp: TeamMDP,
     library: np.ndarray,
-    library_local: np.ndarray,
+    library_local: np.ndarray | None,
     partner: SimulatedPartner,
     thresholds=None,
     episodes: int = 2000,
@@ -340,47 +464,34 @@ def adapt_with_partner(
     params: QParams = QParams(),
     transfer: TransferParams = TransferParams(),
     seed: int = 0,
+    options: ProtocolOptions | None = None,
+    counts: np.ndarray | None = None,
 ):
-    """AdaPT with a simulated partner in every learning step; returns an ``AdaPTResult``."""
-    from perturb_robot.learning.adapt import AdaPTResult, max_weight_index
+    """AdaPT with a simulated partner in every learning step; returns an ``AdaPTResult``.
 
-    episodes = check_positive_int("episodes", episodes)
-    if mdp.n_agents != 2:
-        raise InvalidParameterError(f"communication is between two agents, not {mdp.n_agents}")
-    Qs = np.ascontiguousarray(library, dtype=np.float64).copy()
-    Qrs = np.ascontiguousarray(library_local, dtype=np.float64).copy()
-    if Qs.ndim != 3 or Qs.shape[1:] != (mdp.n_states, mdp.n_joint):
-        raise InvalidParameterError(f"library shape {Qs.shape} does not fit {mdp!r}")
-    if Qrs.shape != (Qs.shape[0], mdp.n_states, mdp.n_actions):
-        raise InvalidParameterError(f"library_local shape {Qrs.shape} does not fit the library")
+    ``library_local``: the stored local tables to start from (``local_value="stored"``; None:
+    max_{a_h} Q). ``counts``: N(s, a_r, a_h), float64 (n_states, n, n), grown in place by the
+    partner's own choices when ``local_value="expected"``.
+    """
     th = thresholds if thresholds is not None else FixedThresholds()
-    W = np.zeros(Qs.shape[0])
-    U = np.zeros(Qs.shape[0], dtype=np.int64)
-    returns = np.zeros(episodes)
-    chosen = np.zeros(episodes, dtype=np.int64)
-    kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
-    adapt_comm_kernel(
-        kind,
-        p,
-        cells,
-        Qs,
-        Qrs,
-        mdp.start_states(start),
-        episodes,
-        params.horizon,
-        params.alpha,
-        params.gamma,
-        params.epsilon,
-        transfer.tau,
-        transfer.delta_tau,
-        mdp.n_actions,
-        partner_vector(partner),
-        threshold_vector(th),
-        seed,
-        W,
-        U,
-        returns,
-        chosen,
-    )
-    idx = max_weight_index(W, U)
-    return AdaPTResult(Qs[idx].copy(), idx, Qrs[idx].copy(), W, U, Qs, Qrs, returns, chosen)
+    ov = options_vector(options if options is not None else ProtocolOptions())
+    return _run(mdp, library, library_local, partner_vector(partner), th, ov, counts, episodes,
+                start, params, transfer, seed)  # fmt: skip
+
+
+def learn_alone(
+    mdp: TeamMDP,
+    library: np.ndarray,
+    library_local: np.ndarray | None,
+    episodes: int,
+    *,
+    start="random",
+    params: QParams = QParams(),
+    transfer: TransferParams = TransferParams(),
+    seed: int = 0,
+):
+    """AdaPT (Q-learning with one entry) where the robot picks both actions, the stored local
+    tables updated toward the joint Q's target (``local_value="stored"``)."""
+    ov = options_vector(ProtocolOptions(local_value="stored"))
+    return _run(mdp, library, library_local, self_vector(), FixedThresholds(), ov, None,
+                episodes, start, params, transfer, seed)  # fmt: skip

@@ -2,24 +2,26 @@
 joint action the team takes (Fig. 9 run against a :class:`~perturb_robot.team.partners.Partner`).
 
 :func:`communicate` returns an :class:`Exchange`: the initiator, the typed messages in order, the
-final joint action, who decided it (``partner``, ``robot``, or ``robot-timeout`` when the partner
-gave no answer in time) and the Q-values the robot compared — everything a log record needs.
+final joint action, who decided it (``partner``; ``robot`` when Fig. 9 line 4 returns the robot's
+suggestion; ``robot-timeout`` when the partner gave no answer in time) and the Q-values the robot
+compared — everything a log record needs.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
-from perturb_robot.team.partners import Partner, Turn
+from perturb_robot.team.partners import Partner, SimulatedPartner, Turn
 from perturb_robot.team.protocol import (
-    ON_REJECT,
     FixedThresholds,
     Message,
-    argmax2,
+    ProtocolOptions,
+    best_response,
+    joint_argmax,
     robot_opening,
     robot_reply,
 )
@@ -59,19 +61,28 @@ def communicate(
     turn: Turn,
     thresholds=None,
     *,
-    on_reject: str = "best_response",
+    on_reject: str | None = None,
+    options: ProtocolOptions | None = None,
+    belief: np.ndarray | None = None,
 ) -> Exchange:
     """Run one step's exchange. ``q``: the robot's Q(s, ·, ·) as (n_h, n_r); ``qr``: its
-    Q(s, a_r); ``turn``: what the partner sees (its own value matrix may differ from ``q``)."""
+    Q(s, a_r) (:func:`~perturb_robot.team.protocol.local_values`); ``turn``: what the partner sees
+    (its own value matrix may differ from ``q``); ``belief``: P(a_h | s, a_r) as (n_r, n_h) when
+    the local value is an expectation (line 3's E_{a_h} then uses it); ``options``: Fig. 9 line 4
+    and the action after a rejection (``on_reject`` overrides the latter)."""
     if initiator not in INITIATORS:
         raise InvalidParameterError(f"initiator {initiator!r}: expected one of {INITIATORS}")
-    if on_reject not in ON_REJECT:
-        raise InvalidParameterError(f"on_reject={on_reject!r}: expected one of {ON_REJECT}")
+    opts = options if options is not None else ProtocolOptions()
+    if on_reject is not None:
+        opts = replace(opts, on_reject=on_reject)
     th = thresholds if thresholds is not None else FixedThresholds()
     th_used = th.to_dict()
     msgs: list[Message] = []
+    fh, fr = list(turn.feasible_h), list(turn.feasible_r)
     if initiator == "robot":
-        op = robot_opening(q, qr, th.eps_sugg, feasible_h=turn.feasible_h)
+        a_local = fr[int(np.argmax(np.asarray(qr)[fr]))]
+        bh = None if belief is None else belief[a_local]
+        op = robot_opening(q, qr, th.eps_sugg, feasible_h=fh, feasible_r=fr, belief_h=bh)
         qv = {
             "case": 1, "a_local": op.best_local, "suggest": op.suggest,
             "value_best": op.value_best, "value_expected": op.value_expected, "gap": op.gap,
@@ -79,6 +90,10 @@ def communicate(
         if op.suggest:
             sugg = Message("robot", "suggest", op.human_action, op.robot_action)
             msgs.append(sugg)
+            if opts.suggestion_returned(isinstance(partner, SimulatedPartner)):  # line 4
+                ex = Exchange("robot", msgs, op.human_action, op.robot_action, "robot", False,
+                              qv, th_used)  # fmt: skip
+                return ex
             reply = partner.respond(turn, sugg)
             if reply is None:
                 ex = Exchange("robot", msgs, op.human_action, op.robot_action, "robot-timeout",
@@ -90,7 +105,8 @@ def communicate(
             else:
                 msgs.append(reply)
                 a_h = int(reply.human_action)
-                a_r = int(np.argmax(q[a_h])) if on_reject == "best_response" else op.robot_action
+                a_r = best_response(q, a_h, fr) if opts.on_reject == "best_response" else (
+                    op.robot_action)  # fmt: skip
                 if a_r != op.robot_action:
                     msgs.append(Message("robot", "update", None, a_r))
                 ex = Exchange("robot", msgs, a_h, a_r, "partner", False, qv, th_used)
@@ -98,22 +114,21 @@ def communicate(
             msgs.append(Message("robot", "update", None, op.best_local))
             a_h = partner.choose(turn, op.best_local)
             if a_h is None:
-                a_h = int(np.argmax(q[:, op.best_local]))
+                a_h = fh[int(np.argmax(q[fh, op.best_local]))]
                 ex = Exchange("robot", msgs, a_h, op.best_local, "robot-timeout", True, qv, th_used)
             else:
                 ex = Exchange("robot", msgs, int(a_h), op.best_local, "partner", False, qv, th_used)
     else:
         opening = partner.initiate(turn)
         if opening is None:
-            a_h, a_r = argmax2(q[list(turn.feasible_h)])
-            a_h = list(turn.feasible_h)[a_h]
+            a_h, a_r = joint_argmax(q, fh, fr)
             qv = {"case": 2, "timeout": True, "best_joint": [a_h, a_r]}
             ex = Exchange("human", msgs, a_h, a_r, "robot-timeout", True, qv, th_used)
         else:
             msgs.append(opening)
             a_h = int(opening.human_action)
             sugg_r = None if opening.type == "update" else int(opening.robot_action)
-            rep = robot_reply(q, a_h, sugg_r, th.eps_acc)
+            rep = robot_reply(q, a_h, sugg_r, th.eps_acc, feasible_r=fr)
             qv = {"case": 2, "a_best_response": rep.best_response, "value_best": rep.value_best,
                   "value_suggested": rep.value_suggested}  # fmt: skip
             if rep.accepted is None:

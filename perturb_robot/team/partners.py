@@ -18,8 +18,9 @@ and builds the rest of the protocol on it (docs/readings.md):
   feasible pair; noisy: softmax over pairs), otherwise update with the a_h of that pair;
 - **respond** to the robot's suggestion ⟨a*_h, a*_r⟩: accept if a*_h is among the a_h the rule
   could pick given a*_r (rational: a best response; semi-rational: top three; noisy: if its one
-  softmax draw is a*_h), else reject and name its own pick; random: accept with probability ½,
-  else reject naming another feasible action;
+  softmax draw is a*_h), else reject and name its own pick; random: its uniform pick among the
+  feasible a_h, accepting when the pick is a*_h (probability 1/|feasible|), else rejecting with the
+  pick — or, with an explicit ``p_accept``, accept with that probability;
 - **choose** after the robot's update a'_r: the rule's a_h.
 
 A method may return None for "no answer in time" (the console does); the exchange then lets the
@@ -173,27 +174,31 @@ class SemiRationalPartner(SimulatedPartner):
 
 
 class RandomPartner(SimulatedPartner):
-    """Uniform over the feasible actions; accepts a suggestion with probability ``p_accept``."""
+    """Uniform over the feasible actions (§6.2.1: "chooses one of the feasible actions with
+    uniform probability"). Its answer to a suggestion follows from that choice: it accepts when
+    its pick is the suggested a*_h. ``p_accept`` (a number) overrides it: accept with that
+    probability, else reject naming another feasible action."""
 
     kind = "random"
 
-    def __init__(self, p_suggest: float = 0.5, p_accept: float = 0.5) -> None:
+    def __init__(self, p_suggest: float = 0.5, p_accept: float | None = None) -> None:
         super().__init__(p_suggest)
-        if not 0.0 <= p_accept <= 1.0:
-            raise InvalidParameterError(f"p_accept={p_accept!r}: expected 0..1")
-        self.p_accept = float(p_accept)
+        if p_accept is not None and not 0.0 <= p_accept <= 1.0:
+            raise InvalidParameterError(f"p_accept={p_accept!r}: expected 0..1 or None")
+        self.p_accept = None if p_accept is None else float(p_accept)
 
     def candidates(self, turn: Turn, a_r: int) -> list[int]:
         return [int(h) for h in turn.feasible_h]
 
-    def accepts(self, turn: Turn, a_h: int, a_r: int) -> bool:
-        return bool(turn.rng.random() < self.p_accept)
-
     def respond(self, turn: Turn, suggestion: Message) -> Message | None:
-        """Accept with probability ``p_accept``; else reject, naming another feasible action."""
         a_h, a_r = suggestion.human_action, suggestion.robot_action
+        if self.p_accept is None:
+            own = self.pick(turn, a_r)
+            if own == a_h:
+                return Message("human", "accept", a_h, a_r)
+            return Message("human", "reject", own, None)
         others = [h for h in turn.feasible_h if h != a_h]
-        if not others or self.accepts(turn, a_h, a_r):
+        if not others or turn.rng.random() < self.p_accept:
             return Message("human", "accept", a_h, a_r)
         return Message("human", "reject", int(others[turn.rng.integers(len(others))]), None)
 

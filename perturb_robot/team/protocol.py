@@ -15,11 +15,17 @@ Case 2, the partner initiates (lines 7–15). a'_r = argmax_{a_r} Q(s, a*_h, a_r
 update the robot takes a'_r (line 10). After a suggestion ⟨a*_h, a*_r⟩ it **rejects** and takes
 a'_r when Q(s, a*_h, a'_r) − Q(s, a*_h, a*_r) > ε_acc (line 13), else **accepts** (line 15).
 
-Fig. 9 returns the robot's suggestion as the joint action (line 4); a partner may still reject it
-(§6.1: "the other teammate has the option to accept or reject it"). Then the partner names its own
+Fig. 9 returns the robot's suggestion as the joint action (line 4, ``line4="returned"``: the
+simulation study's default). A person may still reject it (§6.2: "the other teammate has the option
+to accept or reject it"; ``line4="answered"``, the default for people): the partner names its own
 action a_h and the robot best-responds with argmax_{a_r} Q(s, a_h, a_r)
-(``on_reject="best_response"``, the reading in docs/readings.md) or keeps its suggested a*_r
-(``"keep"``).
+(``on_reject="best_response"``) or keeps its suggested a*_r (``"keep"``).
+
+The robot's local value Q(s, a_r) (§4) is one of :data:`LOCAL_VALUES` (:func:`local_values`):
+``"max"`` max_{a_h} Q(s, a_h, a_r); ``"expected"`` Σ_{a_h} P(a_h | s, a_r) Q(s, a_h, a_r) with P
+counted from the partner's observed actions (:func:`belief_matrix`); ``"stored"`` a table learned
+on the executed robot action, bootstrapped from the joint Q. Every argmax over a_r ranges over the
+robot's feasible actions (burning fires and WAIT). The options live in :class:`ProtocolOptions`.
 
 Thresholds are fixed (:class:`FixedThresholds`) or adapted to the partner's observed quality
 (:class:`AdaptiveThresholds`). Messages are typed (:class:`Message`) and render as plain English,
@@ -39,6 +45,50 @@ from perturb_robot.errors import InvalidParameterError
 SENDERS = ("robot", "human")
 MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
 ON_REJECT = ("best_response", "keep")
+#: Q(s, a_r): max over a_h of the joint Q, expectation under P(a_h | s, a_r), or a stored table.
+LOCAL_VALUES = ("max", "expected", "stored")
+#: Fig. 9 line 4: the suggestion is the returned joint action, or the partner answers it;
+#: "auto" is "returned" for a simulated partner and "answered" for a person.
+LINE4 = ("auto", "returned", "answered")
+
+
+def _choice(name: str, value, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise InvalidParameterError(f"{name}={value!r}: expected one of {', '.join(options)}")
+    return value
+
+
+@dataclass(frozen=True)
+class ProtocolOptions:
+    """The readings of Fig. 9 and §4 a run uses (docs/readings.md).
+
+    local_value: how Q(s, a_r) is formed (:data:`LOCAL_VALUES`). prior: pseudo-counts κ spread
+    uniformly over the feasible a_h in P(a_h | s, a_r) ("expected"). line4: who decides after the
+    robot's suggestion (:data:`LINE4`). on_reject: the robot's action after a rejection.
+    """
+
+    local_value: str = "expected"
+    prior: float = 1.0
+    line4: str = "auto"
+    on_reject: str = "best_response"
+
+    def __post_init__(self) -> None:
+        _choice("local_value", self.local_value, LOCAL_VALUES)
+        _choice("line4", self.line4, LINE4)
+        _choice("on_reject", self.on_reject, ON_REJECT)
+        if isinstance(self.prior, bool) or not (
+            isinstance(self.prior, int | float) and math.isfinite(self.prior) and self.prior > 0
+        ):
+            raise InvalidParameterError(f"prior={self.prior!r}: expected a number > 0")
+        object.__setattr__(self, "prior", float(self.prior))
+
+    def suggestion_returned(self, simulated: bool) -> bool:
+        """Fig. 9 line 4 as printed (True), or the partner answers the suggestion (False)."""
+        return self.line4 == "returned" or (self.line4 == "auto" and simulated)
+
+    def to_dict(self) -> dict:
+        return {"local_value": self.local_value, "prior": self.prior, "line4": self.line4,
+                "on_reject": self.on_reject}  # fmt: skip
 
 
 def check_threshold(name: str, value) -> float:
@@ -124,6 +174,62 @@ def argmax2(q: np.ndarray) -> tuple[int, int]:
     return i // q.shape[1], i % q.shape[1]
 
 
+def _all(n: int, feasible: Sequence[int] | None) -> list[int]:
+    return list(range(n)) if feasible is None else [int(a) for a in feasible]
+
+
+def joint_argmax(
+    q: np.ndarray, feasible_h: Sequence[int] | None = None, feasible_r: Sequence[int] | None = None
+) -> tuple[int, int]:
+    """⟨a*_h, a*_r⟩ over the feasible pairs (first maximum in joint order)."""
+    rows, cols = _all(q.shape[0], feasible_h), _all(q.shape[1], feasible_r)
+    h, r = argmax2(q[np.ix_(rows, cols)])
+    return rows[h], cols[r]
+
+
+def best_response(q: np.ndarray, a_h: int, feasible_r: Sequence[int] | None = None) -> int:
+    """argmax_{a_r} Q(s, a_h, a_r) over the robot's feasible actions (first maximum)."""
+    cols = _all(q.shape[1], feasible_r)
+    return cols[int(np.argmax(q[a_h, cols]))]
+
+
+def max_local(Q: np.ndarray, n_actions: int) -> np.ndarray:
+    """max_{a_h} Q(s, a_h, a_r) for every state (a table of all states, every a_h)."""
+    return np.asarray(Q, dtype=np.float64).reshape(-1, n_actions, n_actions).max(axis=1)
+
+
+def belief_matrix(counts: np.ndarray, feasible_h: Sequence[int], prior: float) -> np.ndarray:
+    """P(a_h | s, a_r) as an (n_r, n_h) matrix from the counts N(s, a_r, a_h) of the partner's
+    observed actions: (N + κ/|F|) / (Σ N + κ) over the feasible a_h (F), 0 elsewhere."""
+    cols = _all(counts.shape[1], feasible_h)
+    P = np.zeros(counts.shape, dtype=float)
+    P[:, cols] = np.asarray(counts, dtype=float)[:, cols] + prior / len(cols)
+    return P / P.sum(axis=1, keepdims=True)
+
+
+def local_values(
+    q: np.ndarray,
+    mode: str,
+    feasible_h: Sequence[int] | None = None,
+    *,
+    belief: np.ndarray | None = None,
+    stored: np.ndarray | None = None,
+) -> np.ndarray:
+    """Q(s, a_r) for every a_r: ``max`` over the feasible a_h, ``expected`` under ``belief``
+    (an (n_r, n_h) P(a_h | s, a_r)), or the ``stored`` row."""
+    if mode == "max":
+        return q[_all(q.shape[0], feasible_h)].max(axis=0)
+    if mode == "expected":
+        if belief is None:
+            raise InvalidParameterError("local_value='expected' needs the belief P(a_h | s, a_r)")
+        return np.einsum("rh,hr->r", belief, q)
+    if mode == "stored":
+        if stored is None:
+            raise InvalidParameterError("local_value='stored' needs the stored Q(s, a_r) row")
+        return np.asarray(stored, dtype=float)
+    raise InvalidParameterError(f"local_value={mode!r}: expected one of {', '.join(LOCAL_VALUES)}")
+
+
 @dataclass(frozen=True)
 class RobotOpening:
     """Case 1's decision: ``suggest`` or not, the values compared, and the actions involved."""
@@ -146,13 +252,17 @@ def robot_opening(
     eps_sugg: float,
     *,
     feasible_h: Sequence[int] | None = None,
+    feasible_r: Sequence[int] | None = None,
     belief_h: np.ndarray | None = None,
 ) -> RobotOpening:
-    """Fig. 9 lines 1–6 (Case 1): suggest ⟨a*_h, a*_r⟩ or update with a'_r."""
-    a_local = int(np.argmax(qr))  # line 2
-    rows = list(range(q.shape[0])) if feasible_h is None else list(feasible_h)
-    a_h, a_r = argmax2(q[rows])
-    a_h = rows[a_h]  # ⟨a*_h, a*_r⟩ among the partner's feasible actions
+    """Fig. 9 lines 1–6 (Case 1): suggest ⟨a*_h, a*_r⟩ or update with a'_r.
+
+    a'_r and ⟨a*_h, a*_r⟩ range over the feasible actions; E_{a_h} is uniform over the feasible
+    a_h unless ``belief_h`` (P(a_h | s, a'_r)) is given."""
+    cols = _all(q.shape[1], feasible_r)
+    a_local = cols[int(np.argmax(np.asarray(qr)[cols]))]  # line 2
+    rows = _all(q.shape[0], feasible_h)
+    a_h, a_r = joint_argmax(q, rows, cols)  # ⟨a*_h, a*_r⟩ among the feasible pairs
     if belief_h is not None:
         w = np.asarray(belief_h, dtype=float)
         expected = float(w @ q[:, a_local] / w.sum())
@@ -174,10 +284,17 @@ class RobotReply:
     value_suggested: float | None  # Q(s, a*_h, a*_r)
 
 
-def robot_reply(q: np.ndarray, a_h: int, a_r: int | None, eps_acc: float) -> RobotReply:
+def robot_reply(
+    q: np.ndarray,
+    a_h: int,
+    a_r: int | None,
+    eps_acc: float,
+    *,
+    feasible_r: Sequence[int] | None = None,
+) -> RobotReply:
     """Fig. 9 lines 7–15 (Case 2): best-respond to an update; accept or reject a suggestion."""
     row = q[a_h]
-    a_best = int(np.argmax(row))  # line 8
+    a_best = best_response(q, a_h, feasible_r)  # line 8
     if a_r is None:  # line 9
         return RobotReply(a_best, a_best, None, float(row[a_best]), None)  # line 10
     if row[a_best] - row[a_r] > eps_acc:  # line 12
