@@ -148,8 +148,8 @@ def test_compiled_random_partner_accepts_with_the_uniform_feasible_probability(t
         m = 4000
         hits = sum(communicate_k(True, Q, Qr, C, s, N, pv, 0.0, 0.0, ov, feas, nf)[0]
                    == best[0] * N + best[1] for _ in range(m))  # fmt: skip
-        # accepted: 1/nf; a rejection keeps a*_r only if a*_r is also the best response
-        assert hits / m >= 1 / nf - 4 * np.sqrt((1 / nf) * (1 - 1 / nf) / m)
+        # accepted with 1/nf; a rejection names another a_h, so the joint action differs
+        assert abs(hits / m - 1 / nf) <= 4 * np.sqrt((1 / nf) * (1 - 1 / nf) / m)
 
 
 def test_the_compiled_robot_never_takes_an_infeasible_action(task):
