@@ -274,6 +274,9 @@ def test_format_tables(doc, library):
     k = doc["robot_at_least_human"]
     assert f"Table 1: random partner — robot control >= human on {k}/2 tasks" in text
     assert "Table 3: dominant robot" in text and "Table 4: dominant human" in text
+    c = doc["robot_vs_human"]
+    assert f"{c['wins']} wins, {c['ties']} ties, {c['losses']} losses" in text
+    assert "± SE" in text and "rational >= random on" in text
     one = format_tables([doc])
     assert "Table 1:" in one and "Table 2:" not in one
 
