@@ -34,6 +34,9 @@ REPRODUCE_FILES = {
 }
 DEMO_FILES = {"demo.mp4": "video", "still.png": "figure", "summary.json": "json"}
 PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
+LOCAL_VALUE_CHOICES = ("expected", "max", "stored")  # team.protocol.LOCAL_VALUES, default first
+LINE4_CHOICES = ("auto", "returned", "answered")  # team.protocol.LINE4
+DECISION_CHOICES = ("every_step", "once_per_task")  # team.colearning.DECISIONS
 DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
 
 
@@ -182,7 +185,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             bar = _bar(f"{args.domain} runs", cfg.runs)
         bar.update(n)
 
-    result = compare(cfg, library, jobs=args.jobs, progress=progress)
+    result = compare(cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress)
     if bar is not None:
         bar.close()
     print(format_table(result))
@@ -209,6 +212,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         profile=profile,
         seed=args.seed,
         jobs=args.jobs,
+        cluster=args.cluster,
         alternatives=not args.no_alternatives,
         progress_factory=factory,
     )
@@ -291,6 +295,12 @@ def _colearning_kw(args: argparse.Namespace) -> dict:
             kw[name] = v
     if getattr(args, "test_tasks", None):
         kw["test_tasks"] = tuple(_tasks("fire", args.test_tasks))
+    if getattr(args, "decision", None):
+        kw["decision"] = args.decision
+    if getattr(args, "local_value", None):
+        from perturb_robot.team.protocol import ProtocolOptions
+
+        kw["protocol"] = ProtocolOptions(local_value=args.local_value)
     return kw
 
 
@@ -473,11 +483,20 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         sweep_comm,
     )
     from perturb_robot.learning import QLibrary, train_library
+    from perturb_robot.team.protocol import ProtocolOptions
 
     _check_outputs(args, inputs=[args.library] if args.library else [])
     tasks = _tasks("fire", args.tasks) or list(TEST_TASKS)
+    protocol = ProtocolOptions(local_value=args.local_value, line4=args.line4)
     cfgs = [
-        SweepConfig(partner=p, tasks=tasks, runs=args.runs, episodes=args.episodes, seed=args.seed)
+        SweepConfig(
+            partner=p,
+            tasks=tasks,
+            runs=args.runs,
+            episodes=args.episodes,
+            seed=args.seed,
+            protocol=protocol,
+        )
         for p in args.partner
     ]
     if args.library:
@@ -647,6 +666,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cluster_arg(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument(
+        "--cluster",
+        metavar="ray|ray://HOST:PORT",
+        help="run the independent runs on a Ray cluster (pip install 'perturb-robot[cluster]'); "
+        "results identical to a serial run",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="perturb-robot",
@@ -723,6 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--json", metavar="PATH")
     c.add_argument("--plot", metavar="PNG")
+    _cluster_arg(c)
     c.set_defaults(func=cmd_compare)
 
     r = sub.add_parser("reproduce", help="§5 in one go: both domains, figures, report, JSON")
@@ -736,6 +765,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="skip measuring the evaluation-semantics alternatives",
     )
     r.add_argument("--json", metavar="PATH", help="also write the JSON here")
+    _cluster_arg(r)
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="speed beside the paper's figures")
@@ -782,6 +812,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="fewer simulated episodes (100,000 offline, 50,000 per round)",
     )
     se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--local-value", choices=LOCAL_VALUE_CHOICES, default="expected",
+                    help="the robot's Q(s, a_r) (§4; docs/readings.md)")  # fmt: skip
+    se.add_argument("--decision", choices=DECISION_CHOICES, default="every_step",
+                    help="test: 1,500 episodes before every step, or once per task")  # fmt: skip
     se.add_argument("--echo", action="store_true", help="print a simulated session's steps")
     se.add_argument(
         "--io",
@@ -809,7 +843,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=PARTNER_CHOICES,
     )
     sw.add_argument("--tasks", nargs="+", metavar="W,D", help="test tasks (default: the ten)")
-    sw.add_argument("--runs", type=int, default=10, help="runs per condition (paper: 50)")
+    sw.add_argument("--runs", type=int, default=50, help="runs per condition (the paper's 50)")
+    sw.add_argument("--local-value", choices=LOCAL_VALUE_CHOICES, default="expected",
+                    help="the robot's Q(s, a_r) (§4; docs/readings.md)")  # fmt: skip
+    sw.add_argument("--line4", choices=LINE4_CHOICES, default="auto",
+                    help="Fig. 9 line 4: suggestion returned, or answered")  # fmt: skip
     sw.add_argument("--episodes", type=int, default=2000, help="AdaPT episodes before each run")
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
     sw.add_argument("--seed", type=int, default=0)

@@ -260,6 +260,8 @@ def _load_checkpoint(path: Path, log: SessionLog, prior: list[dict], rounds: lis
                     "with this log"
                 )
             out = {k: d[k].copy() for k in (*ROBOT_ARRAYS, "index")}
+            if "counts" in d.files:  # the partner's counted choices (local_value="expected")
+                out["counts"] = d["counts"].copy()
             stamp = {k: d[k].item() for k in STAMP}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise LogFileError(
@@ -446,7 +448,7 @@ class SessionRun:
                     "base task)"
                 )
             base = offline_base(self.cfg.offline_episodes, params=self.cfg.params, seed=self.seed)
-        self.robot = Robot(self.condition, *base)
+        self.robot = Robot(self.condition, *base, options=self.cfg.protocol)
         if self.robot_state is None:
             return 0
         self.robot.load_arrays(self.robot_state)
@@ -556,14 +558,15 @@ class SessionRun:
         total = 0.0
         cfg = self.cfg
         for rec in steps_logged:
-            if rnd.test:
+            if rnd.test and cfg.decides_at(rec["step"]):
                 self.robot.decide(model, rec["step_state"], cfg.decision_episodes, cfg,
                                   round_seed(play_seed, 20_000, rec["step"]))  # fmt: skip
             if not rnd.session.startswith("practice"):
                 joint = task.joint_action(*rec["joint_action"])
                 self.robot.learn_step(rec["step_state"], joint, rec["reward"],
                                       rec["next_state_index"], rec["done"], cfg.params,
-                                      task.n_actions, all_entries=rnd.test)  # fmt: skip
+                                      task.n_actions, all_entries=rnd.test,
+                                      observed=rec.get("decided_by") == "partner")  # fmt: skip
             s = rec["next_state_index"]
             total += rec["reward"]
         return steps_logged, s, total
