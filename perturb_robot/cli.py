@@ -661,6 +661,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         token=args.token,
         cfg=quick,
         embodiment=args.embodiment,
+        board=args.board,
+        voice=args.voice,
         announce=lambda m: print(m, flush=True),
     )
     return 0
@@ -886,7 +888,16 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
     sv.add_argument("--port", type=int, default=8000)
     sv.add_argument("--log-dir", default="logs", metavar="DIR")
-    sv.add_argument("--embodiment", choices=("none", "tabletop"), default="none")
+    sv.add_argument(
+        "--embodiment",
+        choices=("none", "tabletop", "hardware"),
+        default="none",
+        help="the MuJoCo table rendered live in the page, or the hardware board (the page is the "
+        "tablet beside it: decisions and the questionnaire)",
+    )
+    sv.add_argument("--board", metavar="URL", help="the board for --embodiment hardware")
+    sv.add_argument("--voice", action="store_true", help="the robot speaks (espeak-ng) on the "
+                    "station's loudspeaker")  # fmt: skip
     sv.add_argument("--token", help="the dashboard token (default: a new random one, printed)")
     sv.add_argument(
         "--quick", action="store_true", help="fewer simulated episodes (rehearsals, not studies)"

@@ -59,8 +59,8 @@ def _free_port() -> int:
 
 
 class Server:
-    def __init__(self, log_dir: Path, embodiment: str = "none") -> None:
-        self.station = Station(log_dir, cfg=QUICK, embodiment=embodiment)
+    def __init__(self, log_dir: Path, embodiment: str = "none", **station) -> None:
+        self.station = Station(log_dir, cfg=QUICK, embodiment=embodiment, **station)
         self.web = StationApp(self.station, token=TOKEN)
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -378,3 +378,35 @@ def test_speech_in_the_page_is_heard_then_confirmed(tmp_path):
         assert spoken, "the confirmed answer (B) reached the log"
     finally:
         server.close()
+
+
+def test_a_hardware_session_with_the_page_as_its_tablet(browser, tmp_path):
+    """``--embodiment hardware``: the board shows the fires and needs the person's press for
+    their action; the page beside it decides and answers the questionnaire (never invented)."""
+    from perturb_robot.hardware.emulator import Emulator
+
+    emu = Emulator().start()
+    logs = tmp_path / "logs"
+    try:
+        server = Server(logs, "hardware", board=emu.url,
+                        press_hook=lambda fire: emu.press("H", fire))  # fmt: skip
+        try:
+            ctx, dash = _dashboard(browser, server)
+            link = _create_and_start(dash, "H01")
+            page = ctx.new_page()
+            page.goto(link)
+            clicked = _play(page)
+            records = read_log(server.station.log_path("H01"))
+            steps = [r for r in records if r["kind"] == "step"]
+            assert steps
+            for r in steps:
+                pressed = r["embodiment"]["board"]["human_press_registered"]
+                assert pressed is (None if r["joint_action"][0] == 5 else True)
+            assert emu.lights == tuple(x if 1 <= x <= 3 else 0 for x in steps[-1]["next_state"])
+            answers = [r["answers"] for r in records if r["kind"] == "questionnaire"]
+            assert answers == clicked["likert"] and None not in answers[0].values()
+            ctx.close()
+        finally:
+            server.close()
+    finally:
+        emu.stop()

@@ -370,12 +370,16 @@ def serve(
     cfg: dict[str, Any] | None = None,
     practice: bool = True,
     embodiment: str = "none",
+    board: str | None = None,
+    voice: bool = False,
     announce=print,
 ) -> None:
     """Run the station until interrupted; prints the dashboard's link with its token."""
     import uvicorn
 
-    station = Station(log_dir, cfg=cfg, practice=practice, embodiment=embodiment)
+    station = Station(
+        log_dir, cfg=cfg, practice=practice, embodiment=embodiment, board=board, voice=voice
+    )
     web = StationApp(station, token)
     resumed = station.resume_unfinished()
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host

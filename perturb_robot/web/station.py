@@ -39,8 +39,9 @@ from perturb_robot.web.live import LiveFrames
 from perturb_robot.web.participant import BrowserIO
 
 REGISTRY = "station.json"
-#: What can embody a browser session: nothing (the abstract task) or the MuJoCo table.
-EMBODIMENTS = ("none", "tabletop")
+#: What can embody a browser session: nothing (the abstract task), the MuJoCo table, or the
+#: hardware board (lights, the person's button presses; the page is then the tablet beside it).
+EMBODIMENTS = ("none", "tabletop", "hardware")
 #: What the registry keeps of each participant (made by the station, never typed by them).
 PERSISTED = ("participant", "condition", "secret", "seed", "created", "assignment", "speech")
 
@@ -90,6 +91,9 @@ class Station:
         cfg: dict[str, Any] | None = None,
         practice: bool = True,
         embodiment: str = "none",
+        board: str | None = None,
+        voice: bool = False,
+        press_hook=None,
         make_io=None,
     ) -> None:
         self.log_dir = check_output_dir(log_dir, what="--log-dir")
@@ -102,6 +106,12 @@ class Station:
                 f"embodiment {embodiment!r} is not valid: expected one of {', '.join(EMBODIMENTS)}"
             )
         self.embodiment = embodiment
+        if embodiment == "hardware" and not board:
+            raise InvalidParameterError(
+                "--embodiment hardware needs --board URL (a serial device, a pty or socket://)"
+            )
+        self.board, self.voice = board, voice
+        self.press_hook = press_hook  # rehearsals: press the person's button on an emulated board
         self.make_io = make_io or self._make_io
         self._lock = threading.RLock()
         self.entries: dict[str, Entry] = {}
@@ -194,6 +204,13 @@ class Station:
             entry = self.get(participant)
             if entry.thread is not None and entry.thread.is_alive():
                 raise InvalidParameterError(f"participant {participant!r} is running already")
+            busy = [e.participant for e in self.entries.values()
+                    if e.thread is not None and e.thread.is_alive()]  # fmt: skip
+            if self.embodiment != "none" and busy:
+                raise InvalidParameterError(
+                    f"the {self.embodiment} is in use by {busy[0]}: one participant at a time "
+                    "on one table (stop or finish that session first)"
+                )
             log = self.log_path(participant)
             if log.exists() and self._complete(log):
                 entry.state = "complete"
@@ -283,11 +300,30 @@ class Station:
             entry.live = entry.live or LiveFrames()
             entry.channel.show(live=True)
             embodiments.append(TabletopEmbodiment(on_frame=entry.live.push, shadows=False))
+        elif self.embodiment == "hardware":
+            from perturb_robot.hardware.link import BoardLink
+            from perturb_robot.hardware.session_io import BoardEmbodiment, VoiceEmbodiment
+
+            assert self.board is not None
+            link = BoardLink(self.board)
+            link.open()
+            embodiments.append(BoardEmbodiment(link, press_hook=self.press_hook))
+            if self.voice:
+                from perturb_robot.hardware.speech.tts import Speaker
+
+                embodiments.append(VoiceEmbodiment(Speaker()))
+            entry.channel.show(board=True)
         return BrowserIO(entry.channel), embodiments
 
     # -- the session thread ----------------------------------------------------------------------
     def _run(self, entry: Entry, resume: bool) -> None:
-        who, embodiments = self.make_io(entry)
+        embodiments: list = []
+        try:
+            who, embodiments = self.make_io(entry)
+        except PerturbRobotError as exc:  # e.g. the board does not answer: shown, nothing logged
+            entry.state, entry.error = "error", str(exc)
+            entry.channel.show(phase="error", message=str(exc))
+            return
         cfg = CoLearningConfig(condition=entry.condition, **self.cfg)
         try:
             run_session(

@@ -140,7 +140,9 @@ function renderTurn(screen) {
   bubble.hidden = !text;
   bubble.textContent = text ? `Robot: ${text}` : "";
   if (text && spokenFor !== prompt.id) { spokenFor = prompt.id; speak(text); }
-  $("opener").textContent = !prompt ? "" : prompt.kind === "initiate"
+  $("opener").textContent = !prompt
+    ? (screen.board && screen.phase === "round" ? "Now press the button of your fire on the table (no press for Wait)." : "")
+    : prompt.kind === "initiate"
     ? "You open this step: suggest actions for both of you, or tell the robot your own action."
     : "The robot opened this step.";
   $("countdown").hidden = !(prompt && prompt.deadline != null);
