@@ -266,10 +266,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(format_scaling(out))
         return _finish(args, out, plot_scaling)
 
-    try:  # the MuJoCo layer adds its measures when it is installed
+    try:  # the MuJoCo layer and the station add their measures when they are installed
         from perturb_robot.tabletop.bench import register_all
+        from perturb_robot.web.bench import register_all as register_web
 
         register_all()
+        register_web()
     except ImportError:
         pass
 
