@@ -11,7 +11,7 @@ import os
 
 from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 
-__all__ = ["check_memory", "format_bytes", "memory_available", "memory_limit"]
+__all__ = ["check_memory", "episode_buffer", "format_bytes", "memory_available", "memory_limit"]
 
 _CGROUP_LIMITS = ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes")
 
@@ -76,3 +76,14 @@ def check_memory(
         f"{what} needs about {format_bytes(nbytes)} of memory; this machine has "
         f"{format_bytes(limit)}{now}{hint}"
     )
+
+
+def episode_buffer(episodes: int, dtype: str = "float64", what: str = "episodes"):
+    """``np.zeros(episodes, dtype)`` for per-episode results, refused in one line (naming
+    ``what``) when it cannot fit in this machine's memory — before anything is allocated."""
+    import numpy as np
+
+    itemsize = np.dtype(dtype).itemsize
+    check_memory(itemsize * float(episodes), f"{what}={episodes:,}",
+                 hint=" (per-episode returns are kept; use fewer episodes)")  # fmt: skip
+    return np.zeros(int(episodes), dtype=dtype)

@@ -34,6 +34,7 @@ from perturb_robot.learning.kernels import (
     softmax_choice,
 )
 from perturb_robot.learning.params import QParams, TransferParams
+from perturb_robot.resources import episode_buffer
 
 
 @njit
@@ -145,7 +146,7 @@ def adapt(
         Qrs = np.zeros((0, 0, 0))
     n = Qs.shape[0]
     W, U = np.zeros(n), np.zeros(n, dtype=np.int64)
-    returns, chosen = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)
+    returns, chosen = episode_buffer(episodes), episode_buffer(episodes, "int64")
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
     adapt_kernel(
         kind, p, cells, Qs, Qrs, mdp.start_states(start), episodes, params.horizon,

@@ -9,6 +9,7 @@ from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import evaluate_kernel, sample_kernel
 from perturb_robot.learning.params import QParams
 from perturb_robot.learning.q_learning import check_q
+from perturb_robot.resources import episode_buffer
 
 EVAL_MODES = ("online", "frozen")
 
@@ -36,7 +37,7 @@ def greedy_returns(
             f"unknown evaluation mode {mode!r}: expected one of {', '.join(EVAL_MODES)}"
         )
     Q = check_q(mdp, Q).copy()
-    out = np.zeros(episodes)
+    out = episode_buffer(episodes)
     alpha = params.alpha if mode == "online" else 0.0
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
     evaluate_kernel(

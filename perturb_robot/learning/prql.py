@@ -28,6 +28,7 @@ from perturb_robot.learning.kernels import (
 )
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import check_q, new_q
+from perturb_robot.resources import episode_buffer
 
 
 @njit
@@ -125,7 +126,7 @@ def prql(
     )
     n_choices = library.shape[0] + (1 if include_omega else 0)
     W, U = np.zeros(n_choices), np.zeros(n_choices, dtype=np.int64)
-    returns, chosen = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)
+    returns, chosen = episode_buffer(episodes), episode_buffer(episodes, "int64")
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
     prql_kernel(
         kind, p, cells, Q, policies, library.shape[0], include_omega, mdp.start_states(start),

@@ -23,6 +23,7 @@ from perturb_robot.learning.kernels import (
     q_update,
 )
 from perturb_robot.learning.params import QParams
+from perturb_robot.resources import episode_buffer
 
 
 @njit
@@ -114,7 +115,7 @@ def q_learning(
     else:
         Qr = np.zeros((0, 0))
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
-    returns = np.zeros(episodes)
+    returns = episode_buffer(episodes)
     q_learning_kernel(
         kind, p, cells, Q, Qr, mdp.start_states(start), episodes, params.horizon,
         params.alpha, params.gamma, params.epsilon, mdp.n_actions, seed, returns,

@@ -30,6 +30,7 @@ from perturb_robot.learning.kernels import (
     softmax_choice,
 )
 from perturb_robot.learning.params import QParams, TransferParams
+from perturb_robot.resources import episode_buffer
 from perturb_robot.team.partners import (
     NoisyRationalPartner,
     RandomPartner,
@@ -440,8 +441,8 @@ def _run(mdp, library, library_local, pv, th, ov, counts, episodes, start, param
         )
     W = np.zeros(Qs.shape[0])
     U = np.zeros(Qs.shape[0], dtype=np.int64)
-    returns = np.zeros(episodes)
-    chosen = np.zeros(episodes, dtype=np.int64)
+    returns = episode_buffer(episodes)
+    chosen = episode_buffer(episodes, "int64")
     kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
     adapt_comm_kernel(
         kind, p, cells, Qs, Qrs, counts, mdp.start_states(start), episodes, params.horizon,
