@@ -32,15 +32,17 @@ def hear_files(
     *,
     recognizer: Recognizer | None = None,
 ) -> list[dict]:
-    """Each file's text and parsed command (None: say again), one recognizer for all files.
-    Raises :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or
-    unreadable file."""
+    """Each file's text and parsed command (None: say again), one recognizer for all files,
+    reset before each file so that no file's result depends on the files before it. Raises
+    :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or unreadable
+    file."""
     if isinstance(paths, str | os.PathLike):
         raise InvalidParameterError(f"paths={paths!r}: expected a list of WAV file paths")
     sources = [WavSource(p) for p in paths]  # every file checked before any decoding
     rec = recognizer if recognizer is not None else make_recognizer(engine, vosk_model)
     out = []
     for path, source in zip(paths, sources, strict=True):
+        rec.reset()
         h = rec.recognize(source.samples)
         out.append({"file": str(path), "text": h.text, "command": h.result.to_dict()})
     return out

@@ -17,7 +17,8 @@ end returns a shorter, valid-looking command such as "you take b." for "you take
 A"). Otherwise the result is a say-again naming why.
 
 :class:`PocketsphinxRecognizer` decodes against the JSGF grammar of the command language
-(``bestpath=False``), streaming, with one decoder kept for the session. It reports no
+(``bestpath=False``), each utterance normalized by its own cepstral mean, so that no
+utterance's result depends on the ones before it. It reports no
 confidence (``None``): without a lattice pass pocketsphinx has no posterior to give.
 
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
@@ -29,6 +30,7 @@ pocketsphinx recognizer instead.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -62,8 +64,8 @@ MAX_UNCOVERED_S = 0.5  # more loud audio than this outside the words heard: only
 @dataclass(frozen=True)
 class Hypothesis:
     """What was heard: the engine's ``text``, its ``confidence`` (0–1, None where the engine
-    gives none), the processing time of the utterance in ``seconds``, the utterance's length,
-    and the parser's ``result``."""
+    gives none), the processing time of the utterance in ``seconds`` (``latency``: the part
+    after its end), the utterance's length, and the parser's ``result``."""
 
     text: str
     confidence: float | None
@@ -72,6 +74,7 @@ class Hypothesis:
     audio_seconds: float = 0.0
     engine: str = ""
     start: float | None = None  # where the utterance began in a listened stream (seconds)
+    latency: float = 0.0
 
     @property
     def command(self) -> Command | None:
@@ -83,6 +86,7 @@ class Hypothesis:
             "confidence": self.confidence,
             "seconds": self.seconds,
             "audio_seconds": self.audio_seconds,
+            "latency": self.latency,
             "engine": self.engine,
             "command": self.result.to_dict(),
         }
@@ -171,9 +175,16 @@ class Recognizer(ABC):
                 result = SayAgain(
                     text, f"heard only {text!r}: {missed:.2f} s of the speech matched no word"
                 )
-        seconds = self._busy + time.perf_counter() - t
+        latency = time.perf_counter() - t
         return Hypothesis(
-            text, confidence, seconds, result, len(audio) / SAMPLE_RATE, self.engine, start
+            text,
+            confidence,
+            self._busy + latency,
+            result,
+            len(audio) / SAMPLE_RATE,
+            self.engine,
+            start,
+            latency,
         )
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
@@ -192,9 +203,11 @@ class Recognizer(ABC):
         splitter = splitter or UtteranceSplitter()
         for utt in splitter.split(source.chunks()):
             h = self.recognize(utt.samples)
-            yield Hypothesis(
-                h.text, h.confidence, h.seconds, h.result, h.audio_seconds, h.engine, utt.start
-            )
+            yield dataclasses.replace(h, start=utt.start)
+
+    def reset(self) -> None:  # noqa: B027 (optional hook, not abstract)
+        """Forget whatever earlier utterances taught the engine (nothing by default): the next
+        utterance is decoded as by a fresh recognizer."""
 
     def close(self) -> None:  # noqa: B027 (optional hook, not abstract)
         """Release the engine (nothing by default)."""
@@ -209,10 +222,38 @@ class Recognizer(ABC):
 # -- pocketsphinx -----------------------------------------------------------------------------
 
 
+# The cepstral mean an utterance's feature pass starts from (a typical mean of speech under this
+# model); the utterance's own mean replaces it before the search (see PocketsphinxRecognizer).
+CMN_PRIOR = (
+    57.04, 9.66, -9.62, 37.36, -12.82, -2.63, -4.12, -15.29, 3.78, -14.38, 6.19, -3.02, -3.2
+)  # fmt: skip
+CMN_WINDOW = 500  # frames of weight pocketsphinx's live CMN gives the mean it starts from
+CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used alone
+
+
+def _restart_stream(decoder) -> None:
+    """Forget the noise estimate of earlier audio. pocketsphinx 5 calls ``start_stream``
+    deprecated and unnecessary, but without it the front end's noise estimate carries from one
+    utterance to the next (measured: the same WAV decoded differently after others)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        decoder.start_stream()
+
+
 class PocketsphinxRecognizer(Recognizer):
     """The embedded default: pocketsphinx's US English model (shipped in its wheel) with the
     command grammar. ``letters`` ("both", "nato", "plain") chooses which fire names the grammar
-    hears."""
+    hears.
+
+    No state crosses utterances. pocketsphinx normalizes features by a running cepstral mean
+    (CMN) that it updates after every utterance, so one decoder kept across utterances hears the
+    same audio differently depending on what came before (issue 8 §6). Here each utterance is
+    normalized by its own mean instead (and the noise estimate of its front end restarts):
+    while it streams in, a second decoder with a one-word
+    grammar (cheap) runs over it from :data:`CMN_PRIOR` and measures its mean; at its end the
+    command decoder is set to that mean (blended with the prior for utterances under 1 s) and
+    searches the utterance. Nothing adapts across utterances, in ``hear`` or in a live session;
+    the latency after an utterance's end is that one search (``Hypothesis.latency``)."""
 
     engine = "pocketsphinx"
 
@@ -228,16 +269,44 @@ class PocketsphinxRecognizer(Recognizer):
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
+        self._features = Decoder(lm=None, bestpath=False, loglevel="FATAL")
+        self._features.add_jsgf_string("one", "#JSGF V1.0;\ngrammar one;\npublic <one> = yes;\n")
+        self._features.activate_search("one")
+
+    @staticmethod
+    def _cmn_text(mean) -> str:
+        return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        self._decoder.start_utt()
+        _restart_stream(self._features)
+        self._features.set_cmn(self._cmn_text(CMN_PRIOR))
+        self._features.start_utt()
 
     def _feed(self, chunk: np.ndarray) -> None:
-        self._decoder.process_raw(chunk.tobytes())
+        self._features.process_raw(chunk.tobytes())
+
+    def _utterance_cmn(self) -> np.ndarray:
+        """The cepstral mean of the utterance: pocketsphinx's live estimate weighs the prior it
+        started from as :data:`CMN_WINDOW` frames, which is taken out again."""
+        f = self._features
+        seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
+        n = f.n_frames()
+        f.end_utt()
+        prior = np.array(CMN_PRIOR)
+        if n == 0:
+            return prior
+        own = ((CMN_WINDOW + n) * seen - CMN_WINDOW * prior) / n
+        return prior + min(1.0, n / CMN_FULL_FRAMES) * (own - prior)
 
     def _end(self) -> tuple[str, float | None]:
-        self._decoder.end_utt()
-        hyp = self._decoder.hyp()
+        d = self._decoder
+        _restart_stream(d)
+        d.set_cmn(self._cmn_text(self._utterance_cmn()))
+        d.start_utt()
+        for chunk in self._chunks:
+            d.process_raw(chunk.tobytes())
+        d.end_utt()
+        hyp = d.hyp()
         return (hyp.hypstr if hyp is not None else ""), None
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
