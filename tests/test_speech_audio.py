@@ -85,7 +85,7 @@ def test_wav_errors_name_the_file(tmp_path):
         WavSource(tmp_path / "nope.wav")
     bad = tmp_path / "text.wav"
     bad.write_text("not audio at all")
-    with pytest.raises(AudioFileError, match=r"text\.wav.*not a readable WAV file"):
+    with pytest.raises(AudioFileError, match=r"text\.wav.*not a WAV file"):
         WavSource(bad)
     with pytest.raises(AudioFileError, match="does not exist or is not a file"):
         WavSource(tmp_path)
@@ -303,3 +303,11 @@ def test_microphone_to_commands(tmp_path):
         "HEARD {'kind': 'suggest', 'human': 'D', 'robot': 'B'}",
         "HEARD {'kind': 'reject', 'human': None, 'robot': None}",
     ]
+
+
+@pytest.mark.parametrize("rate", [1, 7_999, 192_001])
+def test_to_mono16k_refuses_rates_outside_8_to_192_khz(rate):
+    with pytest.raises(
+        InvalidParameterError, match=f"sample rate {rate}: expected .*8000 to 192000"
+    ):
+        to_mono16k(np.zeros(10, np.int16), rate)

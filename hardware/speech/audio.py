@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 import os
 import queue
+import struct
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -24,6 +26,10 @@ from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileErro
 
 SAMPLE_RATE = 16_000
 CHUNK = 1024  # samples per chunk handed to a recognizer (64 ms)
+RATE_RANGE = (8_000, 192_000)  # sample rates accepted (Hz): telephone to studio audio
+MAX_CHANNELS = 32
+SAMPLE_BITS = (8, 16, 24, 32, 64)
+MAX_WAV_SECONDS = 600.0  # a WAV file is one utterance (or a short recording), not hours
 
 
 def to_mono16k(data: np.ndarray, rate: int) -> np.ndarray:
@@ -31,8 +37,11 @@ def to_mono16k(data: np.ndarray, rate: int) -> np.ndarray:
 
     Integers are scaled by their full range, floats taken as −1…1; channels are averaged;
     the rate is changed by polyphase resampling."""
-    if isinstance(rate, bool) or not isinstance(rate, int | np.integer) or rate <= 0:
-        raise InvalidParameterError(f"sample rate {rate!r}: expected a positive integer (Hz)")
+    low, high = RATE_RANGE
+    if isinstance(rate, bool) or not isinstance(rate, int | np.integer) or not low <= rate <= high:
+        raise InvalidParameterError(
+            f"sample rate {rate!r}: expected an integer from {low} to {high} Hz"
+        )
     a = np.asarray(data)
     if a.ndim not in (1, 2):
         raise InvalidParameterError(
@@ -101,16 +110,98 @@ class ArraySource(AudioSource):
             yield self.samples[i : i + chunk_samples]
 
 
+@dataclass(frozen=True)
+class WavHeader:
+    """What a WAV file's header declares."""
+
+    format_code: int
+    channels: int
+    rate: int
+    bits: int
+    data_bytes: int | None  # None: no data chunk before the end of the file (or RF64)
+
+    @property
+    def seconds(self) -> float | None:
+        frame = self.channels * max(1, self.bits // 8)
+        return None if self.data_bytes is None else self.data_bytes / frame / self.rate
+
+
+def read_wav_header(path: str | os.PathLike) -> WavHeader:
+    """The RIFF/WAVE header of ``path``, checked before any sample is read: a readable ``fmt``
+    chunk, 1–32 channels, a sample rate in :data:`RATE_RANGE`, 8/16/24/32/64-bit samples and at
+    most :data:`MAX_WAV_SECONDS` of audio. Raises :class:`AudioFileError` naming the bad value
+    and what would be valid."""
+    name = repr(str(path))
+    with open(path, "rb") as f:
+        riff = f.read(12)
+        if len(riff) < 12 or riff[:4] not in (b"RIFF", b"RIFX", b"RF64") or riff[8:] != b"WAVE":
+            raise AudioFileError(
+                f"{name} is not a WAV file (starts {riff[:12]!r}, {len(riff)} bytes): expected a "
+                "RIFF/WAVE header"
+            )
+        order = ">" if riff[:4] == b"RIFX" else "<"
+        fmt = None
+        data_bytes = None
+        while True:
+            head = f.read(8)
+            if len(head) < 8:
+                break
+            cid, size = head[:4], struct.unpack(order + "I", head[4:])[0]
+            if cid == b"fmt ":
+                fmt = f.read(size)
+                if len(fmt) < min(size, 16):
+                    raise AudioFileError(
+                        f"{name} ends inside its fmt chunk ({len(fmt)} of {size} bytes): "
+                        "expected a complete RIFF/WAVE header"
+                    )
+                if len(fmt) < 16:
+                    raise AudioFileError(
+                        f"{name}: fmt chunk of {len(fmt)} bytes: expected at least 16 (format, "
+                        "channels, rate, bytes per second, block size, bits)"
+                    )
+            elif cid == b"data":
+                data_bytes = None if riff[:4] == b"RF64" else size
+                break
+            else:
+                f.seek(size + (size & 1), os.SEEK_CUR)
+    if fmt is None:
+        raise AudioFileError(f"{name} has no fmt chunk: expected a RIFF/WAVE header with one")
+    code, channels, rate, _, _, bits = struct.unpack(order + "HHIIHH", fmt[:16])
+    if not 1 <= channels <= MAX_CHANNELS:
+        raise AudioFileError(f"{name} declares {channels} channels: expected 1 to {MAX_CHANNELS}")
+    low, high = RATE_RANGE
+    if not low <= rate <= high:
+        raise AudioFileError(
+            f"{name} declares a sample rate of {rate} Hz: expected {low} to {high} Hz"
+        )
+    if bits not in SAMPLE_BITS:
+        raise AudioFileError(
+            f"{name} declares {bits}-bit samples: expected one of "
+            + ", ".join(map(str, SAMPLE_BITS))
+        )
+    header = WavHeader(code, channels, rate, bits, data_bytes)
+    if header.seconds is not None and header.seconds > MAX_WAV_SECONDS:
+        raise AudioFileError(
+            f"{name} declares {header.seconds:.0f} s of audio: expected at most "
+            f"{MAX_WAV_SECONDS:g} s (one utterance per file)"
+        )
+    return header
+
+
 class WavSource(ArraySource):
-    """A WAV file, resampled to 16 kHz mono int16 if it is not already."""
+    """A WAV file, resampled to 16 kHz mono int16 if it is not already. The header is checked
+    (:func:`read_wav_header`) before the samples are read."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         if not self.path.is_file():
             raise AudioFileError(f"WAV file {str(self.path)!r} does not exist or is not a file")
         try:
-            rate, data = scipy.io.wavfile.read(self.path)
-        except (ValueError, OSError, EOFError) as e:
+            self.header = read_wav_header(self.path)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a short data chunk: read what is there
+                rate, data = scipy.io.wavfile.read(self.path)
+        except (ValueError, OSError, EOFError, struct.error, ZeroDivisionError) as e:
             raise AudioFileError(
                 f"{str(self.path)!r} is not a readable WAV file ({e}): expected RIFF/WAVE PCM "
                 "or float audio"

@@ -31,14 +31,13 @@ def hear_files(
     vosk_model: str | os.PathLike | None = None,
     *,
     recognizer: Recognizer | None = None,
+    sources: Sequence[WavSource] | None = None,
 ) -> list[dict]:
     """Each file's text and parsed command (None: say again), one recognizer for all files,
     reset before each file so that no file's result depends on the files before it. Raises
     :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or unreadable
-    file."""
-    if isinstance(paths, str | os.PathLike):
-        raise InvalidParameterError(f"paths={paths!r}: expected a list of WAV file paths")
-    sources = [WavSource(p) for p in paths]  # every file checked before any decoding
+    file. ``sources``: the files already read by :func:`read_wavs`."""
+    sources = read_wavs(paths) if sources is None else sources
     rec = recognizer if recognizer is not None else make_recognizer(engine, vosk_model)
     out = []
     for path, source in zip(paths, sources, strict=True):
@@ -46,6 +45,13 @@ def hear_files(
         h = rec.recognize(source.samples)
         out.append({"file": str(path), "text": h.text, "command": h.result.to_dict()})
     return out
+
+
+def read_wavs(paths: Sequence[str | os.PathLike]) -> list[WavSource]:
+    """Every file read and checked, before any recognizer is loaded or anything decoded."""
+    if isinstance(paths, str | os.PathLike):
+        raise InvalidParameterError(f"paths={paths!r}: expected a list of WAV file paths")
+    return [WavSource(p) for p in paths]
 
 
 def describe(entry: dict) -> str:
@@ -92,12 +98,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     engine = args.engine or "auto"
     try:
+        sources = read_wavs(args.files)  # a bad file costs no model loading
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RecognizerFallbackWarning)
             recognizer = make_recognizer(engine, args.vosk_model)
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)
-        entries = hear_files(args.files, recognizer=recognizer)
+        entries = hear_files(args.files, recognizer=recognizer, sources=sources)
     except SpeechError as e:
         print(f"hear: {e}", file=sys.stderr)
         return 2
