@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 import warnings
@@ -58,6 +59,7 @@ from perturb_robot.hardware.speech.grammar import jsgf, phrases
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
 FEED_CHUNK = 1024
+VOSK_MIN_CONFIDENCE = 0.6  # not tuned: no English vosk model can be had here (README)
 MAX_UNCOVERED_S = 0.5  # more loud audio than this outside the words heard: only part was heard
 
 
@@ -109,15 +111,24 @@ class Recognizer(ABC):
     """Speech to a parsed :class:`Hypothesis`. Subclasses implement ``_start``, ``_feed`` and
     ``_end`` (returning the text heard and a confidence or None), and may tell where the words
     lay (``_word_spans``). ``noise_gate``: believe a command only in an utterance that
-    :func:`~perturb_robot.hardware.speech.audio.check_speech` passes and whose loud audio the words
-    cover
-    (less than :data:`MAX_UNCOVERED_S` outside them)."""
+    :func:`~perturb_robot.hardware.speech.audio.check_speech` passes and whose loud audio the
+    words cover (less than :data:`MAX_UNCOVERED_S` outside them). ``min_confidence``: a command
+    heard with a lower confidence is a say-again."""
 
     engine = ""
     fallback_reason: str | None = None  # set by make_recognizer when it fell back
 
-    def __init__(self, noise_gate: bool = True) -> None:
+    def __init__(self, noise_gate: bool = True, min_confidence: float = 0.0) -> None:
+        if (
+            isinstance(min_confidence, bool)
+            or not isinstance(min_confidence, int | float)
+            or not 0.0 <= min_confidence <= 1.0
+        ):
+            raise InvalidParameterError(
+                f"min_confidence={min_confidence!r}: expected a number from 0 to 1"
+            )
         self.noise_gate = bool(noise_gate)
+        self.min_confidence = float(min_confidence)
         self._open = False
         self._busy = 0.0
         self._chunks: list[np.ndarray] = []
@@ -175,6 +186,12 @@ class Recognizer(ABC):
                 result = SayAgain(
                     text, f"heard only {text!r}: {missed:.2f} s of the speech matched no word"
                 )
+        if isinstance(result, Command) and confidence is not None:
+            if confidence < self.min_confidence:
+                result = SayAgain(
+                    text,
+                    f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g})",
+                )
         latency = time.perf_counter() - t
         return Hypothesis(
             text,
@@ -229,6 +246,9 @@ CMN_PRIOR = (
 )  # fmt: skip
 CMN_WINDOW = 500  # frames of weight pocketsphinx's live CMN gives the mean it starts from
 CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used alone
+# confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
+CONFIDENCE_SCALE = 2e-4
+PS_MIN_CONFIDENCE = 0.5  # chosen on the benchmark's tuning half (benchmark.py --tune)
 
 
 def _restart_stream(decoder) -> None:
@@ -257,10 +277,19 @@ class PocketsphinxRecognizer(Recognizer):
 
     engine = "pocketsphinx"
 
-    def __init__(self, letters: str = "both", *, noise_gate: bool = True):
-        super().__init__(noise_gate)
+    def __init__(
+        self,
+        letters: str = "both",
+        *,
+        noise_gate: bool = True,
+        min_confidence: float | None = None,
+    ):
+        super().__init__(
+            noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
+        )
+        self._phone_score: float | None = None
         try:
-            from pocketsphinx import Decoder
+            from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
             raise RecognizerError(f"pocketsphinx is missing ({e}): pip install pocketsphinx") from e
         self.letters = letters
@@ -269,29 +298,34 @@ class PocketsphinxRecognizer(Recognizer):
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
-        self._features = Decoder(lm=None, bestpath=False, loglevel="FATAL")
-        self._features.add_jsgf_string("one", "#JSGF V1.0;\ngrammar one;\npublic <one> = yes;\n")
-        self._features.activate_search("one")
+        # the pass that streams with the utterance: any phone sequence (pocketsphinx's phone
+        # loop), for the utterance's cepstral mean and the score the grammar is compared with
+        model = Path(get_model_path()) / "en-us"
+        self._phones = Decoder(
+            lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
+        )
 
     @staticmethod
     def _cmn_text(mean) -> str:
         return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        _restart_stream(self._features)
-        self._features.set_cmn(self._cmn_text(CMN_PRIOR))
-        self._features.start_utt()
+        _restart_stream(self._phones)
+        self._phones.set_cmn(self._cmn_text(CMN_PRIOR))
+        self._phones.start_utt()
 
     def _feed(self, chunk: np.ndarray) -> None:
-        self._features.process_raw(chunk.tobytes())
+        self._phones.process_raw(chunk.tobytes())
 
     def _utterance_cmn(self) -> np.ndarray:
         """The cepstral mean of the utterance: pocketsphinx's live estimate weighs the prior it
         started from as :data:`CMN_WINDOW` frames, which is taken out again."""
-        f = self._features
+        f = self._phones
         seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
         n = f.n_frames()
         f.end_utt()
+        hyp = f.hyp()
+        self._phone_score = hyp.best_score / n if hyp is not None and n else None
         prior = np.array(CMN_PRIOR)
         if n == 0:
             return prior
@@ -307,7 +341,11 @@ class PocketsphinxRecognizer(Recognizer):
             d.process_raw(chunk.tobytes())
         d.end_utt()
         hyp = d.hyp()
-        return (hyp.hypstr if hyp is not None else ""), None
+        n = d.n_frames()
+        if hyp is None or not n or self._phone_score is None:
+            return (hyp.hypstr if hyp is not None else ""), None
+        margin = (hyp.best_score / n - self._phone_score) / CONFIDENCE_SCALE
+        return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
         fps = self._fps
@@ -338,8 +376,9 @@ class VoskRecognizer(Recognizer):
         *,
         noise_gate: bool = True,
         require_vocabulary: bool = True,
+        min_confidence: float = VOSK_MIN_CONFIDENCE,
     ):
-        super().__init__(noise_gate)
+        super().__init__(noise_gate, min_confidence)
         path = Path(model_dir)
         if not path.is_dir():
             raise RecognizerError(f"vosk model directory {str(path)!r} does not exist")

@@ -1,0 +1,586 @@
+"""The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
+
+    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning] [--per-speaker N]
+        [--full] [--engine pocketsphinx|vosk] [--vosk-model DIR] [--min-confidence C]
+        [--tune] [--json PATH] [--seed S]
+
+Speakers: every English espeak-ng voice (the MBROLA ones need a program Debian does not ship)
+alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
+``awb_time`` (a clock-only voice that cannot say other words). They are split once, by a fixed
+shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
+(``--tune``) and results are reported on the held-out half only (the default).
+
+Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
+table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
+a speed from 0.8 to 1.4, clean or with fan noise or babble (other utterances) at 20, 10 or 5 dB
+SNR; plus out-of-grammar sentences and non-speech sounds (coughs, knocks, fan, babble), which
+must come back as say-again. The default run gives each held-out speaker ``--per-speaker``
+utterances drawn from that design (every form, speed, SNR and style covered across speakers,
+a few minutes here); ``--full`` says everything at every speed and SNR (hours).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import random
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.signal
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE
+from perturb_robot.hardware.speech.commands import (
+    FIRES,
+    LETTER_STYLES,
+    WAIT,
+    Command,
+    parse,
+    say_letter,
+)
+from perturb_robot.hardware.speech.errors import SpeechError
+from perturb_robot.hardware.speech.recognizer import Recognizer, make_recognizer
+
+SPEEDS = (0.8, 1.0, 1.2, 1.4)
+SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
+NOISES = ("fan", "babble")
+FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clock times
+SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
+PAD_S = 0.25  # noise (or silence) before and after each utterance, as a microphone hears it
+TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
+
+
+# -- speakers ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, order=True)
+class Speaker:
+    """One synthetic speaker: ``voice`` (espeak-ng or flite) and its ``variant`` name."""
+
+    voice: str
+    variant: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.voice}:{self.variant}"
+
+
+def _espeak_list(kind: str) -> list[str]:
+    out = subprocess.run(
+        ["espeak-ng", f"--voices={kind}"], capture_output=True, text=True, check=True, timeout=30
+    ).stdout
+    rows = [line.split() for line in out.splitlines()[1:] if line.strip()]
+    return [r[4].removeprefix("!v/") for r in rows if len(r) >= 5]
+
+
+def espeak_voices() -> list[str]:
+    """The English espeak-ng voices (files under ``gmw/``), as ``-v`` names."""
+    files = [f for f in _espeak_list("en") if f.startswith("gmw/")]
+    return sorted({f.removeprefix("gmw/").lower() for f in files})
+
+
+def speakers() -> list[Speaker]:
+    """Every speaker of the benchmark, sorted."""
+    out: list[Speaker] = []
+    if tts.available("espeak-ng"):
+        voices = espeak_voices()
+        out += [Speaker("espeak-ng", v) for v in voices]
+        variants = sorted(set(_espeak_list("variant")), key=str.lower)
+        out += [
+            Speaker("espeak-ng", f"{voices[i % len(voices)]}+{v}") for i, v in enumerate(variants)
+        ]
+    if tts.available("flite"):
+        out += [Speaker("flite", v) for v in FLITE_VOICES]
+    if not out:
+        raise SpeechError(
+            "neither espeak-ng nor flite is installed: apt-get install espeak-ng flite"
+        )
+    return sorted(set(out))
+
+
+def split(all_speakers: Sequence[Speaker]) -> dict[str, list[Speaker]]:
+    """The tuning and held-out halves: a fixed shuffle, alternating, within each program."""
+    halves: dict[str, list[Speaker]] = {"tuning": [], "heldout": []}
+    for voice in sorted({s.voice for s in all_speakers}):
+        group = sorted(s for s in all_speakers if s.voice == voice)
+        random.Random(f"{SPLIT_SEED}:{voice}").shuffle(group)
+        halves["tuning"] += group[0::2]
+        halves["heldout"] += group[1::2]
+    return {k: sorted(v) for k, v in halves.items()}
+
+
+# -- what is said -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Phrasing:
+    """One way to say a command: ``template`` with ``{r}`` (robot's fire), ``{h}`` (human's)
+    or ``{x}`` (both); ``make`` builds the command meant from the letters."""
+
+    form: str
+    template: str
+    make: Callable[[str | None, str | None], Command]
+
+
+def _sugg(h, r):
+    return Command("suggest", h, r)
+
+
+PHRASINGS: tuple[Phrasing, ...] = (
+    Phrasing("robot_only", "robot, extinguish fire {r}", lambda h, r: _sugg(None, r)),
+    Phrasing("robot_only", "you take fire {r}", lambda h, r: _sugg(None, r)),
+    Phrasing("robot_only", "take fire {r}", lambda h, r: _sugg(None, r)),
+    Phrasing("robot_only", "robot, wait", lambda h, r: _sugg(None, WAIT)),
+    Phrasing("robot_only", "you wait", lambda h, r: _sugg(None, WAIT)),
+    Phrasing("joint_you_first", "you take {r} and I take {h}", _sugg),
+    Phrasing("joint_you_first", "I suggest: you take fire {r}, I take fire {h}", _sugg),
+    Phrasing("joint_me_first", "I take {h} and you take {r}", _sugg),
+    Phrasing("both", "both take fire {x}", lambda h, r: _sugg(r, r)),
+    Phrasing("both", "we both wait", lambda h, r: _sugg(WAIT, WAIT)),
+    Phrasing("human_only", "I will take fire {h}", lambda h, r: Command("update", h)),
+    Phrasing("human_only", "I take {h}", lambda h, r: Command("update", h)),
+    Phrasing("human_only", "I'll extinguish fire {h}", lambda h, r: Command("update", h)),
+    Phrasing("human_only", "I will wait", lambda h, r: Command("update", WAIT)),
+    Phrasing("accept", "accept", lambda h, r: Command("accept")),
+    Phrasing("accept", "I accept", lambda h, r: Command("accept")),
+    Phrasing("accept", "yes", lambda h, r: Command("accept")),
+    Phrasing("accept", "okay", lambda h, r: Command("accept")),
+    Phrasing("reject", "reject", lambda h, r: Command("reject")),
+    Phrasing("reject", "no", lambda h, r: Command("reject")),
+    Phrasing("reject", "no, I will take fire {h} instead", lambda h, r: Command("reject", h)),
+)
+
+# said to the robot but not commands: they must come back as say-again
+OUT_OF_GRAMMAR = (
+    "what time is it",
+    "I think we should go left",
+    "take fire foxtrot",
+    "robot, dance for me",
+    "can you repeat that",
+    "the weather is nice today",
+    "let me think about it",
+    "hello robot",
+    "I am not sure",
+    "where is the fire",
+    "you take the blue one",
+    "I would like a coffee",
+    "maybe later",
+    "turn it off",
+    "bravo, well done",
+    "delta is a river mouth",
+    "what did you say",
+    "take a break",
+    "I will take a nap",
+    "both of us are tired",
+    "hmm, let me see",
+    "fire in the hole",
+    "shall we start",
+    "I do not know which one",
+)
+SOUNDS = ("cough", "knock", "fan", "babble", "hum", "clap")
+
+
+def fill(phrasing: Phrasing, letters: str, rng: random.Random) -> tuple[str, Command]:
+    """The phrasing with fire letters drawn by ``rng`` (the two letters of a joint suggestion
+    differ), and the command it means."""
+    h, r = rng.sample(FIRES, 2)
+    text = phrasing.template.format(
+        r=say_letter(r, letters), h=say_letter(h, letters), x=say_letter(r, letters)
+    )
+    command = phrasing.make(h, r)
+    assert parse(text) == command, (text, parse(text), command)  # the table and parser agree
+    return text, command
+
+
+def _lettered(p: Phrasing) -> bool:
+    return "{" in p.template
+
+
+# -- noise ------------------------------------------------------------------------------------
+
+
+def _active_power(x: np.ndarray) -> float:
+    """Mean power of the 25 ms frames within 30 dB of the loudest (the speech, not pauses)."""
+    x = x.astype(np.float64)
+    if len(x) < 400:
+        return float(np.mean(x**2) + 1e-9)
+    frames = np.lib.stride_tricks.sliding_window_view(x, 400)[::160]
+    p = (frames**2).mean(axis=1)
+    return float(p[p > p.max() / 1000].mean())
+
+
+def fan_noise(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A fan: broadband rumble falling off above ~1 kHz, a blade-pass hum and its harmonics,
+    slowly wavering."""
+    white = rng.normal(0, 1, n)
+    b, a = scipy.signal.butter(2, 1000 / (SAMPLE_RATE / 2))
+    rumble = scipy.signal.lfilter(b, a, white) + 0.15 * white
+    t = np.arange(n) / SAMPLE_RATE
+    f0 = rng.uniform(80, 160)
+    hum = sum(np.sin(2 * np.pi * k * f0 * t + rng.uniform(0, 6.3)) / k for k in (1, 2, 3))
+    waver = 1 + 0.1 * np.sin(2 * np.pi * rng.uniform(0.3, 1.5) * t)
+    x = (rumble / rumble.std() + 0.5 * hum) * waver
+    return x / x.std()
+
+
+def babble(n: int, bank: Sequence[np.ndarray], rng: np.random.Generator, talkers: int = 4):
+    """Several other utterances at once, each looped from a random point."""
+    x = np.zeros(n)
+    for i in rng.choice(len(bank), size=min(talkers, len(bank)), replace=False):
+        u = bank[i].astype(np.float64)
+        u = u / (np.sqrt(_active_power(u)) + 1e-9)
+        reps = np.tile(np.concatenate([u, np.zeros(SAMPLE_RATE // 5)]), n // len(u) + 2)
+        start = int(rng.integers(len(reps) - n))
+        x += reps[start : start + n]
+    return x / (x.std() + 1e-9)
+
+
+def sound(kind: str, rng: np.random.Generator, bank: Sequence[np.ndarray]) -> np.ndarray:
+    """A non-speech sound of ``kind`` (:data:`SOUNDS`), 0.5–2 s, int16."""
+    n = int(rng.uniform(0.5, 2.0) * SAMPLE_RATE)
+    t = np.arange(n) / SAMPLE_RATE
+    if kind == "cough":
+        x = np.zeros(n)
+        for onset in np.sort(rng.uniform(0, max(0.01, t[-1] - 0.4), int(rng.integers(1, 4)))):
+            m = int(0.35 * SAMPLE_RATE)
+            e = np.exp(-np.arange(m) / SAMPLE_RATE * rng.uniform(8, 16))
+            b, a = scipy.signal.butter(2, [300 / 8000, rng.uniform(2000, 4000) / 8000], "band")
+            burst = scipy.signal.lfilter(b, a, rng.normal(0, 1, m)) * e
+            i = int(onset * SAMPLE_RATE)
+            x[i : i + m] += burst[: n - i]
+    elif kind in ("knock", "clap"):
+        x = np.zeros(n)
+        for onset in np.sort(rng.uniform(0, t[-1] - 0.1, int(rng.integers(2, 6)))):
+            m = int(0.08 * SAMPLE_RATE)
+            f = rng.uniform(150, 400) if kind == "knock" else rng.uniform(1000, 3000)
+            tt = np.arange(m) / SAMPLE_RATE
+            hit = np.sin(2 * np.pi * f * tt) * np.exp(-tt * 60) + 0.3 * rng.normal(
+                0, 1, m
+            ) * np.exp(-tt * 120)
+            i = int(onset * SAMPLE_RATE)
+            x[i : i + m] += hit[: n - i]
+    elif kind == "fan":
+        x = fan_noise(n, rng)
+    elif kind == "babble":
+        x = babble(n, bank, rng)
+    elif kind == "hum":
+        x = np.sin(2 * np.pi * rng.uniform(50, 400) * t) * (1 + 0.3 * np.sin(2 * np.pi * 2 * t))
+    else:
+        raise InvalidParameterError(f"sound {kind!r}: expected one of {SOUNDS}")
+    x = x / (np.abs(x).max() + 1e-9) * rng.uniform(3000, 20000)
+    return x.astype(np.int16)
+
+
+def mix(
+    speech: np.ndarray,
+    snr_db: float | None,
+    noise: str,
+    rng: np.random.Generator,
+    bank: Sequence[np.ndarray],
+) -> np.ndarray:
+    """``speech`` padded with :data:`PAD_S` each side, plus ``noise`` ("fan" or "babble") at
+    ``snr_db`` over the speech's active power (None: clean)."""
+    pad = np.zeros(int(PAD_S * SAMPLE_RATE))
+    x = np.concatenate([pad, speech.astype(np.float64), pad])
+    if snr_db is not None:
+        n = fan_noise(len(x), rng) if noise == "fan" else babble(len(x), bank, rng)
+        x = x + n * np.sqrt(_active_power(speech) / 10 ** (snr_db / 10))
+    return np.clip(np.round(x), -32768, 32767).astype(np.int16)
+
+
+# -- the run ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Item:
+    """One utterance of the design."""
+
+    speaker: Speaker
+    text: str
+    expected: Command | None  # None: out of grammar or not speech (must be say-again)
+    form: str
+    letters: str | None
+    speed: float
+    snr: float | None
+    noise: str | None
+
+
+def design(
+    half: Sequence[Speaker], per_speaker: int | None, seed: int = 0, oog_per_speaker: int = 2
+) -> list[Item]:
+    """The utterances for ``half``: per speaker, ``per_speaker`` drawn from every phrasing ×
+    letter style × speed × SNR (None: all of them), and ``oog_per_speaker`` out-of-grammar
+    sentences; conditions drawn from one seeded generator per speaker."""
+    items: list[Item] = []
+    for sp in half:
+        rng = random.Random(f"{seed}:{sp.name}")
+        said = [(p, lt) for p in PHRASINGS for lt in (LETTER_STYLES if _lettered(p) else (None,))]
+        conditions = [(s, n) for s in SPEEDS for n in SNRS]
+        if per_speaker is None:
+            chosen = [(p, lt, s, snr) for p, lt in said for s, snr in conditions]
+        else:
+            rng.shuffle(said)
+            chosen = [(p, lt, *rng.choice(conditions)) for p, lt in said[:per_speaker]]
+        for p, lt, speed, snr in chosen:
+            text, cmd = fill(p, lt or "nato", rng)
+            noise = None if snr is None else rng.choice(NOISES)
+            items.append(Item(sp, text, cmd, p.form, lt, speed, snr, noise))
+        for text in rng.sample(OUT_OF_GRAMMAR, oog_per_speaker):
+            speed, snr = rng.choice(SPEEDS), rng.choice(SNRS[:3])
+            noise = None if snr is None else rng.choice(NOISES)
+            items.append(Item(sp, text, None, "out_of_grammar", None, speed, snr, noise))
+    return items
+
+
+def babble_bank(n: int = 16) -> list[np.ndarray]:
+    """Utterances that babble is made of: out-of-grammar sentences by the default voices."""
+    out = []
+    for i, text in enumerate(OUT_OF_GRAMMAR[:n]):
+        voice = tts.VOICES[i % len(tts.VOICES)] if tts.available("flite") else "espeak-ng"
+        out.append(tts.synthesize(text, voice))
+    return out
+
+
+def run(
+    half: str = "heldout",
+    per_speaker: int | None = 8,
+    *,
+    recognizer: Recognizer | None = None,
+    seed: int = 0,
+    sounds: int = 30,
+    speaker_limit: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Run the benchmark on one half; returns ``{"config", "records", "report"}``."""
+    if half not in ("heldout", "tuning"):
+        raise InvalidParameterError(f"half={half!r}: expected 'heldout' or 'tuning'")
+    if per_speaker is not None and (isinstance(per_speaker, bool) or per_speaker < 1):
+        raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected an integer >= 1")
+    group = split(speakers())[half][:speaker_limit]
+    rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
+    items = design(group, per_speaker, seed)
+    bank = babble_bank()
+    nrng = np.random.default_rng(seed)
+    records = []
+    total = len(items) + sounds
+    for k, it in enumerate(items):
+        try:
+            speech = tts.synthesize(it.text, it.speaker.voice, it.speed, it.speaker.variant)
+        except SpeechError as e:  # a voice that cannot say this: recorded, not heard
+            records.append({**_item(it), "outcome": "unsynthesizable", "error": str(e)})
+            continue
+        h = rec.recognize(mix(speech, it.snr, it.noise or "fan", nrng, bank))
+        records.append(_record(it, h))
+        if progress:
+            progress(k + 1, total)
+    srng = np.random.default_rng(seed + 1)
+    for k in range(sounds):
+        kind = SOUNDS[k % len(SOUNDS)]
+        audio = mix(sound(kind, srng, bank), None, "fan", srng, bank)
+        h = rec.recognize(audio)
+        it = Item(Speaker("sound", kind), kind, None, "sound", None, 1.0, None, None)
+        records.append(_record(it, h))
+        if progress:
+            progress(len(items) + k + 1, total)
+    config = {
+        "half": half,
+        "speakers": [s.name for s in group],
+        "per_speaker": per_speaker,
+        "seed": seed,
+        "engine": rec.engine,
+        "min_confidence": rec.min_confidence,
+        "split_seed": SPLIT_SEED,
+        "python": platform.python_version(),
+    }
+    return {"config": config, "records": records, "report": report(records)}
+
+
+def _item(it: Item) -> dict:
+    return {
+        "speaker": it.speaker.name,
+        "said": it.text,
+        "expected": None if it.expected is None else it.expected.to_dict(),
+        "form": it.form,
+        "letters": it.letters,
+        "speed": it.speed,
+        "snr": "clean" if it.snr is None else f"{it.snr:g}",
+        "noise": it.noise,
+    }
+
+
+def _record(it: Item, h) -> dict:
+    got = h.command
+    if it.expected is None:
+        outcome = "refused" if got is None else "false_accept"
+    else:
+        outcome = "right" if got == it.expected else ("say_again" if got is None else "wrong")
+    return {
+        **_item(it),
+        "heard": h.text,
+        "command": h.result.to_dict(),
+        "confidence": h.confidence,
+        "outcome": outcome,
+        "latency_ms": round(1000 * h.latency, 2),
+        "audio_seconds": round(h.audio_seconds, 3),
+    }
+
+
+# -- the report -------------------------------------------------------------------------------
+
+
+def _summary(rs: list[dict]) -> dict:
+    n = len(rs)
+    c = {o: sum(r["outcome"] == o for r in rs) for o in ("right", "say_again", "wrong")}
+    return {"n": n, **c, "accuracy": c["right"] / n if n else None}
+
+
+def report(records: list[dict]) -> dict:
+    """Accuracy by speaker, speed, SNR, noise, form and letter style (in-grammar utterances),
+    the share of out-of-grammar sentences and sounds refused, and latency."""
+    cmds = [r for r in records if r["expected"] is not None and r["outcome"] != "unsynthesizable"]
+    others = [r for r in records if r["expected"] is None and r["outcome"] != "unsynthesizable"]
+    out: dict = {"commands": _summary(cmds)}
+    for key in ("speaker", "speed", "snr", "noise", "form", "letters"):
+        values = sorted({str(r[key]) for r in cmds})
+        out[f"by_{key}"] = {v: _summary([r for r in cmds if str(r[key]) == v]) for v in values}
+    refused = {}
+    for kind in ("out_of_grammar", "sound"):
+        rs = [r for r in others if r["form"] == kind]
+        refused[kind] = {
+            "n": len(rs),
+            "refused": sum(r["outcome"] == "refused" for r in rs),
+            "share": (sum(r["outcome"] == "refused" for r in rs) / len(rs)) if rs else None,
+            "false_accepts": [
+                f"{r['speaker']}: {r['said']!r} -> {r['heard']!r}"
+                for r in rs
+                if r["outcome"] == "false_accept"
+            ],
+        }
+    out["refused"] = refused
+    lat = np.array([r["latency_ms"] for r in records if "latency_ms" in r] or [0.0])
+    out["latency_ms"] = {
+        "p50": round(float(np.percentile(lat, 50)), 1),
+        "p95": round(float(np.percentile(lat, 95)), 1),
+        "max": round(float(lat.max()), 1),
+    }
+    out["unsynthesizable"] = sum(r["outcome"] == "unsynthesizable" for r in records)
+    return out
+
+
+def tune(records: list[dict], target_refused: float = TARGETS["refused"]) -> dict:
+    """The lowest confidence threshold that refuses ``target_refused`` of the out-of-grammar
+    sentences and sounds of a run made with ``min_confidence=0`` (the tuning half), and what it
+    costs the commands."""
+    others = [r for r in records if r["expected"] is None and "confidence" in r]
+    cmds = [r for r in records if r["expected"] is not None and "confidence" in r]
+
+    def accepted(r, th):
+        return r["command"] is not None and (r["confidence"] is None or r["confidence"] >= th)
+
+    rows = []
+    for th in np.round(np.arange(0.0, 1.0001, 0.05), 2):
+        refused = sum(not accepted(r, th) for r in others) / max(1, len(others))
+        right = sum(accepted(r, th) and r["outcome"] == "right" for r in cmds) / max(1, len(cmds))
+        wrong = sum(accepted(r, th) and r["outcome"] == "wrong" for r in cmds) / max(1, len(cmds))
+        rows.append({"threshold": float(th), "refused": refused, "right": right, "wrong": wrong})
+    ok = [r for r in rows if r["refused"] >= target_refused]
+    return {"chosen": ok[0]["threshold"] if ok else None, "rows": rows}
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def tables(rep: dict) -> str:
+    """The report as Markdown tables."""
+    lines = []
+    c = rep["commands"]
+    lines.append(
+        f"commands: {c['n']}, right {_pct(c['accuracy'])}, say again {c['say_again']}, "
+        f"wrong {c['wrong']}"
+    )
+    for kind, r in rep["refused"].items():
+        lines.append(f"{kind}: {r['n']}, refused {_pct(r['share'])}")
+    lat = rep["latency_ms"]
+    lines.append(
+        f"latency after the utterance's end: p50 {lat['p50']} ms, p95 {lat['p95']} ms, "
+        f"max {lat['max']} ms"
+    )
+    for key in ("snr", "noise", "speed", "letters", "form", "speaker"):
+        lines += [
+            "",
+            f"| {key} | n | right | say again | wrong | accuracy |",
+            "|---|---|---|---|---|---|",
+        ]
+        for v, g in rep[f"by_{key}"].items():
+            lines.append(
+                f"| {v} | {g['n']} | {g['right']} | {g['say_again']} | {g['wrong']} | "
+                f"{_pct(g['accuracy'])} |"
+            )
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="benchmark", description=__doc__.split("\n\n")[0])
+    p.add_argument("--half", choices=("heldout", "tuning"), default="heldout")
+    p.add_argument("--per-speaker", type=int, default=8, metavar="N")
+    p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
+    p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
+    p.add_argument("--sounds", type=int, default=30, metavar="N")
+    p.add_argument("--engine", choices=("pocketsphinx", "vosk"), default="pocketsphinx")
+    p.add_argument("--vosk-model", metavar="DIR", default=None)
+    p.add_argument("--min-confidence", type=float, default=None, metavar="C")
+    p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="PATH", default=None)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        rec = make_recognizer(args.engine, args.vosk_model)
+        if args.tune:
+            rec.min_confidence = 0.0
+        elif args.min_confidence is not None:
+            if not 0.0 <= args.min_confidence <= 1.0:
+                raise InvalidParameterError(
+                    f"--min-confidence {args.min_confidence!r}: expected 0 to 1"
+                )
+            rec.min_confidence = args.min_confidence
+        result = run(
+            "tuning" if args.tune else args.half,
+            None if args.full else args.per_speaker,
+            recognizer=rec,
+            seed=args.seed,
+            sounds=args.sounds,
+            speaker_limit=args.speakers,
+            progress=lambda k, n: k % 50 or print(f"{k}/{n}", file=sys.stderr, flush=True),
+        )
+    except (SpeechError, InvalidParameterError) as e:
+        print(f"benchmark: {e}", file=sys.stderr)
+        return 2
+    print(file=sys.stderr)
+    print(tables(result["report"]))
+    if args.tune:
+        result["tune"] = tune(result["records"])
+        for row in result["tune"]["rows"]:
+            print(
+                f"threshold {row['threshold']:.2f}: refused {_pct(row['refused'])}, "
+                f"right {_pct(row['right'])}, wrong {_pct(row['wrong'])}"
+            )
+        print(f"chosen min_confidence: {result['tune']['chosen']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
