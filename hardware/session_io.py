@@ -17,12 +17,13 @@ emulated board.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from perturb_robot.domains.fire import HOUSES, WAIT, decode_fire
-from perturb_robot.errors import HardwareError
+from perturb_robot.errors import HardwareError, InvalidParameterError
 from perturb_robot.hardware.link import BoardLink
 from perturb_robot.hardware.speech.commands import (
+    NATO,
     Command,
     SayAgain,
     command_sentence,
@@ -46,25 +47,123 @@ def _index(letter: str | None) -> int | None:
     return WAIT if letter == "WAIT" else HOUSES.index(letter)
 
 
+CONFIRM_KINDS = ("suggest", "update", "accept", "reject")
+MAX_CORRECTIONS = 3
+YES, NO = Command("accept"), Command("reject")  # "yes"/"okay"/"accept", "no"/"reject"
+
+
+def echo_sentence(cmd: Command) -> str:
+    """What the robot says back to confirm ``cmd`` (it speaks: "I" is the robot), e.g.
+    "You take fire bravo, I take fire delta — right?"."""
+
+    def act(a: str | None) -> str:
+        return "wait" if a == "WAIT" else f"take fire {NATO[a]}"
+
+    h, r = cmd.human, cmd.robot
+    if cmd.kind == "accept":
+        said = "You accept my suggestion"
+    elif cmd.kind == "reject":
+        said = "You reject my suggestion" + ("" if h is None else f" and {act(h)}")
+    elif cmd.kind == "update":
+        said = f"You {act(h)}"
+    elif h is None:
+        said = f"I {act(r)}"
+    elif h == r:
+        said = f"We both {act(h)}"
+    else:
+        said = f"You {act(h)}, I {act(r)}"
+    return f"{said} — right?"
+
+
 class SpokenPartner(Partner):
-    """The person, heard: ``voice(kind, turn, robot_message)`` returns their parsed command."""
+    """The person, heard: ``voice(kind, turn, message)`` returns their parsed command for a
+    turn of ``kind`` "open", "respond", "choose" or "confirm".
+
+    A command that is not a valid answer, or a say-again, is asked again (``tries`` times in
+    all), then there is no answer (None: the robot decides, and the session logs it).
+
+    Confirmation. A heard command whose kind is in ``confirm`` (default: every kind — each one
+    sets a joint action) is echoed (:func:`echo_sentence`) and takes effect only after a "yes"
+    (any accept); the confirm turn's ``message`` is the heard command as a human message. A
+    "no" (a plain reject) asks the turn's question again in the same step; a command that would
+    answer the turn instead (e.g. "no, I will take fire bravo instead") is the correction and is
+    echoed in its turn. After :data:`MAX_CORRECTIONS` corrections, or no answer, the turn has no
+    answer. ``confirm=()`` believes the first hearing (a study may choose so). Every hearing,
+    echo and answer is appended to :attr:`log` (:meth:`take_log` hands it over per step)."""
 
     kind = "human-speech"
 
-    def __init__(self, voice: Voice, tries: int = 3, say: Callable[[str], None] | None = None):
+    def __init__(
+        self,
+        voice: Voice,
+        tries: int = 3,
+        say: Callable[[str], None] | None = None,
+        *,
+        confirm: Sequence[str] = CONFIRM_KINDS,
+        max_corrections: int = MAX_CORRECTIONS,
+    ):
+        bad = [k for k in confirm if k not in CONFIRM_KINDS]
+        if isinstance(confirm, str) or bad:
+            raise InvalidParameterError(
+                f"confirm={confirm!r}: expected a list of command kinds from {CONFIRM_KINDS}"
+            )
+        for name, value in (("tries", tries), ("max_corrections", max_corrections)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidParameterError(f"{name}={value!r}: expected an integer >= 1")
         self.voice, self.tries, self.say = voice, tries, say or (lambda text: None)
+        self.confirm = tuple(confirm)
+        self.max_corrections = max_corrections
         self.say_again = 0
+        self.corrections = 0
+        self.log: list[dict] = []
 
-    def _hear(self, kind: str, turn: Turn, msg: Message | None, ok: Callable[[Command], bool]):
+    def describe(self) -> dict:
+        return {"type": self.kind, "confirm": list(self.confirm), "tries": self.tries}
+
+    def take_log(self) -> list[dict]:
+        """The speech events since the last call (for the step's record)."""
+        out, self.log = self.log, []
+        return out
+
+    def _listen(self, kind, turn, msg, ok: Callable[[Command], bool]) -> Command | None:
+        """One valid answer of ``kind`` (asking again on say-again), or None."""
         for _ in range(self.tries):
             cmd = self.voice(kind, turn, msg)
             if cmd is None:
+                self.log.append({"turn": kind, "heard": None})
                 return None
             if isinstance(cmd, Command) and ok(cmd):
+                self.log.append({"turn": kind, "heard": cmd.to_dict()})
                 return cmd
+            self.log.append({"turn": kind, "say_again": getattr(cmd, "reason", str(cmd))})
             self.say_again += 1
             self.say("Say again, please.")
         return None
+
+    def _hear(self, kind: str, turn: Turn, msg: Message | None, ok: Callable[[Command], bool]):
+        cmd = self._listen(kind, turn, msg, ok)
+        corrections = 0
+        while cmd is not None and cmd.kind in self.confirm:
+            echo = echo_sentence(cmd)
+            self.say(echo)
+            heard = Message("human", cmd.kind, _index(cmd.human), _index(cmd.robot))
+            answer = self._listen("confirm", turn, heard, lambda c: c in (YES, NO) or ok(c))
+            if answer is None:
+                return None
+            if answer == YES:
+                self.log.append({"turn": kind, "confirmed": cmd.to_dict(), "echo": echo})
+                return cmd
+            corrections += 1
+            self.corrections += 1
+            self.log.append({"turn": kind, "denied": cmd.to_dict(), "echo": echo})
+            if corrections > self.max_corrections:
+                return None
+            if answer == NO:  # ask the turn's question again
+                self.say("Sorry. Say it again, please.")
+                cmd = self._listen(kind, turn, msg, ok)
+            else:  # the correction itself
+                cmd = answer
+        return cmd
 
     def initiate(self, turn: Turn) -> Message | None:
         cmd = self._hear(
@@ -96,26 +195,53 @@ class SpokenPartner(Partner):
 
 
 def scripted_voice(
-    partner: SimulatedPartner, recognizer, *, voice: str = "espeak-ng", log: list | None = None
+    partner: SimulatedPartner,
+    recognizer,
+    *,
+    voice: str = "espeak-ng",
+    variant: str | None = None,
+    speed: float = 1.0,
+    log: list | None = None,
 ) -> Voice:
     """A rehearsal voice: the simulated partner decides, says it (synthesized speech), and the
-    recognizer hears it — speech recognition in the loop, no person needed."""
+    recognizer hears it — speech recognition in the loop, no person needed. Asked to confirm,
+    it says "yes" if what was heard is what it meant, else "no" and, asked again, says the same
+    sentence again. ``log`` gets ``{"turn", "meant", "said", "heard"}`` per utterance."""
     from perturb_robot.hardware.speech.tts import synthesize
+
+    state: dict = {"meant": None, "sentence": None, "repeat": False}
+
+    def utter(kind: str, sentence: str, meant: Command | None):
+        hyp = recognizer.recognize(synthesize(sentence, voice=voice, speed=speed, variant=variant))
+        if log is not None:
+            log.append(
+                {
+                    "turn": kind,
+                    "meant": None if meant is None else meant.to_dict(),
+                    "said": sentence,
+                    "heard": hyp.text,
+                }
+            )
+        return hyp.result
 
     def speak(kind: str, turn: Turn, msg: Message | None):
         names = turn.action_names
-        if kind == "open":
-            said = partner.initiate(turn)
-        elif kind == "respond":
-            said = partner.respond(turn, msg)
-        else:
-            a_h = partner.choose(turn, msg.robot_action)
-            said = Message("human", "update", a_h, None)
-        sentence = command_sentence(Command.from_message(said, names))
-        hyp = recognizer.recognize(synthesize(sentence, voice=voice))
-        if log is not None:
-            log.append({"said": sentence, "heard": hyp.text})
-        return hyp.result
+        if kind == "confirm":
+            right = Command.from_message(msg, names) == state["meant"]
+            state["repeat"] = not right
+            return utter(kind, "yes" if right else "no", None)
+        if not state["repeat"]:
+            if kind == "open":
+                said = partner.initiate(turn)
+            elif kind == "respond":
+                said = partner.respond(turn, msg)
+            else:
+                a_h = partner.choose(turn, msg.robot_action)
+                said = Message("human", "update", a_h, None)
+            state["meant"] = Command.from_message(said, names)
+            state["sentence"] = command_sentence(state["meant"])
+        state["repeat"] = False
+        return utter(kind, state["sentence"], state["meant"])
 
     return speak
 

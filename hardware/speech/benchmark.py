@@ -426,6 +426,7 @@ def _record(it: Item, h) -> dict:
         "heard": h.text,
         "command": h.result.to_dict(),
         "confidence": h.confidence,
+        "reason": getattr(h.result, "reason", None),
         "outcome": outcome,
         "latency_ms": round(1000 * h.latency, 2),
         "audio_seconds": round(h.audio_seconds, 3),

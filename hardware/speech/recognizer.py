@@ -248,7 +248,7 @@ CMN_WINDOW = 500  # frames of weight pocketsphinx's live CMN gives the mean it s
 CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used alone
 # confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
 CONFIDENCE_SCALE = 2e-4
-PS_MIN_CONFIDENCE = 0.5  # chosen on the benchmark's tuning half (benchmark.py --tune)
+PS_MIN_CONFIDENCE = 0.15  # the lowest that refuses >= 90 % of non-commands on the tuning half
 
 
 def _restart_stream(decoder) -> None:
