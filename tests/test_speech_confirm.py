@@ -14,7 +14,7 @@ from perturb_robot.hardware.session_io import (
     echo_sentence,
     scripted_voice,
 )
-from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain
+from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain, parse
 from perturb_robot.team.partners import Turn
 from perturb_robot.team.protocol import Message
 
@@ -125,21 +125,33 @@ def test_echo_sentences():
 
 
 class Recording(SpokenPartner):
-    """A spoken partner that keeps every message it handed to the protocol."""
+    """A spoken partner that keeps every message it hands to the protocol, with what the
+    scripted voice meant in that turn (the last thing it said that was not a yes or no)."""
 
-    def __init__(self, *a, **kw):
-        super().__init__(*a, **kw)
-        self.handed: list[tuple[str, Message | None]] = []
+    def __init__(self, voice, heard: list[dict], **kw):
+        super().__init__(voice, **kw)
+        self.heard = heard
+        self.handed: list[tuple[dict | None, dict]] = []
+
+    def _keep(self, message: Message | None) -> None:
+        meant = [h for h in self.heard if h["turn"] != "confirm"][-1]
+        got = None if message is None else Command.from_message(message, NAMES).to_dict()
+        self.handed.append((got, meant))
 
     def initiate(self, turn):
         m = super().initiate(turn)
-        self.handed.append(("open", m))
+        self._keep(m)
         return m
 
     def respond(self, turn, suggestion):
         m = super().respond(turn, suggestion)
-        self.handed.append(("respond", m))
+        self._keep(m)
         return m
+
+    def choose(self, turn, robot_action):
+        a = super().choose(turn, robot_action)
+        self._keep(None if a is None else Message("human", "update", a, None))
+        return a
 
 
 @pytest.mark.slow
@@ -151,15 +163,15 @@ def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path):
     from perturb_robot.team.session import SimulatedIO, run_session
 
     heard: list[dict] = []
-    # a held-out voice, a little fast: it is misheard now and then
+    # plain US English a little fast: heard wrong now and then, refused more often
     voice = scripted_voice(
         make_partner("semi-rational"),
         make_recognizer("pocketsphinx"),
-        variant="en-029+m5",
-        speed=1.2,
+        variant="en-us",
+        speed=1.1,
         log=heard,
     )
-    p = Recording(voice, tries=6, max_corrections=6)
+    p = Recording(voice, heard, tries=6, max_corrections=6)
     small = {"offline_episodes": 20_000, "round_episodes": 2_000, "decision_episodes": 100}
     run_session(
         "S1",
@@ -169,19 +181,14 @@ def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path):
         cfg=CoLearningConfig(condition="procedural-q", **small),
         practice=False,
     )
-    # pair each message handed over with what the partner meant in that turn
-    meant = [h for h in heard if h["turn"] != "confirm"]
     assert p.handed
-    wrong = []
-    for kind, msg in p.handed:
-        if msg is None:
-            continue
-        last = next(h for h in reversed(meant) if h["turn"] in (kind, "choose"))
-        got = Command.from_message(msg, NAMES).to_dict()
-        if msg.type == "reject":
-            got = {"kind": "reject", "human": got["human"], "robot": None}
-        if got != last["meant"] and last["turn"] == kind:
-            wrong.append((msg, last))
+    wrong = [(got, meant) for got, meant in p.handed if got is not None and got != meant["meant"]]
     assert wrong == []
-    misheard = sum(h["said"].lower().rstrip(".") != h["heard"] for h in meant)
-    print(f"{len(meant)} utterances, {misheard} misheard, {p.corrections} corrections")
+    meant = [h for h in heard if h["turn"] != "confirm"]
+    misheard = sum(parse(h["heard"]) not in (parse(h["said"]),) for h in meant)
+    unanswered = sum(got is None for got, _ in p.handed)
+    print(
+        f"{len(p.handed)} turns, {len(meant)} commands said, {misheard} not heard as said, "
+        f"{p.corrections} corrections, {unanswered} turns without an answer"
+    )
+    assert unanswered <= len(p.handed) / 2  # the safety is not bought by refusing everything

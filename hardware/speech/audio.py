@@ -395,11 +395,13 @@ def check_speech(samples: np.ndarray) -> SpeechCheck:
 
 
 COVER_RANGE_DB = 20.0  # frames within this of the loudest count as speech for coverage
+COVER_ABOVE_FLOOR_DB = 6.0  # ... and this far above the noise floor (its 10th percentile)
 
 
 def uncovered_speech(samples: np.ndarray, words: list[tuple[float, float]]) -> float:
-    """Seconds of loud audio (within 20 dB of the loudest 10 ms frame) that lie outside every
-    word span ``(start, end)`` in seconds. A decoder whose grammar search did not reach its end
+    """Seconds of loud audio (within 20 dB of the loudest 10 ms frame and 6 dB above the noise
+    floor, so that steady background noise is not counted) that lie outside every word span
+    ``(start, end)`` in seconds. A decoder whose grammar search did not reach its end
     returns a shorter command and labels the rest silence; this measures that rest."""
     x = np.asarray(samples, dtype=np.float64)
     if len(x) < GATE_FRAME:
@@ -408,7 +410,8 @@ def uncovered_speech(samples: np.ndarray, words: list[tuple[float, float]]) -> f
     frames = np.lib.stride_tricks.sliding_window_view(padded, GATE_FRAME)[::GATE_HOP]
     frames = frames[: len(x) // GATE_HOP + 1]
     level = 10.0 * np.log10((frames**2).mean(axis=1) + 1e-3)
-    loud = level > level.max() - COVER_RANGE_DB
+    floor = np.percentile(level, 10)
+    loud = level > max(level.max() - COVER_RANGE_DB, floor + COVER_ABOVE_FLOOR_DB)
     covered = np.zeros(len(level), dtype=bool)
     hop_s = GATE_HOP / SAMPLE_RATE
     for start, end in words:

@@ -25,6 +25,7 @@ import argparse
 import json
 import platform
 import random
+import re
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -475,6 +476,20 @@ def report(records: list[dict]) -> dict:
     return out
 
 
+def apply_threshold(records: list[dict], threshold: float) -> list[dict]:
+    """The records of a run made with ``min_confidence=0`` as a run with ``threshold`` would
+    have them (the threshold is the recognizer's last check, so this is exact)."""
+    out = []
+    for r in records:
+        c = r.get("confidence")
+        if r.get("command") is None or c is None or c >= threshold:
+            out.append(r)
+            continue
+        outcome = "refused" if r["expected"] is None else "say_again"
+        out.append({**r, "command": None, "outcome": outcome, "reason": "unsure"})
+    return out
+
+
 def tune(records: list[dict], target_refused: float = TARGETS["refused"]) -> dict:
     """The lowest confidence threshold that refuses ``target_refused`` of the out-of-grammar
     sentences and sounds of a run made with ``min_confidence=0`` (the tuning half), and what it
@@ -538,6 +553,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=("pocketsphinx", "vosk"), default="pocketsphinx")
     p.add_argument("--vosk-model", metavar="DIR", default=None)
     p.add_argument("--min-confidence", type=float, default=None, metavar="C")
+    p.add_argument(
+        "--ps-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a pocketsphinx decoder setting to try (tuning), e.g. wip=20",
+    )
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", default=None)
@@ -547,7 +569,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        rec = make_recognizer(args.engine, args.vosk_model)
+        if args.ps_option:
+            from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+
+            options = {}
+            for kv in args.ps_option:
+                key, sep, value = kv.partition("=")
+                if not sep:
+                    raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
+                options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
+            rec = PocketsphinxRecognizer(options=options)
+        else:
+            rec = make_recognizer(args.engine, args.vosk_model)
         if args.tune:
             rec.min_confidence = 0.0
         elif args.min_confidence is not None:

@@ -248,6 +248,7 @@ CMN_WINDOW = 500  # frames of weight pocketsphinx's live CMN gives the mean it s
 CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used alone
 # confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
 CONFIDENCE_SCALE = 2e-4
+DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
 PS_MIN_CONFIDENCE = 0.15  # the lowest that refuses >= 90 % of non-commands on the tuning half
 
 
@@ -283,6 +284,7 @@ class PocketsphinxRecognizer(Recognizer):
         *,
         noise_gate: bool = True,
         min_confidence: float | None = None,
+        options: dict | None = None,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
@@ -294,7 +296,14 @@ class PocketsphinxRecognizer(Recognizer):
             raise RecognizerError(f"pocketsphinx is missing ({e}): pip install pocketsphinx") from e
         self.letters = letters
         self.grammar = jsgf(letters)
-        self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL")
+        self.options = dict(DECODER_OPTIONS, **(options or {}))
+        try:
+            self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL", **self.options)
+        except (KeyError, ValueError, TypeError, RuntimeError) as e:
+            raise InvalidParameterError(
+                f"pocketsphinx options {options!r}: {e} (expected decoder settings such as "
+                "{'wip': 20.0})"
+            ) from e
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
