@@ -293,7 +293,8 @@ def test_microphone_to_commands(tmp_path):
             silence(0.4),
             tts.synthesize("you take bravo and I take delta"),
             silence(1.0),
-            tts.synthesize("reject"),
+            # a lone "reject" is heard but mostly below the confidence threshold (README)
+            tts.synthesize("no, I will take fire delta instead"),
             silence(0.6),
         ]
     )
@@ -301,7 +302,7 @@ def test_microphone_to_commands(tmp_path):
     heard = [line for line in stdout.splitlines() if line.startswith("HEARD")]
     assert heard == [
         "HEARD {'kind': 'suggest', 'human': 'D', 'robot': 'B'}",
-        "HEARD {'kind': 'reject', 'human': None, 'robot': None}",
+        "HEARD {'kind': 'reject', 'human': 'D', 'robot': None}",
     ]
 
 

@@ -13,7 +13,7 @@ import pytest
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import accuracy, hear, tts
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, ArraySource, write_wav
-from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain
+from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning
 from perturb_robot.hardware.speech.recognizer import (
     VOSK_MODEL_ENV,
@@ -44,7 +44,7 @@ REPRESENTATIVE = [
     ("robot, wait", Command("suggest", None, WAIT)),
     ("I will wait", Command("update", WAIT)),
     ("accept", Command("accept")),
-    ("reject", Command("reject")),
+    ("no", Command("reject")),
     ("no, I will take fire delta instead", Command("reject", "D")),
     ("you wait and I take alpha", Command("suggest", "A", WAIT)),
     ("you take echo and I take bravo", Command("suggest", "B", "E")),
@@ -83,8 +83,8 @@ def test_hypothesis_fields(recognizer):
     assert isinstance(h, Hypothesis)
     assert h.text == "you take bravo and i take delta"
     assert h.command == Command("suggest", "D", "B")
-    assert h.confidence is None  # pocketsphinx gives no posterior without a lattice pass
-    assert 0 < h.seconds < 2
+    assert 0.0 < h.confidence <= 1.0  # grammar path against the phone loop
+    assert 0 < h.latency <= h.seconds < 2
     assert h.audio_seconds == pytest.approx(len(audio) / SAMPLE_RATE)
     d = h.to_dict()
     assert d["command"] == {"kind": "suggest", "human": "D", "robot": "B"}
@@ -115,6 +115,19 @@ def test_listen_cuts_a_stream_into_commands(recognizer):
     heard = list(recognizer.listen(ArraySource(stream)))
     assert [h.result for h in heard] == [Command("update", "A"), Command("suggest", None, WAIT)]
     assert heard[0].start < heard[1].start
+
+
+@needs_espeak
+@pytest.mark.parametrize("word", ["reject", "I reject", "I accept"])
+def test_an_unsure_word_is_asked_again_never_changed(recognizer, word):
+    """Lone words come out with low confidence (README): heard right or asked again, with
+    the confidence named — never another command."""
+    expected = parse(word)
+    h = recognizer.recognize(tts.synthesize(word))
+    assert h.result == expected or (
+        isinstance(h.result, SayAgain) and "confidence" in h.result.reason
+    ), h
+    assert h.confidence is not None
 
 
 def test_silence_is_say_again(recognizer):
