@@ -18,8 +18,9 @@ A"). Otherwise the result is a say-again naming why.
 
 :class:`PocketsphinxRecognizer` decodes against the JSGF grammar of the command language
 (``bestpath=False``), each utterance normalized by its own cepstral mean, so that no
-utterance's result depends on the ones before it. It reports no
-confidence (``None``): without a lattice pass pocketsphinx has no posterior to give.
+utterance's result depends on the ones before it. Its confidence compares the command's path
+score with pocketsphinx's phone loop over the same audio (any phone sequence); a command
+under ``min_confidence`` (chosen on the benchmark's tuning half) is a say-again.
 
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
 list; its confidence is the mean of its word confidences. :func:`make_recognizer` picks the
