@@ -17,8 +17,10 @@ end returns a shorter, valid-looking command such as "you take b." for "you take
 A"). Otherwise the result is a say-again naming why.
 
 :class:`PocketsphinxRecognizer` decodes against the JSGF grammar of the command language
-(``bestpath=False``), streaming, with one decoder kept for the session. It reports no
-confidence (``None``): without a lattice pass pocketsphinx has no posterior to give.
+(``bestpath=False``), each utterance normalized by its own cepstral mean, so that no
+utterance's result depends on the ones before it. Its confidence compares the command's path
+score with pocketsphinx's phone loop over the same audio (any phone sequence); a command
+under ``min_confidence`` (chosen on the benchmark's tuning half) is a say-again.
 
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
 list; its confidence is the mean of its word confidences. :func:`make_recognizer` picks the
@@ -29,7 +31,9 @@ pocketsphinx recognizer instead.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
 import time
 import warnings
@@ -56,14 +60,15 @@ from perturb_robot.hardware.speech.grammar import jsgf, phrases
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
 FEED_CHUNK = 1024
+VOSK_MIN_CONFIDENCE = 0.6  # not tuned: no English vosk model can be had here (README)
 MAX_UNCOVERED_S = 0.5  # more loud audio than this outside the words heard: only part was heard
 
 
 @dataclass(frozen=True)
 class Hypothesis:
     """What was heard: the engine's ``text``, its ``confidence`` (0–1, None where the engine
-    gives none), the processing time of the utterance in ``seconds``, the utterance's length,
-    and the parser's ``result``."""
+    gives none), the processing time of the utterance in ``seconds`` (``latency``: the part
+    after its end), the utterance's length, and the parser's ``result``."""
 
     text: str
     confidence: float | None
@@ -72,6 +77,7 @@ class Hypothesis:
     audio_seconds: float = 0.0
     engine: str = ""
     start: float | None = None  # where the utterance began in a listened stream (seconds)
+    latency: float = 0.0
 
     @property
     def command(self) -> Command | None:
@@ -83,6 +89,7 @@ class Hypothesis:
             "confidence": self.confidence,
             "seconds": self.seconds,
             "audio_seconds": self.audio_seconds,
+            "latency": self.latency,
             "engine": self.engine,
             "command": self.result.to_dict(),
         }
@@ -105,15 +112,24 @@ class Recognizer(ABC):
     """Speech to a parsed :class:`Hypothesis`. Subclasses implement ``_start``, ``_feed`` and
     ``_end`` (returning the text heard and a confidence or None), and may tell where the words
     lay (``_word_spans``). ``noise_gate``: believe a command only in an utterance that
-    :func:`~perturb_robot.hardware.speech.audio.check_speech` passes and whose loud audio the words
-    cover
-    (less than :data:`MAX_UNCOVERED_S` outside them)."""
+    :func:`~perturb_robot.hardware.speech.audio.check_speech` passes and whose loud audio the
+    words cover (less than :data:`MAX_UNCOVERED_S` outside them). ``min_confidence``: a command
+    heard with a lower confidence is a say-again."""
 
     engine = ""
     fallback_reason: str | None = None  # set by make_recognizer when it fell back
 
-    def __init__(self, noise_gate: bool = True) -> None:
+    def __init__(self, noise_gate: bool = True, min_confidence: float = 0.0) -> None:
+        if (
+            isinstance(min_confidence, bool)
+            or not isinstance(min_confidence, int | float)
+            or not 0.0 <= min_confidence <= 1.0
+        ):
+            raise InvalidParameterError(
+                f"min_confidence={min_confidence!r}: expected a number from 0 to 1"
+            )
         self.noise_gate = bool(noise_gate)
+        self.min_confidence = float(min_confidence)
         self._open = False
         self._busy = 0.0
         self._chunks: list[np.ndarray] = []
@@ -171,9 +187,22 @@ class Recognizer(ABC):
                 result = SayAgain(
                     text, f"heard only {text!r}: {missed:.2f} s of the speech matched no word"
                 )
-        seconds = self._busy + time.perf_counter() - t
+        if isinstance(result, Command) and confidence is not None:
+            if confidence < self.min_confidence:
+                result = SayAgain(
+                    text,
+                    f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g})",
+                )
+        latency = time.perf_counter() - t
         return Hypothesis(
-            text, confidence, seconds, result, len(audio) / SAMPLE_RATE, self.engine, start
+            text,
+            confidence,
+            self._busy + latency,
+            result,
+            len(audio) / SAMPLE_RATE,
+            self.engine,
+            start,
+            latency,
         )
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
@@ -192,9 +221,11 @@ class Recognizer(ABC):
         splitter = splitter or UtteranceSplitter()
         for utt in splitter.split(source.chunks()):
             h = self.recognize(utt.samples)
-            yield Hypothesis(
-                h.text, h.confidence, h.seconds, h.result, h.audio_seconds, h.engine, utt.start
-            )
+            yield dataclasses.replace(h, start=utt.start)
+
+    def reset(self) -> None:  # noqa: B027 (optional hook, not abstract)
+        """Forget whatever earlier utterances taught the engine (nothing by default): the next
+        utterance is decoded as by a fresh recognizer."""
 
     def close(self) -> None:  # noqa: B027 (optional hook, not abstract)
         """Release the engine (nothing by default)."""
@@ -209,36 +240,122 @@ class Recognizer(ABC):
 # -- pocketsphinx -----------------------------------------------------------------------------
 
 
+# The cepstral mean an utterance's feature pass starts from (a typical mean of speech under this
+# model); the utterance's own mean replaces it before the search (see PocketsphinxRecognizer).
+CMN_PRIOR = (
+    57.04, 9.66, -9.62, 37.36, -12.82, -2.63, -4.12, -15.29, 3.78, -14.38, 6.19, -3.02, -3.2
+)  # fmt: skip
+CMN_WINDOW = 500  # frames of weight pocketsphinx's live CMN gives the mean it starts from
+CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used alone
+# confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
+CONFIDENCE_SCALE = 2e-4
+DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
+PS_MIN_CONFIDENCE = 0.15  # the lowest that refuses >= 90 % of non-commands on the tuning half
+
+
+def _restart_stream(decoder) -> None:
+    """Forget the noise estimate of earlier audio. pocketsphinx 5 calls ``start_stream``
+    deprecated and unnecessary, but without it the front end's noise estimate carries from one
+    utterance to the next (measured: the same WAV decoded differently after others)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        decoder.start_stream()
+
+
 class PocketsphinxRecognizer(Recognizer):
     """The embedded default: pocketsphinx's US English model (shipped in its wheel) with the
     command grammar. ``letters`` ("both", "nato", "plain") chooses which fire names the grammar
-    hears."""
+    hears.
+
+    No state crosses utterances. pocketsphinx normalizes features by a running cepstral mean
+    (CMN) that it updates after every utterance, so one decoder kept across utterances hears the
+    same audio differently depending on what came before (issue 8 §6). Here each utterance is
+    normalized by its own mean instead (and the noise estimate of its front end restarts):
+    while it streams in, a second decoder with a one-word
+    grammar (cheap) runs over it from :data:`CMN_PRIOR` and measures its mean; at its end the
+    command decoder is set to that mean (blended with the prior for utterances under 1 s) and
+    searches the utterance. Nothing adapts across utterances, in ``hear`` or in a live session;
+    the latency after an utterance's end is that one search (``Hypothesis.latency``)."""
 
     engine = "pocketsphinx"
 
-    def __init__(self, letters: str = "both", *, noise_gate: bool = True):
-        super().__init__(noise_gate)
+    def __init__(
+        self,
+        letters: str = "both",
+        *,
+        noise_gate: bool = True,
+        min_confidence: float | None = None,
+        options: dict | None = None,
+    ):
+        super().__init__(
+            noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
+        )
+        self._phone_score: float | None = None
         try:
-            from pocketsphinx import Decoder
+            from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
             raise RecognizerError(f"pocketsphinx is missing ({e}): pip install pocketsphinx") from e
         self.letters = letters
         self.grammar = jsgf(letters)
-        self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL")
+        self.options = dict(DECODER_OPTIONS, **(options or {}))
+        try:
+            self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL", **self.options)
+        except (KeyError, ValueError, TypeError, RuntimeError) as e:
+            raise InvalidParameterError(
+                f"pocketsphinx options {options!r}: {e} (expected decoder settings such as "
+                "{'wip': 20.0})"
+            ) from e
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
+        # the pass that streams with the utterance: any phone sequence (pocketsphinx's phone
+        # loop), for the utterance's cepstral mean and the score the grammar is compared with
+        model = Path(get_model_path()) / "en-us"
+        self._phones = Decoder(
+            lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
+        )
+
+    @staticmethod
+    def _cmn_text(mean) -> str:
+        return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        self._decoder.start_utt()
+        _restart_stream(self._phones)
+        self._phones.set_cmn(self._cmn_text(CMN_PRIOR))
+        self._phones.start_utt()
 
     def _feed(self, chunk: np.ndarray) -> None:
-        self._decoder.process_raw(chunk.tobytes())
+        self._phones.process_raw(chunk.tobytes())
+
+    def _utterance_cmn(self) -> np.ndarray:
+        """The cepstral mean of the utterance: pocketsphinx's live estimate weighs the prior it
+        started from as :data:`CMN_WINDOW` frames, which is taken out again."""
+        f = self._phones
+        seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
+        n = f.n_frames()
+        f.end_utt()
+        hyp = f.hyp()
+        self._phone_score = hyp.best_score / n if hyp is not None and n else None
+        prior = np.array(CMN_PRIOR)
+        if n == 0:
+            return prior
+        own = ((CMN_WINDOW + n) * seen - CMN_WINDOW * prior) / n
+        return prior + min(1.0, n / CMN_FULL_FRAMES) * (own - prior)
 
     def _end(self) -> tuple[str, float | None]:
-        self._decoder.end_utt()
-        hyp = self._decoder.hyp()
-        return (hyp.hypstr if hyp is not None else ""), None
+        d = self._decoder
+        _restart_stream(d)
+        d.set_cmn(self._cmn_text(self._utterance_cmn()))
+        d.start_utt()
+        for chunk in self._chunks:
+            d.process_raw(chunk.tobytes())
+        d.end_utt()
+        hyp = d.hyp()
+        n = d.n_frames()
+        if hyp is None or not n or self._phone_score is None:
+            return (hyp.hypstr if hyp is not None else ""), None
+        margin = (hyp.best_score / n - self._phone_score) / CONFIDENCE_SCALE
+        return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
         fps = self._fps
@@ -269,8 +386,9 @@ class VoskRecognizer(Recognizer):
         *,
         noise_gate: bool = True,
         require_vocabulary: bool = True,
+        min_confidence: float = VOSK_MIN_CONFIDENCE,
     ):
-        super().__init__(noise_gate)
+        super().__init__(noise_gate, min_confidence)
         path = Path(model_dir)
         if not path.is_dir():
             raise RecognizerError(f"vosk model directory {str(path)!r} does not exist")
