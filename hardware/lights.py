@@ -9,9 +9,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from perturb_robot.errors import ProtocolError
-from perturb_robot.hardware.protocol import BURNED, N_FIRES, N_LEVELS
+from perturb_robot.vocabulary import LIGHTS_PER_FIRE, N_FIRES, N_LEVELS, lit_lights
 
-LIGHTS_PER_FIRE = 3
 N_LEDS = N_FIRES * LIGHTS_PER_FIRE
 
 
@@ -23,7 +22,7 @@ def lights_for(level: int) -> int:
     """Lit LEDs for one intensity 0–4."""
     if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < N_LEVELS:
         raise LightsError(f"intensity {level!r}: expected an int 0..{N_LEVELS - 1}")
-    return 0 if level == BURNED else level
+    return lit_lights(level)
 
 
 def lights_of(levels: Sequence[int]) -> tuple[int, ...]:

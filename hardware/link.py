@@ -64,6 +64,7 @@ from perturb_robot.hardware.protocol import (
     decode,
     encode,
 )
+from perturb_robot.vocabulary import FIRES as HOUSES
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,6 @@ RECONNECT_S = 0.5
 DEDUP_WINDOW = 64  # event numbers remembered (the firmware keeps at most 16 unacknowledged)
 READ_TIMEOUT_S = 0.05
 WRITE_TIMEOUT_S = 1.0
-HOUSES = "ABCDE"
 SPOKEN = range(PROTO_MIN, PROTO_VERSION + 1)  # protocol versions this host speaks
 _REPLY_NAMES = {HelloReply: "a HELLO reply", Pong: "a PONG", Ack: "an ACK"}
 

@@ -23,15 +23,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from perturb_robot.errors import ProtocolError
+from perturb_robot.vocabulary import N_FIRES, N_LEVELS  # intensities 0-4
 
 PROTO_VERSION = 2  # the newest version this code speaks
 PROTO_MIN = 1  # the oldest it still speaks (boards without a boot id)
 BOOT_ID_VERSION = 2  # the first version whose board frames carry a boot id
 MAX_BOOT_ID = 0xFFFF
 MAX_FRAME = 48  # bytes, including the terminating "\n"
-N_FIRES = 5
-N_LEVELS = 5  # intensities 0–4
-BURNED = 4  # burned out: shown as no lights
 MAX_SEQ = 255
 MAX_MILLIS = 2**32 - 1
 MAX_PROTO = 65535

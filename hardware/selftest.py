@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 from perturb_robot.errors import HardwareError, InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.link import BoardLink, PortOpenError
+from perturb_robot.vocabulary import FIRES
 
 SIDES = {"H": "human", "R": "robot"}
 STAGES = ("open", "handshake", "lights", "ping", "buttons")
@@ -121,7 +122,7 @@ def selftest(
         pressed = {}
         if buttons:
             for who, fire in itertools.product("HR", range(5)):
-                prompt(f"press the {SIDES[who]} button of fire {'ABCDE'[fire]}")
+                prompt(f"press the {SIDES[who]} button of fire {FIRES[fire]}")
                 pressed[f"{who}{fire}"] = _wait_for_button(link, who, fire, button_timeout)
             report["stages"].append(stage)
         report["buttons"] = pressed

@@ -341,6 +341,12 @@ class SpokenParticipant(Participant):
     def __init__(self, partner: Partner) -> None:
         self.partner = partner
 
+    def step_report(self) -> dict | None:
+        """What speech heard this step, the robot's echoes and the person's confirmations."""
+        take = getattr(self.partner, "take_log", None)
+        log = take() if take is not None else []
+        return {"speech": log} if log else None
+
     def introduce(self, text: str) -> None:
         pass
 

@@ -20,20 +20,12 @@ from pathlib import Path
 
 from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
+from perturb_robot.vocabulary import PARTNER_TYPES as PARTNER_CHOICES
 
 EXIT_USAGE = 2
 EXIT_ABORTED = 3  # session: the participant's input closed (or Ctrl-C); the log is resumable
 EXIT_INTERRUPTED = 130
-# The files written inside --out (name -> what an earlier one is), by experiments.reproduce and
-# tabletop.demo.
-REPRODUCE_FILES = {
-    "report.md": "text",
-    "reproduce.json": "json",
-    "fire.png": "figure",
-    "grid.png": "figure",
-}
-DEMO_FILES = {"demo.mp4": "video", "still.png": "figure", "summary.json": "json"}
-PARTNER_CHOICES = ("rational", "semi-rational", "random", "noisy-rational")  # team.partners
+
 LOCAL_VALUE_CHOICES = ("expected", "max", "stored")  # team.protocol.LOCAL_VALUES, default first
 LINE4_CHOICES = ("auto", "returned", "answered")  # team.protocol.LINE4
 DECISION_CHOICES = ("every_step", "once_per_task")  # team.colearning.DECISIONS
@@ -196,6 +188,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 # -- reproduce -------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.reproduce import FILES as REPRODUCE_FILES
     from perturb_robot.experiments.reproduce import reproduce
 
     _check_outputs(args, extra=_check_out_dir(args, REPRODUCE_FILES))
@@ -430,6 +423,24 @@ def cmd_session(args: argparse.Namespace) -> int:
     return 0
 
 
+def _confirm_kinds(args: argparse.Namespace) -> tuple[str, ...]:
+    """``--confirm``: all (default), none, or a comma list of command kinds to echo and confirm."""
+    from perturb_robot.hardware.session_io import CONFIRM_KINDS
+
+    text = getattr(args, "confirm", None) or "all"
+    if text == "all":
+        return tuple(CONFIRM_KINDS)
+    if text == "none":
+        return ()
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    bad = [k for k in kinds if k not in CONFIRM_KINDS]
+    if bad or not kinds:
+        raise PerturbRobotError(
+            f"--confirm {text!r}: expected all, none or a comma list of {', '.join(CONFIRM_KINDS)}"
+        )
+    return kinds
+
+
 def _hardware_io(args: argparse.Namespace):
     """The person beside the board, heard (the participant), and the board and the robot's
     voice (embodiments): ``--port URL``, or ``emulator`` for a board in this process."""
@@ -469,7 +480,7 @@ def _hardware_io(args: argparse.Namespace):
         if emulator is None:
             raise PerturbRobotError("a simulated partner presses its buttons on --port emulator")
         press = lambda fire: emulator.press("H", fire)  # noqa: E731
-    who = SpokenParticipant(SpokenPartner(voice, say=speaker.say))
+    who = SpokenParticipant(SpokenPartner(voice, say=speaker.say, confirm=_confirm_kinds(args)))
     return who, [BoardEmbodiment(link, press_hook=press), VoiceEmbodiment(speaker)], emulator
 
 
@@ -562,6 +573,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from perturb_robot.domains import parse_task
 
     task = parse_task("fire", args.task)
+    from perturb_robot.tabletop.demo import FILES as DEMO_FILES
+
     _check_outputs(args, extra=_check_out_dir(args, DEMO_FILES))
     from perturb_robot.tabletop.demo import run_demo  # MuJoCo loads only for this command
 
@@ -829,6 +842,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
     se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
+    se.add_argument(
+        "--confirm",
+        default="all",
+        metavar="all|none|KINDS",
+        help="speech: echo what was heard and use it only after a yes — all commands (default), "
+        "none, or a comma list of suggest, update, accept, reject",
+    )
     se.add_argument(
         "--embodiment",
         choices=("none", "tabletop"),

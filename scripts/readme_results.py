@@ -35,21 +35,28 @@ def _seconds(x: float | None) -> str:
 
 def render_bench(doc: dict) -> str:
     rows = [
-        "| name | measured (median) | paper | target | meets |",
-        "|---|---|---|---|---|",
+        "| name | wall (median) | CPU | paper | target | meets | load |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in doc["results"]:
         ok = {None: "report", True: "yes", False: "**no**"}[r["meets_target"]]
         target = "—" if r["target_seconds"] is None else f"≤ {_seconds(r['target_seconds'])}"
         paper = r.get("paper_note") or _seconds(r["paper_seconds"])
+        cpu = _seconds(r.get("cpu_seconds"))
+        load = "—" if r.get("load") is None else f"{r['load']:.1f}"
         rows.append(
-            f"| `{r['name']}` | {_seconds(r['seconds'])} (of {r['repeats']}) | {paper} | "
-            f"{target} | {ok} |"
+            f"| `{r['name']}` | {_seconds(r['seconds'])} (of {r['repeats']}) | {cpu} | {paper} | "
+            f"{target} | {ok} | {load} |"
         )
     m = doc.get("machine", {})
     rows.append("")
-    rows.append(f"Measured on {m.get('cpus', '?')} cores, numpy {m.get('numpy', '?')}, "
-                f"numba {m.get('numba', '?')}.")  # fmt: skip
+    text = (f"Measured on {m.get('cpus', '?')} cores, numpy {m.get('numpy', '?')}, "
+            f"numba {m.get('numba', '?')}")  # fmt: skip
+    c = doc.get("compile")
+    if c:
+        text += (f"; first process (empty kernel cache) {c['cold']['process_seconds']:.1f} s, "
+                 f"later ones {c['warm']['process_seconds']:.1f} s")  # fmt: skip
+    rows.append(text + ".")
     return "\n".join(rows)
 
 

@@ -13,6 +13,7 @@ from perturb_robot.domains.fire import decode_fire
 from perturb_robot.hardware.emulator import Emulator
 from perturb_robot.hardware.link import BoardLink
 from perturb_robot.hardware.session_io import (
+    YES,
     BoardEmbodiment,
     PressTimeoutError,
     SpokenParticipant,
@@ -88,7 +89,7 @@ def test_spoken_partner_maps_commands_to_messages():
             Command("update", "C", None),
         ]
     )
-    p = SpokenPartner(lambda kind, turn, msg: next(said))
+    p = SpokenPartner(lambda kind, turn, msg: next(said), confirm=())
     turn = Turn(0, None, [0, 1, 2, 5], [0, 1, 2, 5], None, ("A", "B", "C", "D", "E", "WAIT"))
     assert p.initiate(turn) == Message("human", "suggest", 1, 3)
     # "mumble" → say again; then a reject without an action → asked which fire: C
@@ -162,6 +163,8 @@ def direct_voice(partner):
     """A rehearsal voice without speech: the simulated partner's choice as a parsed command."""
 
     def speak(kind, turn, msg):
+        if kind == "confirm":  # heard exactly as said: "yes"
+            return YES
         if kind == "open":
             said = partner.initiate(turn)
         elif kind == "respond":

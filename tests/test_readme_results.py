@@ -41,7 +41,7 @@ def test_a_hand_edit_is_caught(tmp_path):
         )
     )  # fmt: skip
     good = mod.RENDER["bench"](json.loads((tmp_path / "b.json").read_text()))
-    assert "500.0 ms" in good and "≤ 1000.0 ms" in good and "2.00 s" in good
+    assert "500.0 ms" in good and "≤ 1.00 s" in good and "2.00 s" in good
     text = f"a\n<!-- results:bench b.json -->\n{good}\n<!-- /results -->\nz\n"
     assert mod.regenerate(text, tmp_path)[1] == []
     edited = text.replace("500.0 ms", "50.0 ms")

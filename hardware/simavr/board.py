@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 from perturb_robot.errors import HardwareError
+from perturb_robot.vocabulary import LIGHTS_PER_FIRE, N_FIRES
 
 HARDWARE_DIR = Path(__file__).resolve().parents[1]
 FIRMWARE_DIR = HARDWARE_DIR / "firmware"
@@ -40,8 +41,7 @@ HEX_PATH = FIRMWARE_DIR / "build" / "fire_table.hex"
 HARNESS_PATH = SIMAVR_DIR / "build" / "harness"
 
 BAUD = 115200
-NFIRES = 5
-LIGHTS_PER_FIRE = 3
+NFIRES = N_FIRES
 NLEDS = NFIRES * LIGHTS_PER_FIRE
 APT_PACKAGES = "gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev"
 BOOT_SETTLE_S = 0.05  # simulated seconds: setup() and the BOOT line are done by then

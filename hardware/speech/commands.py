@@ -43,8 +43,8 @@ from functools import cache
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.team.protocol import Message
+from perturb_robot.vocabulary import FIRES
 
-FIRES = ("A", "B", "C", "D", "E")
 WAIT = "WAIT"
 ACTIONS = (*FIRES, WAIT)
 NATO = {"A": "alpha", "B": "bravo", "C": "charlie", "D": "delta", "E": "echo"}

@@ -39,7 +39,8 @@ __all__ = [
 ]
 
 #: The study conditions in canonical order (as in ``perturb_robot.team.colearning``).
-CONDITIONS = ("perturbation-adapt", "perturbation-q", "procedural-q")
+from perturb_robot.vocabulary import CONDITIONS
+
 LABELS = {
     "perturbation-adapt": "perturbation AdaPT",
     "perturbation-q": "perturbation Q-learning",

@@ -12,7 +12,6 @@ training and test episode counts are kept in both).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,8 +24,11 @@ from perturb_robot.experiments.compare import (
     compare,
     get_library,
 )
+from perturb_robot.outputs import write_atomic, write_json
 
 PROFILES = ("quick", "paper")
+#: The files reproduce writes in its folder (name -> what an earlier one is).
+FILES = {"report.md": "text", "reproduce.json": "json", "fire.png": "figure", "grid.png": "figure"}
 
 #: The paper's numbers (§5.1.2, §5.2), seconds per call.
 PAPER_SECONDS = {
@@ -129,8 +131,8 @@ def reproduce(
             )
         doc["alternatives"] = rows
     doc["seconds"] = time.perf_counter() - t0
-    (out_dir / "reproduce.json").write_text(json.dumps(doc, indent=1))
-    (out_dir / "report.md").write_text(report_markdown(doc))
+    write_json(out_dir / "reproduce.json", doc)
+    write_atomic(out_dir / "report.md", report_markdown(doc))
     return doc
 
 

@@ -49,8 +49,8 @@ from perturb_robot.team.protocol import (
     local_values,
     max_local,
 )
+from perturb_robot.vocabulary import CONDITIONS
 
-CONDITIONS = ("perturbation-adapt", "perturbation-q", "procedural-q")
 #: When the robot simulates at test time: before every step, or once before each test task.
 DECISIONS = ("every_step", "once_per_task")
 BASE_TASK = (0, 0)

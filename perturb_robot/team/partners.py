@@ -37,8 +37,7 @@ import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.team.protocol import Message
-
-PARTNER_TYPES = ("rational", "semi-rational", "random", "noisy-rational")
+from perturb_robot.vocabulary import PARTNER_TYPES
 
 
 @dataclass

@@ -88,6 +88,11 @@ class Participant(ABC):
         run_in_thread(during, ask_then_wait)
         return out["answers"]
 
+    def step_report(self) -> dict[str, Any] | None:
+        """Fields this participant adds to the step's record (e.g. what speech heard and how it
+        was confirmed), taken once per step; None for nothing."""
+        return None
+
     def wait_for(self, worker: threading.Thread, label: str) -> None:
         """Show the robot's catch-up (``worker``) until it ends."""
         worker.join()

@@ -590,6 +590,7 @@ class SessionRun:
 
         def on_step(res: StepResult) -> None:
             texts = [m.text(task.action_names) for m in res.exchange.messages]
+            extra = team.participant.step_report() or {}
             log.step(
                 session=rnd.session,
                 round=rnd.round,
@@ -614,6 +615,7 @@ class SessionRun:
                 decided_by=res.exchange.decided_by,
                 robot_q=res.active,
                 **({"embodiment": res.embodiment} if res.embodiment else {}),
+                **extra,
                 task=list(rnd.task),
             )
             team.step_done(task, res, texts)
