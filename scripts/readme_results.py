@@ -27,13 +27,9 @@ BLOCK = re.compile(
 )
 
 
-def _seconds(x: float | None) -> str:
-    if x is None:
-        return "—"
-    return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
-
-
 def render_bench(doc: dict) -> str:
+    from perturb_robot.experiments.bench import format_seconds as _seconds
+
     rows = [
         "| name | wall (median) | CPU | paper | target | meets | load |",
         "|---|---|---|---|---|---|---|",
@@ -41,7 +37,9 @@ def render_bench(doc: dict) -> str:
     for r in doc["results"]:
         ok = {None: "report", True: "yes", False: "**no**"}[r["meets_target"]]
         target = "—" if r["target_seconds"] is None else f"≤ {_seconds(r['target_seconds'])}"
-        paper = r.get("paper_note") or _seconds(r["paper_seconds"])
+        note = r.get("paper_note") or ""
+        paper = _seconds(r["paper_seconds"]) if r["paper_seconds"] is not None else ""
+        paper = f"{paper} ({note})" if paper and note else (paper or note or "—")
         cpu = _seconds(r.get("cpu_seconds"))
         load = "—" if r.get("load") is None else f"{r['load']:.1f}"
         rows.append(

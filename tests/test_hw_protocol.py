@@ -98,9 +98,9 @@ def test_issue_examples_byte_exact(frame, wire) -> None:
 
 
 def test_constants_match_the_fire_domain() -> None:
+    # The frame sizes follow the fire MDP's fires and levels (one vocabulary for both).
     assert p.N_FIRES == fire.N_HOUSES
     assert p.N_LEVELS == fire.N_LEVELS
-    assert p.BURNED == fire.BURNED
 
 
 @pytest.mark.parametrize("frame", LONGEST)

@@ -374,7 +374,8 @@ def machine_info() -> dict:
     }
 
 
-def _fmt_s(x: float | None) -> str:
+def format_seconds(x: float | None) -> str:
+    """Seconds for a person: "4.8 ms" below a second, "1.26 s" above; "—" for none."""
     if x is None:
         return "—"
     return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
@@ -388,9 +389,10 @@ def format_bench(out: dict) -> str:
     for r in out["results"]:
         ok = {None: "", True: "yes", False: "NO"}[r["meets_target"]]
         sp = "" if r["speedup_vs_paper"] is None else f"{r['speedup_vs_paper']:,.0f}×"
+        fs = format_seconds
         lines.append(
-            f"{r['name']:<24} {_fmt_s(r['seconds']):>11} {_fmt_s(r.get('cpu_seconds')):>10} "
-            f"{_fmt_s(r['paper_seconds']):>10} {_fmt_s(r['target_seconds']):>10}  {ok:<4} {sp}"
+            f"{r['name']:<24} {fs(r['seconds']):>11} {fs(r.get('cpu_seconds')):>10} "
+            f"{fs(r['paper_seconds']):>10} {fs(r['target_seconds']):>10}  {ok:<4} {sp}"
         )
     loads = [r["load"] for r in out["results"] if "load" in r]
     if loads:
@@ -541,12 +543,12 @@ def format_scaling(out: dict) -> str:
     }
     lines = []
     for s in out["series"]:
-        pts = ", ".join(f"{p[s['param']]:,}: {_fmt_s(p['seconds'])}" for p in s["points"])
+        pts = ", ".join(f"{p[s['param']]:,}: {format_seconds(p['seconds'])}" for p in s["points"])
         f = s["fit"]
         lines.append(
             f"{s['name']:<6} vs {s['param']:<7} ({held[s['param']]}): exponent "
             f"{f['exponent']:.2f} (cpu {s['fit_cpu']['exponent']:.2f}); linear fit "
-            f"{_fmt_s(f['fixed_seconds'])} + {f['seconds_per_unit'] * 1e6:,.1f} µs per "
+            f"{format_seconds(f['fixed_seconds'])} + {f['seconds_per_unit'] * 1e6:,.1f} µs per "
             f"{_UNITS[s['param']]}  [{pts}]"
         )
     lines.append(f"load average {out['load']:.1f} on {out['machine']['cpus']} CPUs")
