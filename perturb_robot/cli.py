@@ -286,7 +286,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 # -- team: session, sweep-comm, study, analyze -----------------------------------------------
 def _colearning_kw(args: argparse.Namespace) -> dict:
-    kw = {}
+    kw: dict[str, object] = {}
     if getattr(args, "quick", False):
         kw.update(offline_episodes=100_000, round_episodes=50_000)
     for name in ("offline_episodes", "round_episodes", "decision_episodes"):
@@ -294,7 +294,9 @@ def _colearning_kw(args: argparse.Namespace) -> dict:
         if v is not None:
             kw[name] = v
     if getattr(args, "test_tasks", None):
-        kw["test_tasks"] = tuple(_tasks("fire", args.test_tasks))
+        tasks = _tasks("fire", args.test_tasks)
+        assert tasks is not None  # test_tasks were given
+        kw["test_tasks"] = tuple(tasks)
     if getattr(args, "decision", None):
         kw["decision"] = args.decision
     if getattr(args, "local_value", None):
@@ -467,8 +469,11 @@ def _hardware_io(args: argparse.Namespace):
         if emulator is None:
             raise PerturbRobotError("a simulated partner presses its buttons on --port emulator")
         press = lambda fire: emulator.press("H", fire)  # noqa: E731
-    who = SpokenParticipant(SpokenPartner(voice, say=speaker.say))
-    return who, [BoardEmbodiment(link, press_hook=press), VoiceEmbodiment(speaker)], emulator
+    # TEMP (hardware/session_io.py is being changed on another branch): its callbacks are typed
+    # to return None; their results are ignored, so Callable[..., object] is their true type.
+    who = SpokenParticipant(SpokenPartner(voice, say=speaker.say))  # type: ignore[arg-type]
+    board = BoardEmbodiment(link, press_hook=press)  # type: ignore[arg-type]
+    return who, [board, VoiceEmbodiment(speaker)], emulator
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:

@@ -38,6 +38,7 @@ def _meminfo(field: str) -> int | None:
 
 def memory_limit() -> int | None:
     """Bytes of memory this process may use: RAM, or a smaller cgroup limit; None if unknown."""
+    ram: int | None
     try:
         ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):

@@ -11,6 +11,7 @@ handed to ``on_frame`` (the browser's live view), while it runs.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from perturb_robot.domains.fire import decode_fire
 from perturb_robot.tabletop.render import SceneRenderer, VideoWriter
 from perturb_robot.tabletop.table import FireTable
 from perturb_robot.team.roles import Embodiment
+
+if TYPE_CHECKING:
+    from perturb_robot.team.colearning import Round
 
 LIGHTS_HOLD = 0.35  # s of simulated time to show the lights after a step
 
@@ -35,7 +39,7 @@ class TabletopEmbodiment(Embodiment):
         camera: str = "overview",
         on_frame: Callable[[np.ndarray], None] | None = None,
         shadows: bool = True,
-        active: Callable[[object], bool] | None = None,
+        active: Callable[[Round], bool] | None = None,
     ):
         self.video = None
         self.renderer = None

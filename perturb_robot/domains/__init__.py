@@ -14,8 +14,8 @@ DOMAINS = ("fire", "grid")
 __all__ = ["DOMAINS", "START_MODES", "FireTask", "GridTask", "TeamMDP", "make_task", "parse_task"]
 
 
-def check_domain(domain: str) -> str:
-    if domain not in DOMAINS:
+def check_domain(domain: object) -> str:
+    if not isinstance(domain, str) or domain not in DOMAINS:
         raise InvalidParameterError(
             f"unknown domain {domain!r}: expected one of {', '.join(DOMAINS)}"
         )

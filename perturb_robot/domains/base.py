@@ -14,7 +14,8 @@ Every domain has two implementations of its dynamics that are kept apart on purp
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from collections.abc import Sequence
+from typing import ClassVar, TypeAlias
 
 import numpy as np
 
@@ -25,6 +26,8 @@ KIND_FIRE = 0
 KIND_GRID = 1
 
 START_MODES = ("task", "random")
+#: Where episodes start: one of :data:`START_MODES`, or the state indices to draw from.
+StartMode: TypeAlias = str | Sequence[int]
 #: Most agents a domain accepts: the compiled samplers' scratch space and int64 codes bound it.
 MAX_AGENTS = 8
 
@@ -123,7 +126,7 @@ class TeamMDP(ABC):
         return int(joint)
 
     # -- start distributions -----------------------------------------------------------------
-    def start_states(self, mode="task") -> np.ndarray:
+    def start_states(self, mode: StartMode = "task") -> np.ndarray:
         """States an episode starts from, drawn uniformly.
 
         ``"task"``: the task's own initial state(s). ``"random"``: the domain's random initial

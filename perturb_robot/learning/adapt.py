@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perturb_robot._jit import njit
-from perturb_robot.domains.base import TeamMDP
+from perturb_robot.domains.base import StartMode, TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import (
     WORK_SIZE,
@@ -118,7 +118,7 @@ def adapt(
     episodes: int = 2000,
     *,
     library_local: np.ndarray | None = None,
-    start: str = "task",
+    start: StartMode = "task",
     params: QParams = QParams(),
     transfer: TransferParams = TransferParams(),
     seed: int = 0,

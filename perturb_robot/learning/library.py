@@ -17,6 +17,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -144,7 +145,7 @@ class QLibrary:
             "tasks": [t.describe() for t in self.tasks],
             "shape": list(self.Q.shape),
         }
-        arrays = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
+        arrays: dict[str, Any] = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
         if self.Q_local is not None:
             arrays["Q_local"] = self.Q_local
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -188,9 +189,8 @@ class QLibrary:
                 f"{path}: format version {meta.get('version')!r}; this perturb-robot reads "
                 f"version {FORMAT_VERSION}"
             )
-        file_domain = meta.get("domain")
         try:
-            check_domain(file_domain)
+            file_domain = check_domain(meta.get("domain"))
         except InvalidParameterError as exc:
             raise LibraryFileError(f"{path}: {exc}") from None
         if domain is not None and file_domain != domain:
@@ -274,13 +274,15 @@ def train_library(
     episodes = check_training(tasks, episodes, local)
     domain = tasks[0].domain
     seeds = np.random.SeedSequence(seed).generate_state(len(tasks))
-    Qs, Qrs = [], []
+    Qs: list[np.ndarray] = []
+    Qrs: list[np.ndarray] = []
     for i, task in enumerate(tasks):
         result = q_learning(
             task, episodes, local=local, start="random", params=params, seed=int(seeds[i])
         )
         Qs.append(result.Q)
-        Qrs.append(result.Q_local)
+        if result.Q_local is not None:  # set when local
+            Qrs.append(result.Q_local)
         if progress is not None:
             progress(i)
     meta = {"episodes": episodes, "params": params.to_dict(), "seed": seed, "start": "random"}

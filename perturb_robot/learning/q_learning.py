@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perturb_robot._jit import njit
-from perturb_robot.domains.base import TeamMDP
+from perturb_robot.domains.base import StartMode, TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.kernels import (
     WORK_SIZE,
@@ -89,7 +89,7 @@ def q_learning(
     Q: np.ndarray | None = None,
     Q_local: np.ndarray | None = None,
     local: bool = False,
-    start: str = "random",
+    start: StartMode = "random",
     params: QParams = QParams(),
     seed: int = 0,
 ) -> QLearningResult:

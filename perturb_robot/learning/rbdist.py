@@ -156,12 +156,12 @@ class _Stream:
 
     def permutation(self, n: int) -> np.ndarray:
         if self._buffer is not None:  # advance() dropped the buffered half: put it back
-            st = self.bg.state
+            st = dict(self.bg.state)
             st["has_uint32"], st["uinteger"] = self._buffer
             self.bg.state = st
         order = self.rng.permutation(n)
-        st = self.bg.state
-        self._buffer = (st["has_uint32"], st["uinteger"]) if "has_uint32" in st else None
+        now = self.bg.state
+        self._buffer = (now["has_uint32"], now["uinteger"]) if "has_uint32" in now else None
         return order
 
     def skip(self, k: int) -> None:
@@ -221,7 +221,7 @@ def fit_batched(
     n_hidden: int,
     params: RBMParams,
     rngs: list[np.random.Generator],
-    dtype: type = np.float32,
+    dtype: type[np.floating] = np.float32,
 ) -> list[RBM]:
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
     with generator ``rngs[i]``: the same initial weights, minibatch orders, CD-k chains and

@@ -25,6 +25,7 @@ def warm_up() -> float:
         q = q_learning(task, 2, local=True, seed=1)
         q_learning(task, 2, seed=1)
         lib = np.stack([q.Q, q.Q])
+        assert q.Q_local is not None  # learned with local=True
         adapt(task, lib, 2, seed=1)
         adapt(task, lib, 2, library_local=np.stack([q.Q_local, q.Q_local]), seed=1)
         prql(task, lib, 2, seed=1)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -101,7 +102,8 @@ def test_schedule(
     out = []
     for i, key in enumerate(tasks):
         init = tuple(base_initial) if tuple(key) == BASE_TASK else DEFAULT_INITIAL
-        out.append(Round(f"test-{i + 1}", 1, tuple(key), -1, True, init))
+        task = cast(tuple[int, int], tuple(key))  # a key may come as a list
+        out.append(Round(f"test-{i + 1}", 1, task, -1, True, init))
     return out
 
 

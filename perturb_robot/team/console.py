@@ -209,11 +209,12 @@ class ConsoleIO(Participant):
             "While the robot practises, rate each statement "
             "(1 strongly disagree … 5 strongly agree)."
         )
-        out = {}
+        out: dict[str, int] = {}
         for key, text in statements.items():
             while True:
                 self._say(f"  {text} [1-5]")
                 line = self.readline()
+                assert line is not None  # no timeout: a line, or "" at the end of input
                 if line == "":
                     raise SessionAborted(f"{INPUT_CLOSED} during the questionnaire", out)
                 if line.strip() in {"1", "2", "3", "4", "5"}:

@@ -83,7 +83,7 @@ def communicate(
         a_local = fr[int(np.argmax(np.asarray(qr)[fr]))]
         bh = None if belief is None else belief[a_local]
         op = robot_opening(q, qr, th.eps_sugg, feasible_h=fh, feasible_r=fr, belief_h=bh)
-        qv = {
+        qv: dict[str, object] = {
             "case": 1, "a_local": op.best_local, "suggest": op.suggest,
             "value_best": op.value_best, "value_expected": op.value_expected, "gap": op.gap,
         }  # fmt: skip
@@ -104,6 +104,7 @@ def communicate(
                               qv, th_used)  # fmt: skip
             else:
                 msgs.append(reply)
+                assert reply.human_action is not None  # a rejection names the partner's action
                 a_h = int(reply.human_action)
                 a_r = best_response(q, a_h, fr) if opts.on_reject == "best_response" else (
                     op.robot_action)  # fmt: skip
@@ -112,12 +113,13 @@ def communicate(
                 ex = Exchange("robot", msgs, a_h, a_r, "partner", False, qv, th_used)
         else:
             msgs.append(Message("robot", "update", None, op.best_local))
-            a_h = partner.choose(turn, op.best_local)
-            if a_h is None:
+            chosen = partner.choose(turn, op.best_local)
+            if chosen is None:
                 a_h = fh[int(np.argmax(q[fh, op.best_local]))]
                 ex = Exchange("robot", msgs, a_h, op.best_local, "robot-timeout", True, qv, th_used)
             else:
-                ex = Exchange("robot", msgs, int(a_h), op.best_local, "partner", False, qv, th_used)
+                ex = Exchange("robot", msgs, int(chosen), op.best_local, "partner", False, qv,
+                              th_used)  # fmt: skip
     else:
         opening = partner.initiate(turn)
         if opening is None:
@@ -126,8 +128,12 @@ def communicate(
             ex = Exchange("human", msgs, a_h, a_r, "robot-timeout", True, qv, th_used)
         else:
             msgs.append(opening)
+            assert opening.human_action is not None  # an opening names the partner's action
             a_h = int(opening.human_action)
-            sugg_r = None if opening.type == "update" else int(opening.robot_action)
+            sugg_r: int | None = None
+            if opening.type != "update":
+                assert opening.robot_action is not None  # a suggestion names both actions
+                sugg_r = int(opening.robot_action)
             rep = robot_reply(q, a_h, sugg_r, th.eps_acc, feasible_r=fr)
             qv = {"case": 2, "a_best_response": rep.best_response, "value_best": rep.value_best,
                   "value_suggested": rep.value_suggested}  # fmt: skip

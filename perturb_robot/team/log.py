@@ -36,7 +36,7 @@ from perturb_robot.errors import InvalidParameterError, LogFileError
 try:
     import fcntl
 except ImportError:  # pragma: no cover - not POSIX: no advisory lock
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]  # the lock is skipped where fcntl is None
 
 __all__ = [
     "ABORTED",
@@ -658,9 +658,10 @@ class SessionLog:
         return self.append("round", session=session, round=round, phase=phase, task=task, **extra)
 
     def questionnaire(
-        self, session: str, round: int, answers: Mapping[str, int], **extra: Any
+        self, session: str, round: int, answers: Mapping[str, int | None], **extra: Any
     ) -> dict:
-        """Append a ``"questionnaire"`` record: Likert ``answers`` (statement -> 1..5)."""
+        """Append a ``"questionnaire"`` record: Likert ``answers`` (statement -> 1..5, or None
+        for one not answered, with ``missing_reason`` in ``extra``)."""
         return self.append("questionnaire", session=session, round=round, answers=answers, **extra)
 
     def event(self, message: str, **extra: Any) -> dict:
@@ -700,6 +701,7 @@ class SessionLog:
 
     def _rollback(self) -> None:
         """Cut the file back to its last complete record after a failed write."""
+        assert self._fh is not None  # only _write calls this, on an open log
         try:
             os.ftruncate(self._fh.fileno(), self._size)
         except OSError:

@@ -115,6 +115,7 @@ class SimulatedPartner(Partner):
 
     def respond(self, turn: Turn, suggestion: Message) -> Message | None:
         a_h, a_r = suggestion.human_action, suggestion.robot_action
+        assert a_h is not None and a_r is not None  # a suggestion names both actions
         if self.accepts(turn, a_h, a_r):
             return Message("human", "accept", a_h, a_r)
         own = self.pick(turn, a_r)
@@ -192,6 +193,7 @@ class RandomPartner(SimulatedPartner):
 
     def respond(self, turn: Turn, suggestion: Message) -> Message | None:
         a_h, a_r = suggestion.human_action, suggestion.robot_action
+        assert a_h is not None and a_r is not None  # a suggestion names both actions
         if self.p_accept is None:
             own = self.pick(turn, a_r)
             if own == a_h:
@@ -236,6 +238,7 @@ class NoisyRationalPartner(SimulatedPartner):
     def respond(self, turn: Turn, suggestion: Message) -> Message | None:
         """One softmax draw given a*_r: accept if it is a*_h, else reject naming the draw."""
         a_h, a_r = suggestion.human_action, suggestion.robot_action
+        assert a_h is not None and a_r is not None  # a suggestion names both actions
         own = self.pick(turn, a_r)
         if own == a_h:
             return Message("human", "accept", a_h, a_r)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -71,11 +71,13 @@ class Participant(ABC):
     def round_finished(self, rnd: Round, team_reward: float, steps: int) -> None: ...
 
     @abstractmethod
-    def ask(self, statements: dict[str, str], context: dict) -> dict[str, int | None]:
+    def ask(self, statements: dict[str, str], context: dict) -> Mapping[str, int | None]:
         """The Likert answers (1–5) for one round; None (or leaving a statement out) for one the
         participant was not asked, with :attr:`missing_reason` saying why. Never invent one."""
 
-    def questionnaire(self, statements, context, during=None, label: str = "") -> dict:
+    def questionnaire(
+        self, statements, context, during=None, label: str = ""
+    ) -> Mapping[str, int | None]:
         """Ask the questionnaire while ``during`` (the robot's catch-up simulation) runs."""
         if during is None:
             return self.ask(statements, context)

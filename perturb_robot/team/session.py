@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 import zipfile
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -488,7 +488,7 @@ class SessionRun:
             raise
         self._record_answers(due, answers, who.missing_reason)
 
-    def _record_answers(self, due: dict, answers: dict, reason: str) -> None:
+    def _record_answers(self, due: dict, answers: Mapping[str, int | None], reason: str) -> None:
         full = {k: answers.get(k) for k in LIKERT}
         extra = {"missing_reason": reason} if None in full.values() else {}
         self.log.questionnaire(due["session"], due["round"], full, **extra)
@@ -675,7 +675,8 @@ class SessionRun:
                 task = FireTask(*rnd.task, initial=rnd.initial)
                 mrng = np.random.default_rng(round_seed(self.seed, index))
                 model_key = approximate_model(rnd.task, self.cfg.model_noise, mrng)
-                model = FireTask(*model_key, initial=rnd.initial)
+                wind, dryness = model_key
+                model = FireTask(wind, dryness, initial=rnd.initial)
                 play_seed = round_seed(self.seed, index, -1)
                 self.catch_up(index, rnd, model, model_key, loaded and index == start_index)
                 steps_logged, state, total = self.replay(rnd, task, model, play_seed)
@@ -722,7 +723,7 @@ class SessionRun:
 
 
 def _finite(d: dict) -> dict:
-    out = {}
+    out: dict[str, float | list[float]] = {}
     for k, v in d.items():
         if isinstance(v, bool):
             out[k] = int(v)

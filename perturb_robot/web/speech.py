@@ -12,6 +12,7 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Iterator
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -118,7 +119,7 @@ class PageListener:
                 command = hyp.command
                 entry = {"text": hyp.text, "command": None if command is None else command.kind}
                 self.heard.append(entry)
-                self.channel.hear(hyp.text, lambda kind, c=command: answer_for(kind, c))
+                self.channel.hear(hyp.text, partial(answer_for, command=command))
         finally:
             if self._recognizer is None:
                 rec.close()
