@@ -58,7 +58,7 @@ def single_threaded_blas_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _init(shared: Any, init: Callable[[], None] | None) -> None:
+def _init(shared: Any, init: Callable[[], object] | None) -> None:
     _WORKER["shared"] = shared
     if init is not None:
         init()
@@ -75,7 +75,7 @@ def run_map(
     shared: Any = None,
     jobs: int = 1,
     cluster: str | None = None,
-    init: Callable[[], None] | None = None,
+    init: Callable[[], object] | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> list:
     """``[fn(shared, item) for item in items]`` on the chosen backend (module docstring).
@@ -140,7 +140,7 @@ def connect_ray(cluster: str):
 _RAY_TASK: dict = {}
 
 
-def _ray_body(fn: Callable, shared: Any, init: Callable[[], None] | None, item: Any) -> Any:
+def _ray_body(fn: Callable, shared: Any, init: Callable[[], object] | None, item: Any) -> Any:
     # Runs in a Ray worker process; ``init`` once per process.
     if init is not None and not _WORKER.get("ray_init_done"):
         init()

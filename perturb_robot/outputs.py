@@ -111,7 +111,8 @@ def _is_zip_with(path: Path, members: set[str]) -> bool:
         return False
 
 
-_IMAGE_MAGIC: tuple[bytes, ...] = (b"\x89PNG", b"%PDF", b"<?xml", b"<svg", b"\xff\xd8\xff", b"%!PS", b"GIF8")
+_IMAGE_MAGIC: tuple[bytes, ...]
+_IMAGE_MAGIC = (b"\x89PNG", b"%PDF", b"<?xml", b"<svg", b"\xff\xd8\xff", b"%!PS", b"GIF8")
 _IMAGE_MAGIC += (b"II*\0", b"MM\0*", b"\x1f\x8b")  # tiff, svgz
 #: What an earlier output of each kind starts with: only such a file (or an empty one) is
 #: replaced, so an option that swallowed an input's name (``--json a.wav b.wav``) refuses it.

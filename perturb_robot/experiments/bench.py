@@ -324,11 +324,11 @@ def run_bench(
         times, cpu, metrics = [], [], {}
         for _ in range(case.repeats or repeats):
             c0, t0 = time.process_time(), time.perf_counter()
-            out = fn()
+            got = fn()
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
-            if isinstance(out, dict) and "bench_metrics" in out:
-                metrics = out["bench_metrics"]
+            if isinstance(got, dict) and "bench_metrics" in got:
+                metrics = got["bench_metrics"]
         sec = float(np.median(times))
         row = {
             "name": name,
@@ -420,9 +420,9 @@ def fit_exponent(x: Sequence[float], y: Sequence[float]) -> dict:
     """Least-squares fits of log y = b log x + log a (``exponent`` b, ``coefficient`` a) and of
     y = c + d x (``fixed_seconds`` c, ``seconds_per_unit`` d: a fixed cost beside a linear one
     shows as a log-log exponent below 1)."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    b, log_a = np.polyfit(np.log(x), np.log(y), 1)
-    d, c = np.polyfit(x, y, 1)
+    xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    b, log_a = np.polyfit(np.log(xa), np.log(ya), 1)
+    d, c = np.polyfit(xa, ya, 1)
     return {
         "exponent": float(b),
         "coefficient": float(np.exp(log_a)),

@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -147,6 +148,7 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
     seconds: dict[str, list[float]] = {a: [] for a in cfg.algorithms}
     rbms, rbm_time = {}, {}
     if "prql_rbdist" in cfg.algorithms:
+        assert cfg.rbdist_samples is not None  # set by CompareConfig.__post_init__
         for i, h in enumerate(cfg.hidden):
             t0 = time.perf_counter()
             rbms[h] = train_source_rbms(
@@ -154,7 +156,7 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
                 horizon=cfg.params.horizon, seed=seeds[1 + i],
             )  # fmt: skip
             rbm_time[h] = time.perf_counter() - t0
-    common = {"start": cfg.start, "params": cfg.params}
+    common: dict[str, Any] = {"start": cfg.start, "params": cfg.params}
 
     def score(task: TeamMDP, Q: np.ndarray) -> float:
         return evaluate(
@@ -212,6 +214,7 @@ def get_library(cfg: CompareConfig, library: QLibrary | None, progress=None) -> 
                 f"a {library.domain} library cannot be used for the {cfg.domain} domain"
             )
         return library
+    assert cfg.train_episodes is not None  # set by CompareConfig.__post_init__
     return train_library(
         default_sources(cfg.domain), cfg.train_episodes, params=cfg.params, seed=cfg.seed,
         progress=progress,
@@ -285,14 +288,14 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
             }  # fmt: skip
         tasks_out.append({"task": list(key), "label": make_task(cfg.domain, key).task_label(),
                           "algorithms": algos})  # fmt: skip
-    seconds = {}
+    seconds: dict[str, float | dict[str, float]] = {}
     for name in cfg.algorithms:
         xs = [x for r in runs for x in r["seconds"][name]]
         seconds[name] = float(np.mean(xs)) if xs else 0.0
     if "prql_rbdist" in cfg.algorithms:
-        xs = np.array([r["seconds"]["prql_rbdist"] for r in runs]).reshape(-1, len(cfg.hidden))
+        per_h = np.array([r["seconds"]["prql_rbdist"] for r in runs]).reshape(-1, len(cfg.hidden))
         seconds["prql_rbdist_per_hidden"] = {
-            str(h): float(m) for h, m in zip(cfg.hidden, xs.mean(axis=0), strict=True)
+            str(h): float(m) for h, m in zip(cfg.hidden, per_h.mean(axis=0), strict=True)
         }
     return {
         "domain": cfg.domain,

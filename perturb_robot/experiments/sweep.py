@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -124,13 +125,14 @@ def sweep_comm(
             play_seed = round_seed(cfg.seed, 1000 + ti, r)
             shared = None
             if cfg.learning == "alone":
-                kw = dict(start=cfg.start, params=cfg.params, transfer=cfg.transfer,
+                kw: dict[str, Any] = dict(start=cfg.start, params=cfg.params, transfer=cfg.transfer,
                           seed=learn_seed)  # fmt: skip
                 if stored:
                     shared = learn_alone(task, library.Q, None, cfg.episodes, **kw)
                 else:
                     shared = adapt(task, library.Q, cfg.episodes, **kw)
                     shared.library_local = np.stack([max_local(Q, n) for Q in shared.library])
+            ths: list[FixedThresholds | AdaptiveThresholds]
             ths = [FixedThresholds(es, ea) for es, ea in conds]
             if cfg.adaptive:
                 ths.append(AdaptiveThresholds())
@@ -163,7 +165,7 @@ def sweep_comm(
         out_tasks.append(_task_entry(task, key, vals, adaptive, conds, cfg, ti))
     cvs = [t["cv"] for t in out_tasks if t["cv"] is not None]
     cv_ses = [t["cv_se"] for t in out_tasks if t.get("cv_se") is not None]
-    doc = {
+    doc: dict[str, Any] = {
         "partner": cfg.partner,
         "tasks": out_tasks,
         "cv": float(np.mean(cvs)) if cvs else None,
@@ -218,9 +220,9 @@ def _task_entry(task, key, vals, adaptive, conds, cfg: SweepConfig, ti: int) -> 
     }
     if cfg.runs > 1 and len(conds) > 1:  # bootstrap over runs (the conditions stay paired)
         rng = np.random.default_rng(round_seed(cfg.seed, 5000 + ti))
-        boot = [_cv(vals[rng.integers(cfg.runs, size=cfg.runs)].mean(axis=0))
-                for _ in range(BOOTSTRAP)]  # fmt: skip
-        boot = [b for b in boot if b is not None]
+        draws = [_cv(vals[rng.integers(cfg.runs, size=cfg.runs)].mean(axis=0))
+                 for _ in range(BOOTSTRAP)]  # fmt: skip
+        boot = [b for b in draws if b is not None]
         entry["cv_se"] = float(np.std(boot, ddof=1)) if len(boot) > 1 else None
     if cfg.adaptive:
         entry["adaptive"] = {"mean": float(adaptive.mean()), "std": float(adaptive.std()),

@@ -145,7 +145,10 @@ class QLibrary:
             "tasks": [t.describe() for t in self.tasks],
             "shape": list(self.Q.shape),
         }
-        arrays: dict[str, Any] = {"Q": self.Q, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
+        arrays: dict[str, Any] = {
+            "Q": self.Q,
+            "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        }
         if self.Q_local is not None:
             arrays["Q_local"] = self.Q_local
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))

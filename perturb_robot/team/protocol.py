@@ -154,7 +154,11 @@ class Message:
         return f"No, I will {a(own)} instead." if own is not None else "No."
 
     def to_dict(self, action_names: Sequence[str]) -> dict:
-        d: dict[str, str | int] = {"sender": self.sender, "type": self.type, "text": self.text(action_names)}
+        d: dict[str, str | int] = {
+            "sender": self.sender,
+            "type": self.type,
+            "text": self.text(action_names),
+        }
         if self.human_action is not None:
             d["human_action"] = int(self.human_action)
         if self.robot_action is not None:
