@@ -230,7 +230,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     def counting(bar):
         # told as each item starts: count the one before as finished, name the one running
-        started = []
+        started: list[str] = []
 
         def progress(name: str) -> None:
             if started:

@@ -155,9 +155,10 @@ class RobotEnv(gymnasium.Env):
             a_h, a_r = joint
         else:
             a_r = int(action)
-            a_h = self.partner.choose(self._turn(), a_r)
-            if a_h is None:
+            chosen = self.partner.choose(self._turn(), a_r)
+            if chosen is None:
                 raise InvalidStateError(f"the partner {self.partner.kind!r} gave no answer")
+            a_h = chosen
         messages = self._messages(a_h, a_r)
         _, r, done = ep.step(self.mdp.joint_action(int(a_h), a_r), draw_seed(self.np_random))
         if self.communication and not ep.over:
