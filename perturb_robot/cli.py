@@ -163,6 +163,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     _check_outputs(args, inputs=[args.library] if args.library else [])
+    _connect_cluster(args)
     library = QLibrary.load(args.library, domain=args.domain) if args.library else None
     if library is None:
         print(
@@ -192,6 +193,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.reproduce import reproduce
 
     _check_outputs(args, extra=_check_out_dir(args, REPRODUCE_FILES))
+    _connect_cluster(args)
     bars = []
 
     def factory(label: str, total: int):
@@ -686,6 +688,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
         announce=lambda m: print(m, flush=True),
     )
     return 0
+
+
+def _connect_cluster(args: argparse.Namespace) -> None:
+    """Reach ``--cluster`` before any work, so an unreachable one costs nothing."""
+    if getattr(args, "cluster", None):
+        from perturb_robot.executor import check_cluster, connect_ray
+
+        cluster = check_cluster(args.cluster)
+        if cluster is not None:
+            connect_ray(cluster)
 
 
 def _cluster_arg(sp: argparse.ArgumentParser) -> None:

@@ -15,8 +15,10 @@ interpreters with one BLAS thread each. ``"ray"`` — the Ray instance this proc
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing as mp
 import os
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -128,7 +130,10 @@ def connect_ray(cluster: str):
     if not ray.is_initialized():
         address = "auto" if cluster == "ray" else cluster
         try:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            with warnings.catch_warnings():  # Ray's own notes would break the one-line error
+                warnings.simplefilter("ignore")
+                ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.ERROR)  # fmt: skip
         except (ConnectionError, RuntimeError, TimeoutError) as exc:
             raise InvalidParameterError(
                 f"cluster {cluster!r}: no Ray cluster answered ({exc}); start one with "

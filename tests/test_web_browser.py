@@ -86,11 +86,16 @@ def server(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def browser():
+def pw():
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
+        yield p
+
+
+@pytest.fixture(scope="module")
+def browser(pw):
+    b = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+    yield b
+    b.close()
 
 
 def _dashboard(browser, server):
@@ -325,7 +330,7 @@ def test_server_restart_resumes_from_the_log(browser, tmp_path):
         second.close()
 
 
-def test_speech_in_the_page_is_heard_then_confirmed(tmp_path):
+def test_speech_in_the_page_is_heard_then_confirmed(pw, tmp_path):
     """Chromium's fake microphone plays a synthesized "I will take fire bravo"; the server hears
     it, the page shows "I heard", and only the participant's click makes it the answer."""
     from perturb_robot.hardware.speech.audio import write_wav
@@ -338,41 +343,40 @@ def test_speech_in_the_page_is_heard_then_confirmed(tmp_path):
     write_wav(wav, np.concatenate([quiet, synthesize("I will take fire bravo"), quiet]))
     server = Server(tmp_path / "logs")
     try:
-        with sync_playwright() as p:
-            b = p.chromium.launch(
-                executable_path=CHROMIUM,
-                headless=True,
-                args=[*ARGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
-                      f"--use-file-for-fake-audio-capture={wav}"],
-            )  # fmt: skip
-            ctx = b.new_context(permissions=["microphone"])
-            dash = ctx.new_page()
-            dash.goto(f"{server.url}/?token={TOKEN}")
-            dash.check("#speech")
-            link = _create_and_start(dash, "S01")
-            page = ctx.new_page()
-            page.goto(link)
-            page.click("#begin")
-            page.click("#mic")
-            page.wait_for_selector("#mic-state:text('listening')")
-            used = None
-            deadline = time.monotonic() + 120
-            while used is None and time.monotonic() < deadline:
-                page.wait_for_selector("body[data-kind='initiate'], body[data-kind='respond'], "
-                                       "body[data-kind='choose']", timeout=60_000)  # fmt: skip
-                kind = page.locator("body").get_attribute("data-kind")
-                pid = page.locator("body").get_attribute("data-prompt")
-                if kind == "respond":
-                    page.keyboard.press("y")
-                else:
-                    page.wait_for_selector("#use-heard:visible", timeout=30_000)
-                    assert "bravo" in page.locator("#heard-text").inner_text().lower()
-                    page.click("#use-heard")
-                    used = (kind, pid)
-                page.wait_for_function(f"document.body.dataset.prompt !== '{pid}'")
-            assert used is not None
-            server.station.stop("S01")
-            b.close()
+        b = pw.chromium.launch(
+            executable_path=CHROMIUM,
+            headless=True,
+            args=[*ARGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
+                  f"--use-file-for-fake-audio-capture={wav}"],
+        )  # fmt: skip
+        ctx = b.new_context(permissions=["microphone"])
+        dash = ctx.new_page()
+        dash.goto(f"{server.url}/?token={TOKEN}")
+        dash.check("#speech")
+        link = _create_and_start(dash, "S01")
+        page = ctx.new_page()
+        page.goto(link)
+        page.click("#begin")
+        page.click("#mic")
+        page.wait_for_selector("#mic-state:text('listening')")
+        used = None
+        deadline = time.monotonic() + 120
+        while used is None and time.monotonic() < deadline:
+            page.wait_for_selector("body[data-kind='initiate'], body[data-kind='respond'], "
+                                   "body[data-kind='choose']", timeout=60_000)  # fmt: skip
+            kind = page.locator("body").get_attribute("data-kind")
+            pid = page.locator("body").get_attribute("data-prompt")
+            if kind == "respond":
+                page.keyboard.press("y")
+            else:
+                page.wait_for_selector("#use-heard:visible", timeout=30_000)
+                assert "bravo" in page.locator("#heard-text").inner_text().lower()
+                page.click("#use-heard")
+                used = (kind, pid)
+            page.wait_for_function(f"document.body.dataset.prompt !== '{pid}'")
+        assert used is not None
+        server.station.stop("S01")
+        b.close()
         steps = [r for r in read_log(server.station.log_path("S01")) if r["kind"] == "step"]
         spoken = [r for r in steps if r["joint_action"][0] == 1 and not r["timed_out"]]
         assert spoken, "the confirmed answer (B) reached the log"
