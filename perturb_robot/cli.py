@@ -540,6 +540,14 @@ def cmd_study(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.study import run_study
 
     _check_outputs(args, extra=_check_out_dir(args))
+    out = Path(args.out).resolve()
+    for opt, value in (("--json", args.json), ("--plot", args.plot)):
+        p = Path(value).resolve() if value else None
+        if p is not None and (p == out or (p.parent == out and p.suffix in (".jsonl", ".npz"))):
+            raise PerturbRobotError(
+                f"{opt} {value!r} is where study writes its participants' logs ({out}): "
+                "write it outside --out, or under another name"
+            )
     kw = _colearning_kw(args)
     n = args.participants * 3
     bar = _bar("synthetic participants", n)
@@ -700,6 +708,28 @@ def _connect_cluster(args: argparse.Namespace) -> None:
             connect_ray(cluster)
 
 
+def _seed(text: str) -> int:
+    """``--seed``: an integer >= 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative: expected an integer >= 0")
+    return value
+
+
+def _port(text: str) -> int:
+    """``--port``: 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number 1..65535") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{value} is not a port number 1..65535")
+    return value
+
+
 def _cluster_arg(sp: argparse.ArgumentParser) -> None:
     sp.add_argument(
         "--cluster",
@@ -729,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="source tasks, fire W,D or grid goal ROW,COL (default: the paper's)",
     )
     t.add_argument("--episodes", type=int, help="episodes per source (paper: 400000 / 1000000)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     t.add_argument("--out", required=True, help="library file to write (.npz)")
     t.add_argument("--json", metavar="PATH")
     t.set_defaults(func=cmd_train)
@@ -776,7 +806,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("adapt", "prql", "prql_rbdist", "q_learning"),
     )
     c.add_argument("--library", metavar="LIB", help="a library from `train` (default: train one)")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     c.add_argument(
         "--jobs",
         type=int,
@@ -791,7 +821,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="§5 in one go: both domains, figures, report, JSON")
     r.add_argument("--out", default="out/reproduce", metavar="DIR")
     r.add_argument("--quick", action="store_true", help="a few minutes instead of the paper's runs")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     r.add_argument(
         "--no-alternatives",
@@ -845,7 +875,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="fewer simulated episodes (100,000 offline, 50,000 per round)",
     )
-    se.add_argument("--seed", type=int, default=0)
+    se.add_argument(
+        "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     se.add_argument("--local-value", choices=LOCAL_VALUE_CHOICES, default="expected",
                     help="the robot's Q(s, a_r) (§4; docs/readings.md)")  # fmt: skip
     se.add_argument("--decision", choices=DECISION_CHOICES, default="every_step",
@@ -891,7 +923,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Fig. 9 line 4: suggestion returned, or answered")  # fmt: skip
     sw.add_argument("--episodes", type=int, default=2000, help="AdaPT episodes before each run")
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
-    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument(
+        "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     sw.add_argument("--json", metavar="PATH")
     sw.add_argument("--plot", metavar="PNG")
     sw.set_defaults(func=cmd_sweep_comm)
@@ -905,7 +939,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     st.add_argument("--out", default="out/study", metavar="DIR", help="where the logs go")
     st.add_argument("--quick", action="store_true", help="fewer simulated episodes")
-    st.add_argument("--seed", type=int, default=0)
+    st.add_argument(
+        "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     st.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     st.add_argument("--json", metavar="PATH")
     st.add_argument("--plot", metavar="PNG")
@@ -919,13 +955,15 @@ def build_parser() -> argparse.ArgumentParser:
         default="rational",
         choices=PARTNER_CHOICES,
     )
-    de.add_argument("--seed", type=int, default=0)
+    de.add_argument(
+        "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
+    )
     de.add_argument("--json", metavar="PATH", help="also write the summary here")
     de.set_defaults(func=cmd_demo)
 
     sv = sub.add_parser("serve", help="the study station in the browser: dashboard and pages")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
-    sv.add_argument("--port", type=int, default=8000)
+    sv.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     sv.add_argument("--log-dir", default="logs", metavar="DIR")
     sv.add_argument(
         "--embodiment",

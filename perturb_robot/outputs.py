@@ -72,8 +72,8 @@ def _header_of(head: bytes) -> dict | None:
 
 
 def protected_kind(path: str | os.PathLike) -> str | None:
-    """What ``path`` holds if it is a participant's data (a session log or a robot checkpoint),
-    read from its content; None for anything else (or no file)."""
+    """What ``path`` holds if it is a participant's data (a session log, a robot checkpoint, a
+    study station's registry), read from its content; None for anything else (or no file)."""
     p = Path(path)
     try:
         if not p.is_file():
@@ -100,7 +100,21 @@ def protected_kind(path: str | os.PathLike) -> str | None:
         return f"a session log{detail}" if header else "a session log (its header half-written)"
     if not head and p.suffix == ".jsonl":
         return "an empty session log"
+    if _is_station_registry(head):
+        return "a study station's registry (its participants and their links)"
     return None
+
+
+def _is_station_registry(head: bytes) -> bool:
+    """The ``station.json`` of ``perturb-robot serve``: participants with their link secrets."""
+    if not head.lstrip().startswith(b"{") or b'"participants"' not in head:
+        return False
+    try:
+        doc = json.loads(head)
+    except (ValueError, RecursionError):
+        return b'"secret"' in head  # longer than the sniffed bytes: judged by its keys
+    rows = doc.get("participants") if isinstance(doc, dict) else None
+    return isinstance(rows, list) and any(isinstance(r, dict) and "secret" in r for r in rows)
 
 
 def _is_zip_with(path: Path, members: set[str]) -> bool:

@@ -104,4 +104,4 @@ def test_a_valid_header_is_heard(tmp_path):
     path.write_bytes(wav(rate=8_000))  # silence at the lowest rate accepted
     done = hear(str(path))
     assert done.returncode == 0, done
-    assert done.stdout.strip().endswith("-> say again")
+    assert done.stdout.strip().endswith("-> say again (nothing heard)")

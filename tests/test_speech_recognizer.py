@@ -249,16 +249,19 @@ def test_hear_main_prints_and_writes_json(tmp_path, capsys, monkeypatch):
     out = tmp_path / "heard.json"
     assert hear.main([str(a), str(b), "--json", str(out)]) == 0
     entries = json.loads(out.read_text())
-    assert entries == [
+    keep = ("file", "text", "command", "say_again")
+    assert [{k: e[k] for k in keep if k in e} for e in entries] == [
         {
             "file": str(a),
             "text": "you take bravo and i take delta",
             "command": {"kind": "suggest", "human": "D", "robot": "B"},
         },
-        {"file": str(b), "text": "", "command": None},
+        {"file": str(b), "text": "", "command": None, "say_again": "nothing heard"},
     ]
+    assert 0 < entries[0]["confidence"] <= 1
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].endswith("-> suggest human=D robot=B") and lines[1].endswith("say again")
+    assert lines[0].endswith("-> suggest human=D robot=B")
+    assert lines[1].endswith("say again (nothing heard)")
     assert hear.main([str(a), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["command"]["robot"] == "B"
 

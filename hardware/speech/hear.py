@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech.audio import WavSource
+from perturb_robot.hardware.speech.commands import SayAgain
 from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, SpeechError
 from perturb_robot.hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
 from perturb_robot.outputs import check_output, write_json
@@ -43,7 +44,11 @@ def hear_files(
     for path, source in zip(paths, sources, strict=True):
         rec.reset()
         h = rec.recognize(source.samples)
-        out.append({"file": str(path), "text": h.text, "command": h.result.to_dict()})
+        entry = {"file": str(path), "text": h.text, "command": h.result.to_dict(),
+                 "confidence": h.confidence}  # fmt: skip
+        if isinstance(h.result, SayAgain):
+            entry["say_again"] = h.result.reason  # why: a microphone check needs it
+        out.append(entry)
     return out
 
 
@@ -58,7 +63,8 @@ def describe(entry: dict) -> str:
     """One line for a person: ``file: "text" -> suggest human=D robot=B`` or ``say again``."""
     cmd = entry["command"]
     if cmd is None:
-        verdict = "say again"
+        why = entry.get("say_again")
+        verdict = f"say again ({why})" if why else "say again"
     else:
         verdict = cmd["kind"] + "".join(
             f" {who}={cmd[who]}" for who in ("human", "robot") if cmd[who] is not None

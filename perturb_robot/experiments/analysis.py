@@ -407,6 +407,13 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
     }
 
 
+def _by_a_person(records: Records) -> bool:
+    """Whether a log's human side was a person (console, page, voice), from its header."""
+    config = records[0].get("config", {}) if records else {}
+    kind = (config.get("partner") or {}).get("type", "") if isinstance(config, dict) else ""
+    return isinstance(kind, str) and kind.startswith("human")
+
+
 def analyze(paths_or_records: Any) -> dict:
     """Summarize every participant and compare the conditions pairwise; JSON-ready.
 
@@ -419,11 +426,23 @@ def analyze(paths_or_records: Any) -> dict:
     robot suggestions over all test sessions (``session: "all"``) and per test session.
     """
     summaries = []
+    kinds: dict[str, list[str]] = {"people": [], "simulated partners": []}
     for where, records in _load(paths_or_records):
         try:
             summaries.append(participant_summary(records))
         except LogFileError as exc:
             raise LogFileError(f"{where}: {exc}" if where else str(exc)) from None
+        kinds["people" if _by_a_person(records) else "simulated partners"].append(
+            str(where or summaries[-1]["participant"])
+        )
+    if kinds["people"] and kinds["simulated partners"]:
+        raise InvalidParameterError(
+            "these logs mix people ("
+            + ", ".join(kinds["people"][:3])
+            + ") with simulated partners ("
+            + ", ".join(kinds["simulated partners"][:3])
+            + "): analyze each group on its own"
+        )
     tasks = _cohort_tasks(summaries)
     order = _condition_order(s["condition"] for s in summaries)
     groups = {c: [s for s in summaries if s["condition"] == c] for c in order}

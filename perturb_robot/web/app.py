@@ -27,13 +27,14 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from perturb_robot.errors import PerturbRobotError
+from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.team.colearning import CONDITIONS
 from perturb_robot.web.channel import Channel
 from perturb_robot.web.station import Station
 
 STATIC = Path(__file__).resolve().parent / "static"
 COOKIE = "perturb_robot_token"
+MIN_TOKEN = 8
 
 
 def _page(name: str, **values: str) -> HTMLResponse:
@@ -374,17 +375,38 @@ def serve(
     voice: bool = False,
     announce=print,
 ) -> None:
-    """Run the station until interrupted; prints the dashboard's link with its token."""
+    """Run the station until interrupted; prints the dashboard's link with its token once the
+    port is bound (a port in use or a bad host is one line, before anything else)."""
+    import socket
+
     import uvicorn
 
-    station = Station(
-        log_dir, cfg=cfg, practice=practice, embodiment=embodiment, board=board, voice=voice
-    )
+    if token is not None and len(token) < MIN_TOKEN:
+        raise InvalidParameterError(
+            f"--token of {len(token)} characters: expected at least {MIN_TOKEN} (or none: a "
+            "random one is made and printed)"
+        )
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.create_server((host, port), family=family)
+    except (OSError, OverflowError) as exc:
+        reason = getattr(exc, "strerror", None) or exc
+        raise InvalidParameterError(f"cannot listen on {host}:{port}: {reason}") from None
+    try:
+        station = Station(
+            log_dir, cfg=cfg, practice=practice, embodiment=embodiment, board=board, voice=voice
+        )
+        if embodiment == "hardware":
+            station.check_board()
+    except BaseException:
+        sock.close()
+        raise
     web = StationApp(station, token)
-    resumed = station.resume_unfinished()
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
     announce(f"study station on http://{shown}:{port}/  (logs in {station.log_dir})")
     announce(f"experimenter dashboard: http://{shown}:{port}/?token={web.token}")
+    resumed = station.resume_unfinished()
     if resumed:
         announce(f"resumed from their logs: {', '.join(resumed)}")
-    uvicorn.run(web.app, host=host, port=port, log_level="warning")
+    server = uvicorn.Server(uvicorn.Config(web.app, log_level="warning"))
+    server.run(sockets=[sock])

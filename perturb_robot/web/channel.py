@@ -118,8 +118,8 @@ class Channel:
                 return "time is up: the robot decides"
             assert self._parse is not None
             try:
-                parsed = self._parse(value)
-            except (TypeError, ValueError, KeyError, IndexError):
+                parsed = self._parse(value) if isinstance(value, dict) else None
+            except (TypeError, ValueError, KeyError, IndexError, AttributeError):
                 parsed = None
             if parsed is None:
                 return f"not a valid answer here: {value!r}"

@@ -39,6 +39,7 @@ from perturb_robot.web.live import LiveFrames
 from perturb_robot.web.participant import BrowserIO
 
 REGISTRY = "station.json"
+LOCK = ".station.lock"
 #: What can embody a browser session: nothing (the abstract task), the MuJoCo table, or the
 #: hardware board (lights, the person's button presses; the page is then the tablet beside it).
 EMBODIMENTS = ("none", "tabletop", "hardware")
@@ -98,6 +99,7 @@ class Station:
     ) -> None:
         self.log_dir = check_output_dir(log_dir, what="--log-dir")
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._hold_folder()
         self.cfg = dict(cfg or {})
         CoLearningConfig(**self.cfg)  # refuse bad numbers now, not when a participant starts
         self.practice = practice
@@ -118,6 +120,38 @@ class Station:
         self._by_secret: dict[str, Entry] = {}
         self._load_registry()
 
+    def _hold_folder(self) -> None:
+        """One station per log folder: a second one would overwrite the first one's registry."""
+        import fcntl
+
+        self._lock_fh = open(self.log_dir / LOCK, "a")  # held while the station serves
+        try:
+            fcntl.flock(self._lock_fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock_fh.close()
+            raise InvalidParameterError(
+                f"--log-dir {self.log_dir} is already served by another station: stop it, or "
+                "serve another folder"
+            ) from None
+
+    def check_board(self) -> None:
+        """Open the board once and close it: a station whose board does not answer is refused
+        at start, not when its first participant starts."""
+        from perturb_robot.hardware.link import BoardLink
+
+        assert self.board is not None
+        link = BoardLink(self.board)
+        try:
+            link.open()
+        finally:
+            link.close()
+
+    def release(self) -> None:
+        """Let another station serve this folder (after :meth:`shutdown`)."""
+        fh = getattr(self, "_lock_fh", None)
+        if fh is not None and not fh.closed:
+            fh.close()
+
     # -- registry -----------------------------------------------------------------------------
     def _registry_path(self) -> Path:
         return self.log_dir / REGISTRY
@@ -129,10 +163,13 @@ class Station:
         try:
             doc = json.loads(path.read_text())
             rows = doc["participants"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise LogFileError(f"station registry {path} is unreadable ({exc})") from None
-        for row in rows:
-            entry = Entry(**{k: row[k] for k in PERSISTED if k in row})
+            entries = [Entry(**{k: row[k] for k in PERSISTED if k in row}) for row in rows]
+        except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+            raise LogFileError(
+                f"station registry {path} is unreadable ({exc}): restore it from a backup (the "
+                "logs beside it are untouched), or serve another --log-dir"
+            ) from None
+        for entry in entries:
             check_participant_id(entry.participant)
             self._add(entry)
             log = self.log_path(entry.participant)
@@ -249,6 +286,7 @@ class Station:
         for entry in self.entries.values():
             if entry.thread is not None:
                 entry.thread.join(5.0)
+        self.release()
 
     # -- lookups ---------------------------------------------------------------------------------
     def get(self, participant: str) -> Entry:
