@@ -120,11 +120,21 @@ def _create_and_start(page, pid: str, condition: str = "auto") -> str:
 LIKERT_PATTERN = [5, 4, 2, 1, 3]
 
 
-def _play(page, *, stop_after: int | None = None, reload_at: int | None = None) -> dict:
-    """Answer every prompt by clicking until the study is complete; returns what was clicked."""
+def _play(
+    page,
+    *,
+    stop_after: int | None = None,
+    reload_at: int | None = None,
+    seen: set | None = None,
+    patience: float | None = None,
+) -> dict:
+    """Answer every prompt by clicking until the study is complete; returns what was clicked.
+    ``seen``: prompts already answered (kept across calls); ``patience``: return when no new
+    prompt comes within that many seconds (to take turns between pages)."""
     clicked: dict = {"likert": [], "prompts": 0, "reloaded": False}
-    seen = set()
+    seen = set() if seen is None else seen
     deadline = time.monotonic() + 240
+    idle_since = time.monotonic()
     while time.monotonic() < deadline:
         body = page.locator("body")
         phase, pid, kind = (
@@ -133,8 +143,11 @@ def _play(page, *, stop_after: int | None = None, reload_at: int | None = None) 
         if phase == "done":
             return clicked
         if not pid or pid in seen:
+            if patience is not None and time.monotonic() - idle_since > patience:
+                return clicked
             page.wait_for_timeout(50)
             continue
+        idle_since = time.monotonic()
         if reload_at is not None and not clicked["reloaded"] and clicked["prompts"] == reload_at:
             clicked["reloaded"] = True
             page.reload()
@@ -252,20 +265,23 @@ def test_two_participants_at_once(browser, server):
     links = [_create_and_start(dash, pid) for pid in ("P03", "P04")]
     conditions = {r["participant"]: r["condition"] for r in server.station.status()}
     assert conditions["P03"] != conditions["P04"]  # counterbalanced
-    pages = [ctx.new_page() for _ in links]
+    # One browser context (a window) each, as two participants at two screens.
+    pages = [browser.new_context().new_page() for _ in links]
     for p, link in zip(pages, links, strict=True):
         p.goto(link)
-    results: dict = {}
-    # Interleave: a few prompts each, in turn, until both finish.
-    done = set()
-    while len(done) < 2:
+    # Take turns: each page answers what is open now, then the other gets its turn.
+    seen: list[set] = [set(), set()]
+    done: set[int] = set()
+    deadline = time.monotonic() + 240
+    while len(done) < 2 and time.monotonic() < deadline:
         for i, p in enumerate(pages):
             if i in done:
                 continue
             if p.locator("body").get_attribute("data-phase") == "done":
                 done.add(i)
                 continue
-            results[i] = _play(p, stop_after=2)
+            _play(p, stop_after=3, seen=seen[i], patience=0.2)
+    assert done == {0, 1}, "both participants finish"
     for pid in ("P03", "P04"):
         records = read_log(server.station.log_path(pid))
         assert records[0]["participant"] == pid

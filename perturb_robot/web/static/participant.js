@@ -10,6 +10,7 @@ let snap = null; // the last snapshot
 let prompt = null; // the open prompt, with its local deadline
 let pick = { human: null, robot: null };
 let spokenFor = null;
+let rendered = null; // the question and pick the buttons were last built for
 
 function connect() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
@@ -146,7 +147,11 @@ function renderTurn(screen) {
     ? "You open this step: suggest actions for both of you, or tell the robot your own action."
     : "The robot opened this step.";
   $("countdown").hidden = !(prompt && prompt.deadline != null);
-  if (!prompt) return;
+  if (!prompt) { rendered = null; return; }
+  // Rebuild the buttons only when the question or the pick changed (a refresh keeps them).
+  const key = `${prompt.id}:${pick.human}:${pick.robot}`;
+  if (key === rendered) return;
+  rendered = key;
   const actions = prompt.actions;
   if (prompt.kind === "initiate") {
     choiceButtons("human", actions, (i) => { pick.human = i; renderTurn(screen); }, pick.human);
