@@ -59,7 +59,7 @@ def echo_sentence(cmd: Command) -> str:
     "You take fire bravo, I take fire delta — right?"."""
 
     def act(a: str | None) -> str:
-        return "wait" if a == "WAIT" else f"take fire {NATO[a]}"
+        return "wait" if a in ("WAIT", None) else f"take fire {NATO[str(a)]}"
 
     h, r = cmd.human, cmd.robot
     if cmd.kind == "accept":
@@ -185,6 +185,7 @@ class SpokenPartner(Partner):
             return Message("human", "accept", suggestion.human_action, suggestion.robot_action)
         own = _index(cmd.human)
         if own is None:
+            assert suggestion.robot_action is not None  # a suggestion names both actions
             own = self.choose(turn, suggestion.robot_action)
             if own is None:
                 return None
@@ -229,17 +230,23 @@ def scripted_voice(
     def speak(kind: str, turn: Turn, msg: Message | None):
         names = turn.action_names
         if kind == "confirm":
+            assert msg is not None  # a confirm turn carries what was heard
             right = Command.from_message(msg, names) == state["meant"]
             state["repeat"] = not right
             return utter(kind, "yes" if right else "no", None)
         if not state["repeat"]:
             if kind == "open":
                 said = partner.initiate(turn)
-            elif kind == "respond":
-                said = partner.respond(turn, msg)
             else:
-                a_h = partner.choose(turn, msg.robot_action)
-                said = Message("human", "update", a_h, None)
+                assert msg is not None  # the robot's suggestion or update being answered
+                if kind == "respond":
+                    said = partner.respond(turn, msg)
+                else:
+                    assert msg.robot_action is not None
+                    a_h = partner.choose(turn, msg.robot_action)
+                    said = Message("human", "update", a_h, None)
+            if said is None:  # a simulated partner always answers; a rehearsal has no silence
+                return None
             state["meant"] = Command.from_message(said, names)
             state["sentence"] = command_sentence(state["meant"])
         state["repeat"] = False

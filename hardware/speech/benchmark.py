@@ -357,7 +357,7 @@ def run(
     seed: int = 0,
     sounds: int = 30,
     speaker_limit: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], object] | None = None,
 ) -> dict:
     """Run the benchmark on one half; returns ``{"config", "records", "report"}``."""
     if half not in ("heldout", "tuning"):
@@ -578,7 +578,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not sep:
                     raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
                 options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
-            rec = PocketsphinxRecognizer(options=options)
+            rec: Recognizer = PocketsphinxRecognizer(options=options)
         else:
             rec = make_recognizer(args.engine, args.vosk_model)
         if args.tune:

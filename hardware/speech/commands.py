@@ -271,7 +271,9 @@ def letter_rule(letters: str = "both") -> Alt:
     """The ``letter`` rule for a grammar that hears ``letters``: "both", "nato" or "plain"."""
     if letters not in GRAMMAR_LETTERS:
         raise InvalidParameterError(f"letters={letters!r}: expected one of {GRAMMAR_LETTERS}")
-    return {"both": RULES["letter"], "nato": NATO_LETTERS, "plain": PLAIN_LETTERS}[letters]
+    both = RULES["letter"]
+    assert isinstance(both, Alt)
+    return {"both": both, "nato": NATO_LETTERS, "plain": PLAIN_LETTERS}[letters]
 
 
 # -- the parser -------------------------------------------------------------------------------
@@ -398,7 +400,9 @@ def command_sentence(command: Command, letters: str = "nato") -> str:
     if command.kind == "reject":
         return "reject" if h is None else f"no, I will {say_act(h, letters)} instead"
     if command.kind == "update":
+        assert h is not None  # an update names the speaker's action (Command checks it)
         return f"I will {say_act(h, letters)}"
+    assert r is not None  # a suggestion names the robot's action (Command checks it)
     if h is None:
         return f"robot, {say_act(r, letters, verb='extinguish')}"
     if h == r:
