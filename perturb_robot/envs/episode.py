@@ -166,3 +166,10 @@ def _integer(name: str, value) -> int:
             return int(value)
         raise InvalidStateError(f"{name} {value!r} must be an integer")
     return int(value)
+
+
+def as_action(a):
+    """An action as the spaces check it: a sequence becomes an int64 array (``(own, hint)``)."""
+    if isinstance(a, Sequence) and not isinstance(a, str):
+        return np.asarray(a, dtype=np.int64)
+    return a

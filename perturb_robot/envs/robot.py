@@ -31,6 +31,7 @@ from perturb_robot.envs.dialogue import Dialogue, dialogue_spaces, speaker_actio
 from perturb_robot.envs.episode import (
     HORIZON,
     Episode,
+    as_action,
     check_mdp,
     draw_seed,
     make_mdp,
@@ -142,7 +143,7 @@ class RobotEnv(gymnasium.Env):
         ep = self.episode
         if ep.over:
             raise InvalidStateError("the episode is over: call reset() before step()")
-        if not self.action_space.contains(_as_action(action)):
+        if not self.action_space.contains(as_action(action)):
             raise InvalidStateError(f"action {action!r} is not in {self.action_space}")
         if self.communication:
             own, hint = (int(x) for x in np.asarray(action).ravel())
@@ -195,12 +196,6 @@ class RobotEnv(gymnasium.Env):
             gymnasium.logger.warn("render() without a render_mode: pass render_mode='ansi'")
             return None
         return f"t={self.episode.t}\n{render_state(self.mdp, self.episode.state)}"
-
-
-def _as_action(a):
-    if isinstance(a, Sequence) and not isinstance(a, str):
-        return np.asarray(a, dtype=np.int64)
-    return a
 
 
 def robot_env(

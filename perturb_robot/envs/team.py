@@ -39,6 +39,7 @@ from perturb_robot.envs.dialogue import Dialogue, dialogue_spaces, speaker_actio
 from perturb_robot.envs.episode import (
     HORIZON,
     Episode,
+    as_action,
     check_mdp,
     draw_seed,
     make_mdp,
@@ -177,7 +178,7 @@ class TeamParallelEnv(ParallelEnv):
     def _joint(self, actions: dict) -> tuple[int, ...] | None:
         """The joint action once fixed (now, or when the exchange completes)."""
         for agent, a in actions.items():
-            if not self.action_space(agent).contains(_as_action(a)):
+            if not self.action_space(agent).contains(as_action(a)):
                 raise InvalidStateError(
                     f"action {a!r} of {agent} is not in its action space {self.action_space(agent)}"
                 )
@@ -226,12 +227,6 @@ class TeamParallelEnv(ParallelEnv):
 
 def _copy(space: spaces.Space) -> spaces.Space:
     return copy.deepcopy(space)
-
-
-def _as_action(a):
-    if isinstance(a, Sequence) and not isinstance(a, str):
-        return np.asarray(a, dtype=np.int64)
-    return a
 
 
 def parallel_env(
