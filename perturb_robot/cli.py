@@ -366,6 +366,8 @@ def cmd_session(args: argparse.Namespace) -> int:
     cfg = CoLearningConfig(condition=args.condition, **_colearning_kw(args))
     emulator = None
     embodiments: list = []
+    if getattr(args, "video", None) and args.embodiment != "tabletop":
+        raise PerturbRobotError("--video records the MuJoCo table: add --embodiment tabletop")
     if args.embodiment == "tabletop":
         from perturb_robot.tabletop.embodiment import TabletopEmbodiment  # MuJoCo only if asked
 

@@ -122,3 +122,28 @@ def test_study_refuses_a_json_where_its_logs_go(tmp_path):
                 cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 2 and "where study writes" in proc.stderr, proc.stderr
     assert not (tmp_path / "s").exists() or not any((tmp_path / "s").iterdir())
+
+
+def test_stopping_a_participant_who_is_not_running_is_refused(tmp_path):
+    station = Station(tmp_path / "logs", cfg=QUICK)
+    station.create("P1")
+    with pytest.raises(InvalidParameterError, match="not running"):
+        station.stop("P1")
+    station.shutdown()
+
+
+def test_a_resumed_round_shows_its_reward_so_far():
+    from perturb_robot.web.participant import BrowserIO
+
+    io = BrowserIO(Channel())
+    io.round_resumed(3, -41.0)
+    screen = io.channel.snapshot()["screen"]
+    assert screen["step"] == 3 and screen["team_reward"] == -41.0
+    assert io._total == -41.0
+
+
+def test_video_without_the_table_is_one_line(tmp_path):
+    proc = _cli("session", "--participant", "V1", "--condition", "procedural-q", "--partner",
+                "random", "--video", "v.mp4", "--log-dir", "logs", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 2 and "--embodiment tabletop" in proc.stderr, proc.stderr
+    assert not (tmp_path / "logs" / "V1.jsonl").exists()

@@ -63,6 +63,9 @@ class Participant(ABC):
     @abstractmethod
     def round_started(self, rnd: Round, task: FireTask, state: int) -> None: ...
 
+    def round_resumed(self, steps: int, team_reward: float) -> None:  # noqa: B027 (optional)
+        """The round was resumed after ``steps`` logged steps worth ``team_reward`` so far."""
+
     @abstractmethod
     def step_done(self, task: FireTask, result: StepResult, texts: list[str]) -> None:
         """Show the step: messages, joint action, new state."""

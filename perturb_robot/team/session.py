@@ -587,6 +587,8 @@ class SessionRun:
         if steps_logged and steps_logged[-1]["done"]:
             start_step = cfg.horizon_rounds
         team.round_started(rnd, task, state)
+        if steps_logged:
+            team.participant.round_resumed(len(steps_logged), total)
 
         def on_step(res: StepResult) -> None:
             texts = [m.text(task.action_names) for m in res.exchange.messages]

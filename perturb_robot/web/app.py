@@ -145,6 +145,11 @@ class StationApp:
         if not self._authorized(request):
             return self._refuse()
         body = await self._json_body(request)
+        if "participant" not in body:
+            return JSONResponse(
+                {"error": 'expected a JSON object {"participant": ID, "condition": "auto"|...}'},
+                status_code=400,
+            )
         try:
             entry = self.station.create(
                 body.get("participant"), body.get("condition"), speech=body.get("speech") is True

@@ -139,6 +139,10 @@ class BrowserIO(Participant):
             robot_message=None,
         )
 
+    def round_resumed(self, steps: int, team_reward: float) -> None:
+        self._total = float(team_reward)
+        self.channel.show(step=steps, team_reward=self._total)
+
     def step_done(self, task, result, texts) -> None:
         ex = result.exchange
         self._total += float(result.reward)

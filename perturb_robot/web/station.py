@@ -264,6 +264,10 @@ class Station:
 
     def stop(self, participant: str, reason: str = "stopped by the experimenter") -> Entry:
         entry = self.get(participant)
+        if entry.thread is None or not entry.thread.is_alive():
+            raise InvalidParameterError(
+                f"participant {participant!r} is not running ({entry.state})"
+            )
         entry.channel.stop(reason)
         if entry.thread is not None:
             entry.thread.join(5.0)
