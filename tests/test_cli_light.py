@@ -7,29 +7,41 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 HEAVY = ("numba", "numpy", "scipy", "matplotlib", "mujoco", "dm_control", "serial", "pocketsphinx",
-         "starlette", "uvicorn", "pettingzoo", "gymnasium")  # fmt: skip
+         "starlette", "uvicorn", "pettingzoo", "gymnasium", "ray")  # fmt: skip
 COMMANDS = ["", "train", "compare", "reproduce", "bench", "session", "sweep-comm", "study",
             "demo", "serve", "hear", "hardware", "analyze"]  # fmt: skip
 
+# One interpreter per command (a fresh sys.modules each), all started from one test.
 PROBE = """
-import json, sys
+import contextlib, io, json, sys
 from perturb_robot.cli import main
-try:
-    main(sys.argv[1:] + ["--help"])
-except SystemExit:
-    pass
-print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in {heavy})), file=sys.stderr)
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        main(sys.argv[1:] + ["--help"])
+    except SystemExit:
+        pass
+heavy = sorted(m for m in sys.modules if m.split(".")[0] in {heavy})
+print(json.dumps({"usage": "usage:" in out.getvalue(), "heavy": heavy}))
 """
 
 
-@pytest.mark.parametrize("command", COMMANDS)
-def test_help_loads_no_heavy_layer(command):
+def test_help_loads_no_heavy_layer():
     code = PROBE.replace("{heavy}", repr(set(HEAVY)))
-    argv = [sys.executable, "-c", code, *([command] if command else [])]
-    out = subprocess.run(argv, capture_output=True, text=True, timeout=60)
-    assert "usage:" in out.stdout
-    loaded = json.loads(out.stderr.strip().splitlines()[-1])
-    assert loaded == [], f"--help of {command or 'perturb-robot'} imported {loaded}"
+    procs = {
+        c: subprocess.Popen(
+            [sys.executable, "-c", code, *([c] if c else [])], stdout=subprocess.PIPE, text=True
+        )
+        for c in COMMANDS
+    }
+    problems = []
+    for command, proc in procs.items():
+        out, _ = proc.communicate(timeout=120)
+        doc = json.loads(out.strip().splitlines()[-1])
+        name = command or "perturb-robot"
+        if not doc["usage"]:
+            problems.append(f"{name} --help printed no usage")
+        if doc["heavy"]:
+            problems.append(f"{name} --help imported {doc['heavy']}")
+    assert not problems, "\n".join(problems)
