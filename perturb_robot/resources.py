@@ -7,6 +7,7 @@ request such as ten billion episodes is refused before anything is allocated.
 
 from __future__ import annotations
 
+import functools
 import os
 
 from perturb_robot.errors import InvalidParameterError, PerturbRobotError
@@ -36,8 +37,10 @@ def _meminfo(field: str) -> int | None:
     return None
 
 
+@functools.cache
 def memory_limit() -> int | None:
-    """Bytes of memory this process may use: RAM, or a smaller cgroup limit; None if unknown."""
+    """Bytes of memory this process may use: RAM, or a smaller cgroup limit; None if unknown.
+    Read once per process (every per-episode buffer asks)."""
     ram: int | None
     try:
         ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

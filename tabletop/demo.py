@@ -5,6 +5,7 @@ embodied on the MuJoCo table, writing ``demo.mp4`` (640×480), ``still.png`` and
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 from collections.abc import Callable
@@ -72,16 +73,10 @@ def run_demo(
     """Run the whole demo; returns the summary (also written to ``summary.json``)."""
     t_start = time.perf_counter()
     true_task = FireTask(*task)  # validates
-    base = cfg or CoLearningConfig(condition="perturbation-adapt")
-    cfg = CoLearningConfig(
+    cfg = dataclasses.replace(
+        cfg or CoLearningConfig(),
         condition="perturbation-adapt",
-        offline_episodes=base.offline_episodes,
-        round_episodes=base.round_episodes,
-        decision_episodes=base.decision_episodes,
-        model_noise=base.model_noise,
-        horizon_rounds=base.horizon_rounds,
         test_tasks=((int(task[0]), int(task[1])),),
-        params=base.params,
     )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -207,11 +207,8 @@ class StationApp:
     def _analyze(self) -> dict:
         from perturb_robot.experiments.analysis import analyze, format_analysis, plot_analysis
 
-        logs = [
-            self.station.log_path(pid)
-            for pid in self.station.entries
-            if self.station.log_path(pid).exists()
-        ]
+        paths = (self.station.log_path(pid) for pid in self.station.entries)
+        logs = [p for p in paths if p.exists()]
         if not logs:
             return {"logs": 0, "text": "no logs yet", "plot": None}
         result = analyze([str(p) for p in logs])

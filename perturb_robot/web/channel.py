@@ -29,6 +29,32 @@ from perturb_robot.team.session import SessionAborted
 MIN_RESUME_S = 3.0
 
 
+class Listeners:
+    """Callbacks told of a change, from any thread (a page's socket waking up)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._items: list[Callable[[], None]] = []
+
+    def add(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Register ``listener``; returns the function that removes it."""
+        with self._lock:
+            self._items.append(listener)
+
+        def remove() -> None:
+            with self._lock:
+                if listener in self._items:
+                    self._items.remove(listener)
+
+        return remove
+
+    def notify(self) -> None:
+        with self._lock:
+            items = list(self._items)
+        for listener in items:
+            listener()
+
+
 class SessionStopped(SessionAborted):
     """The experimenter stopped the session (or the station shut down) while it waited: the
     log ends with a "session aborted" event and the session resumes from it."""
@@ -51,7 +77,7 @@ class Channel:
         self._pages = 0
         self._stopped: str | None = None
         self.version = 0
-        self._listeners: list[Callable[[], None]] = []
+        self._listeners = Listeners()
 
     # -- the engine's side ------------------------------------------------------------------
     def show(self, **screen: Any) -> None:
@@ -171,15 +197,7 @@ class Channel:
 
     def subscribe(self, listener: Callable[[], None]) -> Callable[[], None]:
         """Call ``listener()`` (from any thread) after every change; returns the unsubscriber."""
-        with self._cond:
-            self._listeners.append(listener)
-
-        def unsubscribe() -> None:
-            with self._cond:
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
-
-        return unsubscribe
+        return self._listeners.add(listener)
 
     @property
     def connected(self) -> bool:
@@ -200,5 +218,4 @@ class Channel:
     def _changed(self) -> None:
         self.version += 1
         self._cond.notify_all()
-        for listener in list(self._listeners):
-            listener()
+        self._listeners.notify()

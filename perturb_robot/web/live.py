@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from perturb_robot.web.channel import Listeners
+
 
 class LiveFrames:
     """The newest JPEG frame of one table, with a counter and listeners."""
@@ -27,7 +29,7 @@ class LiveFrames:
         self._jpeg: bytes | None = None
         self.count = 0
         self._times: deque[float] = deque(maxlen=240)
-        self._listeners: list[Callable[[], None]] = []
+        self._listeners = Listeners()
 
     def push(self, rgb: np.ndarray) -> None:
         """Encode and publish one rendered frame (H×W×3 uint8)."""
@@ -39,9 +41,7 @@ class LiveFrames:
             self._jpeg = buf.getvalue()
             self.count += 1
             self._times.append(self._clock())
-            listeners = list(self._listeners)
-        for listener in listeners:
-            listener()
+        self._listeners.notify()
 
     def latest(self) -> tuple[int, bytes | None]:
         with self._lock:
@@ -56,12 +56,5 @@ class LiveFrames:
         return len(moving) / sum(moving) if moving else None
 
     def subscribe(self, listener: Callable[[], None]) -> Callable[[], None]:
-        with self._lock:
-            self._listeners.append(listener)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
-
-        return unsubscribe
+        """Call ``listener()`` (from the rendering thread) after every new frame."""
+        return self._listeners.add(listener)

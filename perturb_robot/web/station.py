@@ -310,6 +310,7 @@ class Station:
             screen, prompt = snap["screen"], snap["prompt"]
             rnd = screen.get("round") or {}
             log = self.log_path(e.participant)
+            size = log.stat().st_size if log.exists() else None
             rows.append(
                 {
                     "participant": e.participant,
@@ -325,8 +326,8 @@ class Station:
                     "time_left": None if prompt is None else prompt.get("remaining"),
                     "waiting_for": None if prompt is None else prompt.get("kind"),
                     "connected": snap["pages"] > 0,
-                    "log": log.name if log.exists() else None,
-                    "log_bytes": log.stat().st_size if log.exists() else 0,
+                    "log": log.name if size is not None else None,
+                    "log_bytes": size or 0,
                     "link": f"/p/{e.secret}",
                 }
             )
