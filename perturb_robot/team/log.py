@@ -218,8 +218,12 @@ _FIELDS: dict[str, tuple[tuple[str, Callable[[Any], bool], str, bool], ...]] = {
 
 
 def _show(v: Any, limit: int = 80) -> str:
+    """repr(v), its middle elided past `limit` characters (the head and the tail both name it)."""
     text = repr(v)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    if len(text) <= limit:
+        return text
+    head = (limit - 3) // 2
+    return text[:head] + "..." + text[-(limit - 3 - head) :]
 
 
 def validate_record(rec: dict, line: int | None = None) -> dict:
