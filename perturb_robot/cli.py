@@ -20,16 +20,19 @@ from pathlib import Path
 
 from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
+from perturb_robot.experiments.config import CompareConfig, SweepConfig
+from perturb_robot.options import add_options, from_args
+from perturb_robot.options import parse_seed as _seed
+from perturb_robot.team.config import CoLearningConfig
+from perturb_robot.vocabulary import DOMAINS
 from perturb_robot.vocabulary import PARTNER_TYPES as PARTNER_CHOICES
 
 EXIT_USAGE = 2
 EXIT_ABORTED = 3  # session: the participant's input closed (or Ctrl-C); the log is resumable
 EXIT_INTERRUPTED = 130
 
-LOCAL_VALUE_CHOICES = ("expected", "max", "stored")  # team.protocol.LOCAL_VALUES, default first
-LINE4_CHOICES = ("auto", "returned", "answered")  # team.protocol.LINE4
-DECISION_CHOICES = ("every_step", "once_per_task")  # team.colearning.DECISIONS
-DEFAULT_HIDDEN = (1, 5, 100, 500)  # = learning.params.RBDIST_HIDDEN, kept here so --help is fast
+#: --quick for session and study: fewer simulated episodes (a rehearsal, not a study).
+QUICK = {"offline_episodes": 100_000, "round_episodes": 50_000}
 
 
 def _bar(desc: str, total: int, unit: str = "run"):
@@ -39,8 +42,24 @@ def _bar(desc: str, total: int, unit: str = "run"):
     return progress(desc, total, unit=unit)
 
 
+class _Help(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless it says it or there is none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        if not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, with a usage error as one line (and exit status 2)."""
+    """argparse, with a usage error as one line (and exit status 2), defaults in --help."""
+
+    def __init__(self, *a, **kw) -> None:
+        kw.setdefault("formatter_class", _Help)
+        super().__init__(*a, **kw)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -146,28 +165,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 # -- compare ---------------------------------------------------------------------------------
 def cmd_compare(args: argparse.Namespace) -> int:
-    from perturb_robot.experiments.compare import CompareConfig, compare, format_table
+    from perturb_robot.experiments.compare import compare, format_table
     from perturb_robot.learning import QLibrary
 
-    cfg = CompareConfig(
-        domain=args.domain,
-        tasks=_tasks(args.domain, args.tasks) or [],
-        runs=args.runs,
-        episodes=args.episodes,
-        train_episodes=args.train_episodes,
-        eval_episodes=args.eval_episodes,
-        start=args.start,
-        eval_mode=args.eval_mode,
-        hidden=tuple(args.hidden),
-        algorithms=tuple(args.algorithms),
-        seed=args.seed,
-    )
+    cfg = from_args(CompareConfig, args)
     _check_outputs(args, inputs=[args.library] if args.library else [])
     _connect_cluster(args)
-    library = QLibrary.load(args.library, domain=args.domain) if args.library else None
+    library = QLibrary.load(args.library, domain=cfg.domain) if args.library else None
     if library is None:
         print(
-            f"training the {args.domain} source library ({cfg.train_episodes:,} episodes each)…",
+            f"training the {cfg.domain} source library ({cfg.train_episodes:,} episodes each)…",
             file=sys.stderr,
         )
     bar = None
@@ -175,7 +182,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def progress(n: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = _bar(f"{args.domain} runs", cfg.runs)
+            bar = _bar(f"{cfg.domain} runs", cfg.runs)
         bar.update(n)
 
     result = compare(cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress)
@@ -282,25 +289,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 # -- team: session, sweep-comm, study, analyze -----------------------------------------------
-def _colearning_kw(args: argparse.Namespace) -> dict:
-    kw: dict[str, object] = {}
-    if getattr(args, "quick", False):
-        kw.update(offline_episodes=100_000, round_episodes=50_000)
-    for name in ("offline_episodes", "round_episodes", "decision_episodes"):
-        v = getattr(args, name, None)
-        if v is not None:
-            kw[name] = v
-    if getattr(args, "test_tasks", None):
-        tasks = _tasks("fire", args.test_tasks)
-        assert tasks is not None  # test_tasks were given
-        kw["test_tasks"] = tuple(tasks)
-    if getattr(args, "decision", None):
-        kw["decision"] = args.decision
-    if getattr(args, "local_value", None):
-        from perturb_robot.team.protocol import ProtocolOptions
-
-        kw["protocol"] = ProtocolOptions(local_value=args.local_value)
-    return kw
+def _colearning(args: argparse.Namespace, condition: str = "perturbation-adapt"):
+    """The session's or study's :class:`CoLearningConfig`: its options, over ``--quick``."""
+    return from_args(
+        CoLearningConfig, args, base=QUICK if args.quick else None, condition=condition
+    )
 
 
 def _check_session_outputs(args: argparse.Namespace) -> None:
@@ -319,7 +312,7 @@ def _check_session_outputs(args: argparse.Namespace) -> None:
 def cmd_session(args: argparse.Namespace) -> int:
     """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
     3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
-    from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig, check_condition
+    from perturb_robot.team.colearning import CONDITIONS, check_condition
     from perturb_robot.team.log import check_participant_id, set_aside, unfinished_header
     from perturb_robot.team.session import (
         SessionAborted,
@@ -363,7 +356,7 @@ def cmd_session(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    cfg = CoLearningConfig(condition=args.condition, **_colearning_kw(args))
+    cfg = _colearning(args, args.condition)
     emulator = None
     embodiments: list = []
     if getattr(args, "video", None) and args.embodiment != "tabletop":
@@ -494,10 +487,8 @@ def _hardware_io(args: argparse.Namespace):
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:
-    from perturb_robot.domains.fire import TEST_TASKS
     from perturb_robot.experiments.compare import default_sources
     from perturb_robot.experiments.sweep import (
-        SweepConfig,
         control_tables,
         format_sweep,
         format_tables,
@@ -505,27 +496,14 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         sweep_comm,
     )
     from perturb_robot.learning import QLibrary, train_library
-    from perturb_robot.team.protocol import ProtocolOptions
 
     _check_outputs(args, inputs=[args.library] if args.library else [])
-    tasks = _tasks("fire", args.tasks) or list(TEST_TASKS)
-    protocol = ProtocolOptions(local_value=args.local_value, line4=args.line4)
-    cfgs = [
-        SweepConfig(
-            partner=p,
-            tasks=tasks,
-            runs=args.runs,
-            episodes=args.episodes,
-            seed=args.seed,
-            protocol=protocol,
-        )
-        for p in args.partner
-    ]
+    cfgs = [from_args(SweepConfig, args, partner=p) for p in args.partner]
     if args.library:
         lib = QLibrary.load(args.library, domain="fire")
     else:
         print("training the fire source library (400,000 episodes each)…", file=sys.stderr)
-        lib = train_library(default_sources("fire"), 400_000, seed=args.seed)
+        lib = train_library(default_sources("fire"), 400_000, seed=cfgs[0].seed)
     docs = []
     for c in cfgs:
         bar = _bar(f"sweep {c.partner}", len(c.tasks) * c.runs)
@@ -550,7 +528,8 @@ def cmd_study(args: argparse.Namespace) -> int:
                 f"{opt} {value!r} is where study writes its participants' logs ({out}): "
                 "write it outside --out, or under another name"
             )
-    kw = _colearning_kw(args)
+    cfg = _colearning(args)
+    kw = {k: v for k, v in vars(cfg).items() if k != "condition"}
     n = args.participants * 3
     bar = _bar("synthetic participants", n)
     paths = run_study(
@@ -710,17 +689,6 @@ def _connect_cluster(args: argparse.Namespace) -> None:
             connect_ray(cluster)
 
 
-def _seed(text: str) -> int:
-    """``--seed``: an integer >= 0 (numpy's generators take no negative seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= 0") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} is negative: expected an integer >= 0")
-    return value
-
-
 def _port(text: str) -> int:
     """``--port``: 1..65535."""
     try:
@@ -750,7 +718,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def domain_arg(sp):
-        sp.add_argument("--domain", choices=("fire", "grid"), default="fire")
+        sp.add_argument("--domain", choices=DOMAINS, default="fire", help="the task's domain")
 
     t = sub.add_parser("train", help="learn the source tasks' Q library and save it")
     domain_arg(t)
@@ -763,68 +731,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--episodes", type=int, help="episodes per source (paper: 400000 / 1000000)")
     t.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     t.add_argument("--out", required=True, help="library file to write (.npz)")
-    t.add_argument("--json", metavar="PATH")
+    t.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     t.set_defaults(func=cmd_train)
 
     c = sub.add_parser("compare", help="Figs. 6/8: AdaPT vs PRQL vs PRQL-RBDist vs Q-learning")
-    domain_arg(c)
-    c.add_argument(
-        "--tasks",
-        nargs="+",
-        metavar="T",
-        help="test tasks, fire W,D or grid goal ROW,COL (default: the shipped set)",
-    )
-    c.add_argument("--runs", type=int, default=5, help="independent runs (paper: 50; default 5)")
-    c.add_argument("--episodes", type=int, help="test episodes K (paper: 2000 fire, 5000 grid)")
-    c.add_argument(
-        "--train-episodes", type=int, help="episodes per source task (paper: 400000 / 1000000)"
-    )
-    c.add_argument(
-        "--eval-episodes", type=int, default=100, help="greedy executions scoring each learned Q"
-    )
-    c.add_argument(
-        "--start",
-        choices=("random", "task"),
-        default="random",
-        help="where test-phase episodes start (docs/readings.md)",
-    )
-    c.add_argument(
-        "--eval-mode",
-        choices=("frozen", "online"),
-        default="frozen",
-        help="score while still learning (online) or with Q frozen",
-    )
-    c.add_argument(
-        "--hidden",
-        type=int,
-        nargs="+",
-        default=list(DEFAULT_HIDDEN),
-        help="PRQL-RBDist hidden-unit counts",
-    )
-    c.add_argument(
-        "--algorithms",
-        nargs="+",
-        default=["adapt", "prql", "prql_rbdist", "q_learning"],
-        choices=("adapt", "prql", "prql_rbdist", "q_learning"),
-    )
+    add_options(c, CompareConfig, defaults={"runs": 5})
     c.add_argument("--library", metavar="LIB", help="a library from `train` (default: train one)")
-    c.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     c.add_argument(
         "--jobs",
         type=int,
         default=os.cpu_count() or 1,
         help="parallel runs (results identical to --jobs 1)",
     )
-    c.add_argument("--json", metavar="PATH")
-    c.add_argument("--plot", metavar="PNG")
+    c.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    c.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
     _cluster_arg(c)
     c.set_defaults(func=cmd_compare)
 
     r = sub.add_parser("reproduce", help="§5 in one go: both domains, figures, report, JSON")
-    r.add_argument("--out", default="out/reproduce", metavar="DIR")
+    r.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the report goes")
     r.add_argument("--quick", action="store_true", help="a few minutes instead of the paper's runs")
     r.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
-    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
     r.add_argument(
         "--no-alternatives",
         action="store_true",
@@ -836,12 +764,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="speed beside the paper's figures")
     b.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
-    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--repeats", type=int, default=5, help="timings per measure (the best counts)")
     b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
     b.add_argument("--scaling", action="store_true", help="cost growth: AdaPT vs N, K; RBDist "
                    "vs samples, hidden units; fitted log-log exponents")  # fmt: skip
     b.add_argument("--plot", metavar="PNG", help="with --scaling: the log-log plot")
-    b.add_argument("--json", metavar="PATH")
+    b.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     b.set_defaults(func=cmd_bench)
 
     se = sub.add_parser(
@@ -880,10 +808,6 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
-    se.add_argument("--local-value", choices=LOCAL_VALUE_CHOICES, default="expected",
-                    help="the robot's Q(s, a_r) (§4; docs/readings.md)")  # fmt: skip
-    se.add_argument("--decision", choices=DECISION_CHOICES, default="every_step",
-                    help="test: 1,500 episodes before every step, or once per task")  # fmt: skip
     se.add_argument("--echo", action="store_true", help="print a simulated session's steps")
     se.add_argument(
         "--io",
@@ -907,7 +831,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="tabletop: every step pressed on the MuJoCo table (lights mirror it)",
     )
     se.add_argument("--video", metavar="MP4", help="with --embodiment tabletop: record it")
-    se.add_argument("--json", metavar="PATH")
+    se.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    add_options(se, CoLearningConfig)
     se.set_defaults(func=cmd_session)
 
     sw = sub.add_parser("sweep-comm", help="§6.2.1: thresholds {0,2,5,10}² × partner (Fig. 10)")
@@ -916,47 +841,34 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=["random"],
         choices=PARTNER_CHOICES,
+        help="simulated partners, one sweep each (default: random)",
     )
-    sw.add_argument("--tasks", nargs="+", metavar="W,D", help="test tasks (default: the ten)")
-    sw.add_argument("--runs", type=int, default=50, help="runs per condition (the paper's 50)")
-    sw.add_argument("--local-value", choices=LOCAL_VALUE_CHOICES, default="expected",
-                    help="the robot's Q(s, a_r) (§4; docs/readings.md)")  # fmt: skip
-    sw.add_argument("--line4", choices=LINE4_CHOICES, default="auto",
-                    help="Fig. 9 line 4: suggestion returned, or answered")  # fmt: skip
-    sw.add_argument("--episodes", type=int, default=2000, help="AdaPT episodes before each run")
+    add_options(sw, SweepConfig, skip={"partner"})
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
-    sw.add_argument(
-        "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
-    )
-    sw.add_argument("--json", metavar="PATH")
-    sw.add_argument("--plot", metavar="PNG")
+    sw.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    sw.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
     sw.set_defaults(func=cmd_sweep_comm)
 
     st = sub.add_parser("study", help="§7–8 with synthetic participants, then the analysis")
     st.add_argument("--participants", type=int, default=12, help="per condition (paper: 12)")
-    st.add_argument(
-        "--partner",
-        default="semi-rational",
-        choices=PARTNER_CHOICES,
-    )
+    st.add_argument("--partner", default="semi-rational", choices=PARTNER_CHOICES,
+                    help="the synthetic participants' decision rule")  # fmt: skip
     st.add_argument("--out", default="out/study", metavar="DIR", help="where the logs go")
     st.add_argument("--quick", action="store_true", help="fewer simulated episodes")
     st.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
-    st.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    st.add_argument("--json", metavar="PATH")
-    st.add_argument("--plot", metavar="PNG")
+    st.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel sessions")
+    st.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    st.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    add_options(st, CoLearningConfig)
     st.set_defaults(func=cmd_study)
 
     de = sub.add_parser("demo", help="the main job: train, then a test task on the MuJoCo table")
-    de.add_argument("--out", default="out/demo", metavar="DIR")
+    de.add_argument("--out", default="out/demo", metavar="DIR", help="where the video goes")
     de.add_argument("--task", default="9,2", metavar="W,D", help="the test task (default 9,2)")
-    de.add_argument(
-        "--partner",
-        default="rational",
-        choices=PARTNER_CHOICES,
-    )
+    de.add_argument("--partner", default="rational", choices=PARTNER_CHOICES,
+                    help="the simulated partner at the table")  # fmt: skip
     de.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
@@ -966,7 +878,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv = sub.add_parser("serve", help="the study station in the browser: dashboard and pages")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
     sv.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
-    sv.add_argument("--log-dir", default="logs", metavar="DIR")
+    sv.add_argument("--log-dir", default="logs", metavar="DIR", help="the participants' logs")
     sv.add_argument(
         "--embodiment",
         choices=("none", "tabletop", "hardware"),
@@ -985,9 +897,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")
     he.add_argument("files", nargs="+", metavar="FILE.wav")
-    he.add_argument("--engine", choices=("pocketsphinx", "vosk"))
+    he.add_argument("--engine", choices=("pocketsphinx", "vosk"), help="the recognizer (default: "
+                    "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
-    he.add_argument("--json", metavar="PATH")
+    he.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     he.set_defaults(func=cmd_hear)
 
     hw = sub.add_parser("hardware", help="the real table: selftest")
@@ -995,14 +908,15 @@ def build_parser() -> argparse.ArgumentParser:
     st_ = hw_sub.add_parser("selftest", help="handshake, every light pattern, ping, each button")
     st_.add_argument("--port", required=True, metavar="URL", help="any pyserial URL")
     st_.add_argument("--no-buttons", action="store_true", help="skip the button prompts")
-    st_.add_argument("--button-timeout", type=float, default=10.0, metavar="S")
-    st_.add_argument("--json", metavar="PATH")
+    st_.add_argument("--button-timeout", type=float, default=10.0, metavar="S",
+                     help="seconds to wait for each button")  # fmt: skip
+    st_.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     st_.set_defaults(func=cmd_hardware)
 
     an = sub.add_parser("analyze", help="reward, Likert and suggestion statistics from logs")
     an.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")
-    an.add_argument("--json", metavar="PATH")
-    an.add_argument("--plot", metavar="PNG")
+    an.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    an.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
     an.set_defaults(func=cmd_analyze)
     return p
 
@@ -1023,7 +937,10 @@ def _one_line(exc: BaseException) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; the one place that maps every error to one line and an exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, a usage error: already printed
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     name = " ".join(x for x in (args.command, getattr(args, "hardware_command", None)) if x)
     try:
         return args.func(args)

@@ -5,7 +5,8 @@ the browser, the board and the speech grammar can use it without loading numba o
   4 burned down), the WAIT action after the five fires;
 - the lights: three per fire (a cup on the table, LEDs on the board); intensity k lights k of
   them, a burned-down house none;
-- the study's three conditions (§7.1) and the simulated partner types (§6.2.1).
+- the study's three conditions (§7.1) and the simulated partner types (§6.2.1);
+- the two domains, where episodes start, how a learned Q is scored.
 """
 
 from __future__ import annotations
@@ -25,6 +26,13 @@ LIGHTS_PER_FIRE = 3
 CONDITIONS: tuple[str, ...] = ("perturbation-adapt", "perturbation-q", "procedural-q")
 #: §6.2.1's simulated partners, plus the softmax (Boltzmann) partner.
 PARTNER_TYPES: tuple[str, ...] = ("rational", "semi-rational", "random", "noisy-rational")
+
+#: The fire task (§5.1) and the collaborative GridWorld (§5.2).
+DOMAINS: tuple[str, ...] = ("fire", "grid")
+#: Where an episode starts: the task's own initial state, or a uniformly random state.
+START_MODES: tuple[str, ...] = ("task", "random")
+#: Scoring a learned Q: greedy executions that keep learning (online) or with Q frozen.
+EVAL_MODES: tuple[str, ...] = ("online", "frozen")
 
 
 def lit_lights(level: int) -> int:

@@ -9,9 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from perturb_robot.cli import DEFAULT_HIDDEN, build_parser, main
+from perturb_robot.cli import build_parser, main
 from perturb_robot.learning import QLibrary
-from perturb_robot.learning.params import RBDIST_HIDDEN
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +145,7 @@ def test_bad_values_exit_2_with_a_message_naming_them(argv, message, capsys):
 
 
 def test_unknown_domain_is_an_argparse_error(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["compare", "--domain", "water"])
-    assert exc.value.code == 2
+    assert main(["compare", "--domain", "water"]) == 2
     assert "invalid choice: 'water'" in capsys.readouterr().err
 
 
@@ -175,10 +172,6 @@ def test_reproduce_and_bench_parse():
     assert a.quick and a.out == "d"
     b = p.parse_args(["bench", "--json", "b.json", "--only", "adapt_fire_2000"])
     assert b.json == "b.json" and b.only == ["adapt_fire_2000"]
-
-
-def test_cli_hidden_default_is_the_papers():
-    assert DEFAULT_HIDDEN == RBDIST_HIDDEN
 
 
 def test_console_script_and_module_entry_point():
@@ -248,9 +241,7 @@ def test_a_multiline_message_prints_as_one_line(monkeypatch, capsys):
 
 
 def test_usage_errors_are_one_line(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["train", "--episodes", "1e10", "--out", "x"])
-    assert exc.value.code == 2
+    assert main(["train", "--episodes", "1e10", "--out", "x"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "invalid int value: '1e10'" in err
 

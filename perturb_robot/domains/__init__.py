@@ -8,8 +8,7 @@ from perturb_robot.domains.base import START_MODES, TeamMDP
 from perturb_robot.domains.fire import FireTask
 from perturb_robot.domains.gridworld import GridTask
 from perturb_robot.errors import InvalidParameterError
-
-DOMAINS = ("fire", "grid")
+from perturb_robot.vocabulary import DOMAINS
 
 __all__ = ["DOMAINS", "START_MODES", "FireTask", "GridTask", "TeamMDP", "make_task", "parse_task"]
 

@@ -20,12 +20,12 @@ from typing import ClassVar, TypeAlias
 import numpy as np
 
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
+from perturb_robot.vocabulary import START_MODES as START_MODES
 
 #: ``kernel_kind`` codes understood by :func:`perturb_robot.learning.kernels.env_step`.
 KIND_FIRE = 0
 KIND_GRID = 1
 
-START_MODES = ("task", "random")
 #: Where episodes start: one of :data:`START_MODES`, or the state indices to draw from.
 StartMode: TypeAlias = str | Sequence[int]
 #: Most agents a domain accepts: the compiled samplers' scratch space and int64 codes bound it.

@@ -16,34 +16,26 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from perturb_robot.domains import START_MODES, TeamMDP, check_domain, make_task
+from perturb_robot.domains import TeamMDP, check_domain, make_task
 from perturb_robot.domains import fire as fire_mod
 from perturb_robot.domains import gridworld as grid_mod
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.executor import check_cluster, run_map
 from perturb_robot.executor import single_threaded_blas_env as single_threaded_blas_env
+from perturb_robot.experiments.config import ALGORITHMS as ALGORITHMS
+from perturb_robot.experiments.config import CompareConfig as CompareConfig
 from perturb_robot.learning.adapt import adapt
-from perturb_robot.learning.evaluation import EVAL_MODES, evaluate
+from perturb_robot.learning.evaluation import evaluate
 from perturb_robot.learning.library import QLibrary, train_library
-from perturb_robot.learning.params import (
-    RBDIST_HIDDEN,
-    RBDIST_SAMPLES,
-    TEST_EPISODES,
-    TRAIN_EPISODES,
-    QParams,
-    TransferParams,
-)
 from perturb_robot.learning.prql import prql
 from perturb_robot.learning.q_learning import q_learning
-from perturb_robot.learning.rbdist import RBMParams, prql_rbdist, train_source_rbms
+from perturb_robot.learning.rbdist import prql_rbdist, train_source_rbms
 from perturb_robot.learning.warmup import warm_up
 
-ALGORITHMS = ("adapt", "prql", "prql_rbdist", "q_learning")
 LABELS = {
     "adapt": "AdaPT",
     "prql": "PRQL",
@@ -63,75 +55,6 @@ def default_sources(domain: str) -> list[TeamMDP]:
 def default_tests(domain: str) -> list[tuple]:
     check_domain(domain)
     return list(fire_mod.TEST_TASKS) if domain == "fire" else grid_mod.test_goals()
-
-
-@dataclass
-class CompareConfig:
-    """Everything that decides a comparison's numbers.
-
-    episodes: K test episodes (paper: 2,000 fire, 5,000 grid). train_episodes: K per source
-    (400,000 / 1,000,000). runs: independent runs (50). eval_episodes: greedy executions scoring
-    each learned Q. start: where test-phase episodes start — "random" (default; Fig. 5 line 1:
-    "initialized at a randomly selected state") or "task" (the task's own initial state).
-    eval_mode: "frozen" (default; greedy executions of the learned Q) or "online" (each execution
-    keeps learning; see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
-    """
-
-    domain: str = "fire"
-    tasks: list[tuple] = field(default_factory=list)
-    runs: int = 50
-    episodes: int | None = None
-    train_episodes: int | None = None
-    eval_episodes: int = 100
-    start: str = "random"
-    eval_mode: str = "frozen"
-    hidden: tuple[int, ...] = RBDIST_HIDDEN
-    rbdist_samples: int | None = None
-    algorithms: tuple[str, ...] = ALGORITHMS
-    seed: int = 0
-    params: QParams = field(default_factory=QParams)
-    transfer: TransferParams = field(default_factory=TransferParams)
-    rbm: RBMParams = field(default_factory=RBMParams)
-
-    def __post_init__(self) -> None:
-        check_domain(self.domain)
-        if not self.tasks:
-            self.tasks = default_tests(self.domain)
-        self.tasks = [tuple(t) for t in self.tasks]
-        for t in self.tasks:
-            make_task(self.domain, t)  # validates
-        self.runs = check_positive_int("runs", self.runs)
-        self.episodes = check_positive_int(
-            "episodes", TEST_EPISODES[self.domain] if self.episodes is None else self.episodes
-        )
-        self.train_episodes = check_positive_int(
-            "train_episodes",
-            TRAIN_EPISODES[self.domain] if self.train_episodes is None else self.train_episodes,
-        )
-        self.eval_episodes = check_positive_int("eval_episodes", self.eval_episodes)
-        self.rbdist_samples = check_positive_int(
-            "rbdist_samples",
-            RBDIST_SAMPLES[self.domain] if self.rbdist_samples is None else self.rbdist_samples,
-        )
-        if self.start not in START_MODES:
-            raise InvalidParameterError(
-                f"start={self.start!r}: expected one of {', '.join(START_MODES)}"
-            )
-        if self.eval_mode not in EVAL_MODES:
-            raise InvalidParameterError(
-                f"eval_mode={self.eval_mode!r}: expected one of {', '.join(EVAL_MODES)}"
-            )
-        for a in self.algorithms:
-            if a not in ALGORITHMS:
-                raise InvalidParameterError(
-                    f"unknown algorithm {a!r}: expected some of {', '.join(ALGORITHMS)}"
-                )
-        self.hidden = tuple(check_positive_int("hidden units", h) for h in self.hidden)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["tasks"] = [list(t) for t in self.tasks]
-        return d
 
 
 def _seeds(seed: int, run: int, n: int) -> list[int]:

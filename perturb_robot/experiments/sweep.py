@@ -22,69 +22,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from perturb_robot.domains import FireTask
-from perturb_robot.domains.fire import TEST_TASKS
-from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.experiments.config import LEARNING_MODES as LEARNING_MODES
+from perturb_robot.experiments.config import THRESHOLDS as THRESHOLDS
+from perturb_robot.experiments.config import SweepConfig as SweepConfig
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.library import QLibrary
-from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.team.colearning import CoLearningConfig, Robot, Round, play_round, round_seed
 from perturb_robot.team.compiled import adapt_with_partner, learn_alone
 from perturb_robot.team.partners import PARTNER_TYPES, make_partner
 from perturb_robot.team.protocol import (
     AdaptiveThresholds,
     FixedThresholds,
-    ProtocolOptions,
-    check_threshold,
     max_local,
 )
 
-THRESHOLDS = (0.0, 2.0, 5.0, 10.0)
-LEARNING_MODES = ("with_partner", "alone")
 ROBOT_CONTROL = (0.0, 0.0)
 HUMAN_CONTROL = (10.0, 10.0)
 #: A difference counts as a win or a loss beyond this many standard errors.
 SE_MARGIN = 2.0
 BOOTSTRAP = 500
-
-
-@dataclass
-class SweepConfig:
-    partner: str = "random"
-    tasks: list[tuple] = field(default_factory=lambda: list(TEST_TASKS))
-    runs: int = 50
-    episodes: int = 2000
-    thresholds: tuple[float, ...] = THRESHOLDS
-    adaptive: bool = True
-    learning: str = "with_partner"
-    start: str = "random"
-    seed: int = 0
-    protocol: ProtocolOptions = field(default_factory=ProtocolOptions)
-    params: QParams = field(default_factory=QParams)
-    transfer: TransferParams = field(default_factory=TransferParams)
-
-    def __post_init__(self) -> None:
-        make_partner(self.partner)  # validates
-        if not isinstance(self.protocol, ProtocolOptions):
-            raise InvalidParameterError(f"protocol={self.protocol!r}: expected ProtocolOptions")
-        self.tasks = [tuple(t) for t in self.tasks]
-        for t in self.tasks:
-            FireTask(*t)
-        self.runs = check_positive_int("runs", self.runs)
-        self.episodes = check_positive_int("episodes", self.episodes)
-        self.thresholds = tuple(check_threshold("threshold", x) for x in self.thresholds)
-        if self.learning not in LEARNING_MODES:
-            raise InvalidParameterError(
-                f"learning={self.learning!r}: expected one of {', '.join(LEARNING_MODES)}"
-            )
-
-    def conditions(self) -> list[tuple[float, float]]:
-        return [(a, b) for a in self.thresholds for b in self.thresholds]
 
 
 def _play(task, res, counts, partner_kind, th, seed, cfg: SweepConfig) -> float:

@@ -10,8 +10,7 @@ from perturb_robot.learning.kernels import evaluate_kernel, sample_kernel
 from perturb_robot.learning.params import QParams
 from perturb_robot.learning.q_learning import check_q
 from perturb_robot.resources import episode_buffer
-
-EVAL_MODES = ("online", "frozen")
+from perturb_robot.vocabulary import EVAL_MODES as EVAL_MODES
 
 
 def greedy_returns(

@@ -1,4 +1,5 @@
-"""Learning parameters, with the paper's defaults (§5.1, §5.2) and validation."""
+"""Learning parameters, with the paper's defaults (§5.1, §5.2) and validation. A light module
+(no numpy): the command line's options are generated from these dataclasses."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from perturb_robot.errors import InvalidParameterError, check_positive_int, check_range
+from perturb_robot.options import option
 
 
 @dataclass(frozen=True)
@@ -16,10 +18,10 @@ class QParams:
     epsilon: exploration ε (0.1). horizon: H, the most steps per episode (30).
     """
 
-    alpha: float = 0.05
-    gamma: float = 1.0
-    epsilon: float = 0.1
-    horizon: int = 30
+    alpha: float = option(0.05, help="Q-learning rate α")
+    gamma: float = option(1.0, help="discount γ")
+    epsilon: float = option(0.1, help="exploration ε of ε-greedy")
+    horizon: int = option(30, help="H, the most steps per episode")
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
@@ -39,10 +41,10 @@ class TransferParams:
     (0.01). psi, upsilon: PRQL's π-reuse ψ (1) and its per-step decay υ (0.95), Fig. 4.
     """
 
-    tau: float = 0.0
-    delta_tau: float = 0.01
-    psi: float = 1.0
-    upsilon: float = 0.95
+    tau: float = option(0.0, help="initial softmax temperature τ over the library")
+    delta_tau: float = option(0.01, help="Δτ added after each episode")
+    psi: float = option(1.0, help="PRQL's π-reuse probability ψ")
+    upsilon: float = option(0.95, help="PRQL's per-step decay υ of ψ")
 
     def __post_init__(self) -> None:
         if not (self.tau >= 0 and self.delta_tau >= 0) or not math.isfinite(
@@ -64,3 +66,27 @@ TEST_EPISODES = {"fire": 2_000, "grid": 5_000}
 #: PRQL-RBDist: ⟨s, a, s'⟩ samples per task, and the hidden-unit counts compared.
 RBDIST_SAMPLES = {"fire": 5_000, "grid": 10_000}
 RBDIST_HIDDEN = (1, 5, 100, 500)
+
+
+@dataclass(frozen=True)
+class RBMParams:
+    """Contrastive-divergence settings of PRQL-RBDist's RBMs: CD-k steps, epochs, minibatch,
+    learning rate, momentum, L2 weight decay, and the initial weight scale."""
+
+    cd_steps: int = option(1, help="k of CD-k: Gibbs steps per update")
+    epochs: int = option(10, help="passes over the samples")
+    batch_size: int = option(50, help="samples per minibatch")
+    learning_rate: float = option(0.1, help="learning rate")
+    momentum: float = option(0.5, help="momentum")
+    weight_decay: float = option(1e-4, help="L2 weight decay")
+    init_scale: float = option(0.01, help="standard deviation of the initial weights")
+
+    def __post_init__(self) -> None:
+        check_positive_int("cd_steps", self.cd_steps)
+        check_positive_int("epochs", self.epochs)
+        check_positive_int("batch_size", self.batch_size)
+        if self.learning_rate <= 0:
+            raise InvalidParameterError(f"learning_rate={self.learning_rate!r} must be > 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -30,7 +30,7 @@ from perturb_robot._jit import njit
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
-from perturb_robot.learning.params import QParams, TransferParams
+from perturb_robot.learning.params import QParams, RBMParams, TransferParams
 from perturb_robot.learning.prql import PRQLResult, prql
 
 METHODS = ("batched", "reference")
@@ -58,27 +58,6 @@ def check_method(method: str) -> str:
             f"unknown RBDist method {method!r}: expected one of {', '.join(METHODS)}"
         )
     return method
-
-
-@dataclass(frozen=True)
-class RBMParams:
-    """Contrastive-divergence settings: CD-k steps, epochs, minibatch, learning rate, momentum,
-    L2 weight decay, and the initial weight scale."""
-
-    cd_steps: int = 1
-    epochs: int = 10
-    batch_size: int = 50
-    learning_rate: float = 0.1
-    momentum: float = 0.5
-    weight_decay: float = 1e-4
-    init_scale: float = 0.01
-
-    def __post_init__(self) -> None:
-        check_positive_int("cd_steps", self.cd_steps)
-        check_positive_int("epochs", self.epochs)
-        check_positive_int("batch_size", self.batch_size)
-        if self.learning_rate <= 0:
-            raise InvalidParameterError(f"learning_rate={self.learning_rate!r} must be > 0")
 
 
 class RBM:

@@ -29,17 +29,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
 
 from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask
-from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.errors import InvalidParameterError
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import q_learning
+from perturb_robot.team.config import DECISIONS as DECISIONS
+from perturb_robot.team.config import STUDY_TEST_TASKS as STUDY_TEST_TASKS
+from perturb_robot.team.config import CoLearningConfig as CoLearningConfig
+from perturb_robot.team.config import check_condition as check_condition
 from perturb_robot.team.exchange import Exchange, communicate, next_initiator
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import (
@@ -50,25 +54,13 @@ from perturb_robot.team.protocol import (
     local_values,
     max_local,
 )
-from perturb_robot.vocabulary import CONDITIONS
+from perturb_robot.vocabulary import CONDITIONS as CONDITIONS
 
-#: When the robot simulates at test time: before every step, or once before each test task.
-DECISIONS = ("every_step", "once_per_task")
 BASE_TASK = (0, 0)
 #: The perturbations of §7.2.1: some wind (w = 6), then some dryness (d = 6).
 PERTURBATIONS = ((6, 0), (0, 6))
-#: The three test tasks of §7.2.2.
-STUDY_TEST_TASKS = ((0, 0), (2, 9), (9, 2))
 #: Test 1 is the base task "initialized at different intensities than in the training tasks".
 TEST_BASE_INITIAL = (3, 0, 2, 3, 1)
-
-
-def check_condition(condition: str) -> str:
-    if condition not in CONDITIONS:
-        raise InvalidParameterError(
-            f"unknown condition {condition!r}: expected one of {', '.join(CONDITIONS)}"
-        )
-    return condition
 
 
 @dataclass(frozen=True)
@@ -105,60 +97,6 @@ def test_schedule(
         task = cast(tuple[int, int], tuple(key))  # a key may come as a list
         out.append(Round(f"test-{i + 1}", 1, task, -1, True, init))
     return out
-
-
-@dataclass
-class CoLearningConfig:
-    """Numbers of the co-learning protocol (paper defaults)."""
-
-    condition: str = "perturbation-adapt"
-    offline_episodes: int = 500_000
-    round_episodes: int = 200_000
-    decision_episodes: int = 1500
-    model_noise: int = 1
-    horizon_rounds: int = 30
-    test_tasks: tuple = STUDY_TEST_TASKS
-    decision: str = "every_step"
-    protocol: ProtocolOptions = field(default_factory=ProtocolOptions)
-    params: QParams = field(default_factory=QParams)
-    transfer: TransferParams = field(default_factory=TransferParams)
-
-    def __post_init__(self) -> None:
-        check_condition(self.condition)
-        if self.decision not in DECISIONS:
-            raise InvalidParameterError(
-                f"decision={self.decision!r}: expected one of {', '.join(DECISIONS)}"
-            )
-        if isinstance(self.protocol, dict):  # from a log header's to_dict()
-            self.protocol = ProtocolOptions(**self.protocol)
-        self.offline_episodes = check_positive_int("offline_episodes", self.offline_episodes)
-        self.round_episodes = check_positive_int(
-            "round_episodes", self.round_episodes, allow_zero=True
-        )
-        self.decision_episodes = check_positive_int("decision_episodes", self.decision_episodes)
-        self.model_noise = check_positive_int("model_noise", self.model_noise, allow_zero=True)
-        self.horizon_rounds = check_positive_int("horizon_rounds", self.horizon_rounds)
-        self.test_tasks = tuple(tuple(t) for t in self.test_tasks)
-        for t in self.test_tasks:
-            FireTask(*t)
-
-    def to_dict(self) -> dict:
-        return {
-            "condition": self.condition,
-            "offline_episodes": self.offline_episodes,
-            "round_episodes": self.round_episodes,
-            "decision_episodes": self.decision_episodes,
-            "model_noise": self.model_noise,
-            "horizon_rounds": self.horizon_rounds,
-            "test_tasks": [list(t) for t in self.test_tasks],
-            "decision": self.decision,
-            "protocol": self.protocol.to_dict(),
-            "params": self.params.to_dict(),
-        }
-
-    def decides_at(self, step: int) -> bool:
-        """Whether the robot simulates before test step ``step`` (0-based)."""
-        return self.decision == "every_step" or step == 0
 
 
 def deterministic_base_task() -> FireTask:

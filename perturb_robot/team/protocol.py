@@ -41,54 +41,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.team.config import LINE4 as LINE4
+from perturb_robot.team.config import LOCAL_VALUES as LOCAL_VALUES
+from perturb_robot.team.config import ON_REJECT as ON_REJECT
+from perturb_robot.team.config import ProtocolOptions as ProtocolOptions
 
 SENDERS = ("robot", "human")
 MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
-ON_REJECT = ("best_response", "keep")
-#: Q(s, a_r): max over a_h of the joint Q, expectation under P(a_h | s, a_r), or a stored table.
-LOCAL_VALUES = ("max", "expected", "stored")
-#: Fig. 9 line 4: the suggestion is the returned joint action, or the partner answers it;
-#: "auto" is "returned" for a simulated partner and "answered" for a person.
-LINE4 = ("auto", "returned", "answered")
-
-
-def _choice(name: str, value, options: tuple[str, ...]) -> str:
-    if value not in options:
-        raise InvalidParameterError(f"{name}={value!r}: expected one of {', '.join(options)}")
-    return value
-
-
-@dataclass(frozen=True)
-class ProtocolOptions:
-    """The readings of Fig. 9 and §4 a run uses (docs/readings.md).
-
-    local_value: how Q(s, a_r) is formed (:data:`LOCAL_VALUES`). prior: pseudo-counts κ spread
-    uniformly over the feasible a_h in P(a_h | s, a_r) ("expected"). line4: who decides after the
-    robot's suggestion (:data:`LINE4`). on_reject: the robot's action after a rejection.
-    """
-
-    local_value: str = "expected"
-    prior: float = 1.0
-    line4: str = "auto"
-    on_reject: str = "best_response"
-
-    def __post_init__(self) -> None:
-        _choice("local_value", self.local_value, LOCAL_VALUES)
-        _choice("line4", self.line4, LINE4)
-        _choice("on_reject", self.on_reject, ON_REJECT)
-        if isinstance(self.prior, bool) or not (
-            isinstance(self.prior, int | float) and math.isfinite(self.prior) and self.prior > 0
-        ):
-            raise InvalidParameterError(f"prior={self.prior!r}: expected a number > 0")
-        object.__setattr__(self, "prior", float(self.prior))
-
-    def suggestion_returned(self, simulated: bool) -> bool:
-        """Fig. 9 line 4 as printed (True), or the partner answers the suggestion (False)."""
-        return self.line4 == "returned" or (self.line4 == "auto" and simulated)
-
-    def to_dict(self) -> dict:
-        return {"local_value": self.local_value, "prior": self.prior, "line4": self.line4,
-                "on_reject": self.on_reject}  # fmt: skip
 
 
 def check_threshold(name: str, value) -> float:
