@@ -8,6 +8,8 @@ first use, so the light :mod:`~perturb_robot.learning.params` imports without nu
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -54,6 +56,21 @@ __all__ = [
     "sample_transitions",
     "train_library",
 ]
+
+
+class _Package(types.ModuleType):
+    """Keeps ``adapt``, ``prql``, ``q_learning`` the functions when their submodules of the same
+    names load (the import system sets the submodule on the package), as eager imports would."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if isinstance(value, types.ModuleType) and _HOMES.get(name) == name:
+            if name in vars(self):
+                return
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str) -> Any:

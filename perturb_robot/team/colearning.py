@@ -37,13 +37,14 @@ import numpy as np
 from perturb_robot.domains.fire import DEFAULT_INITIAL, FireTask
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.learning.adapt import adapt
-from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, seed_kernel
+from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, q_update, seed_kernel
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import q_learning
 from perturb_robot.team.config import DECISIONS as DECISIONS
 from perturb_robot.team.config import STUDY_TEST_TASKS as STUDY_TEST_TASKS
 from perturb_robot.team.config import CoLearningConfig as CoLearningConfig
 from perturb_robot.team.config import check_condition as check_condition
+from perturb_robot.team.compiled import local_update_joint
 from perturb_robot.team.exchange import Exchange, communicate, next_initiator
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import (
@@ -241,11 +242,11 @@ class Robot:
         ``observed``: the partner chose a_h itself (it is counted)."""
         entries = range(len(self.Qs)) if all_entries else [self.active]
         a_r = joint % n_actions
-        for i in entries:
-            target = r if done else r + params.gamma * self.Qs[i][s2].max()
+        alpha, gamma = params.alpha, params.gamma
+        for i in entries:  # the kernels' own updates: one home for the rule
             if self.stores_local:
-                self.Qrs[i][s, a_r] += params.alpha * (target - self.Qrs[i][s, a_r])
-            self.Qs[i][s, joint] += params.alpha * (target - self.Qs[i][s, joint])
+                local_update_joint(self.Qrs[i], self.Qs[i], s, a_r, r, s2, done, alpha, gamma)
+            q_update(self.Qs[i], s, joint, r, s2, done, alpha, gamma)
         if observed:
             self.observe(s, joint // n_actions, a_r)
 
