@@ -158,6 +158,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         start=args.start,
         eval_mode=args.eval_mode,
+        initial=args.initial,
         hidden=tuple(args.hidden),
         algorithms=tuple(args.algorithms),
         seed=args.seed,
@@ -209,6 +210,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         cluster=args.cluster,
         alternatives=not args.no_alternatives,
+        initial=args.initial,
         progress_factory=factory,
     )
     for bar in bars:
@@ -795,6 +797,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="score while still learning (online) or with Q frozen",
     )
     c.add_argument(
+        "--initial",
+        choices=("per_task", "single"),
+        help="fire: each test task's own initial state (default) or one for all (docs/readings.md)",
+    )
+    c.add_argument(
         "--hidden",
         type=int,
         nargs="+",
@@ -829,6 +836,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-alternatives",
         action="store_true",
         help="skip measuring the evaluation-semantics alternatives",
+    )
+    r.add_argument(
+        "--initial",
+        choices=("per_task", "single"),
+        help="fire: each test task's own initial state (default) or one for all (docs/readings.md)",
     )
     r.add_argument("--json", metavar="PATH", help="also write the JSON here")
     _cluster_arg(r)

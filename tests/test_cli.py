@@ -145,6 +145,19 @@ def test_bad_values_exit_2_with_a_message_naming_them(argv, message, capsys):
     assert "Traceback" not in err
 
 
+def test_compare_initial_states_by_name(fire_lib, tmp_path, capsys):
+    js = tmp_path / "c.json"
+    argv = ["compare", "--library", str(fire_lib), "--tasks", "4,4", "--runs", "1", "--episodes",
+            "20", "--eval-episodes", "1", "--algorithms", "adapt", "--jobs", "1"]  # fmt: skip
+    assert main([*argv, "--initial", "single", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["tasks"][0]["initial"] == [[1, 3, 0, 2, 3]]
+    assert main([*argv, "--domain", "grid", "--initial", "single"]) == 2
+    assert "fire domain only" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*argv, "--initial", "first"])
+    assert "invalid choice: 'first'" in capsys.readouterr().err
+
+
 def test_unknown_domain_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["compare", "--domain", "water"])
@@ -172,7 +185,8 @@ def test_missing_library_file_is_refused(tmp_path, capsys):
 def test_reproduce_and_bench_parse():
     p = build_parser()
     a = p.parse_args(["reproduce", "--quick", "--out", "d"])
-    assert a.quick and a.out == "d"
+    assert a.quick and a.out == "d" and a.initial is None
+    assert p.parse_args(["reproduce", "--initial", "single"]).initial == "single"
     b = p.parse_args(["bench", "--json", "b.json", "--only", "adapt_fire_2000"])
     assert b.json == "b.json" and b.only == ["adapt_fire_2000"]
 

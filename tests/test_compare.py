@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from perturb_robot.domains.fire import DEFAULT_INITIAL, task_initial
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.experiments.compare import (
     ALGORITHMS,
@@ -105,6 +106,39 @@ def test_table_lists_every_task_and_algorithm(fire_small_result):
         assert label in table
 
 
+def test_fire_tasks_start_from_their_own_states_by_default(fire_small_result):
+    assert fire_small_result["config"]["initial"] == "per_task"
+    for t in fire_small_result["tasks"]:
+        assert t["initial"] == [list(task_initial(*t["task"]))]
+        assert "".join(map(str, t["initial"][0])) in format_table(fire_small_result)
+
+
+def test_the_single_start_is_kept(fire_small_library, fire_small_result):
+    res = compare(small_cfg(initial="single", algorithms=("adapt",)), fire_small_library)
+    assert all(t["initial"] == [list(DEFAULT_INITIAL)] for t in res["tasks"])
+    assert [t["algorithms"]["adapt"] for t in res["tasks"]] != [
+        t["algorithms"]["adapt"] for t in fire_small_result["tasks"]
+    ]
+
+
+def test_rbdist_choices_are_matched_against_prqls_best_prior(fire_small_result):
+    match_total = {"1": 0, "5": 0}
+    for t in fire_small_result["tasks"]:
+        p, r = t["algorithms"]["prql"], t["algorithms"]["prql_rbdist"]
+        sources = {k: v for k, v in p["per_prior"].items() if k != "uninformative"}
+        assert sources[p["best_prior"]] == max(sources.values())
+        assert p["per_prior"][p["best_prior_overall"]] == max(p["per_prior"].values())
+        for h in ("1", "5"):
+            assert r["matches_prql_best"][h] == r["chosen_source"][h][p["best_prior"]]
+            match_total[h] += r["matches_prql_best"][h]
+    summary = fire_small_result["summary"]["rbdist_matches_prql_best"]
+    assert {h: v["matches"] for h, v in summary.items()} == match_total
+    assert all(v["choices"] == 2 * 2 for v in summary.values())  # 2 tasks x 2 runs
+    table = format_table(fire_small_result)
+    assert "PRQL-RBDist's chosen source per hidden-unit count" in table
+    assert f"1 hidden {summary['1']['matches']}/4" in table
+
+
 def test_grid_runs_with_a_subset_of_algorithms():
     cfg = CompareConfig(
         domain="grid",
@@ -135,6 +169,8 @@ def test_default_sources_are_the_papers():
         ({"eval_mode": "greedy"}, "eval_mode='greedy'"),
         ({"algorithms": ("adapt", "sarsa")}, "unknown algorithm 'sarsa'"),
         ({"hidden": (0,)}, "hidden units=0"),
+        ({"initial": "first"}, "initial='first'"),
+        ({"domain": "grid", "tasks": [(5, 9)], "initial": "single"}, "fire domain only"),
     ],
 )
 def test_bad_configurations_are_refused(kw, match):

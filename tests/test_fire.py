@@ -16,11 +16,17 @@ from scipy.stats import binom, chisquare
 
 from perturb_robot.domains import FireTask
 from perturb_robot.domains.fire import (
+    DEFAULT_INITIAL,
+    TEST_TASKS,
+    TRAINING_TASKS,
     burnout_probability,
     decode_fire,
+    draw_initial,
     encode_fire,
     fire_step,
+    shipped_initials,
     spread_probability,
+    task_initial,
 )
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
 from perturb_robot.learning.kernels import env_step, seed_kernel
@@ -524,6 +530,39 @@ def test_initial_and_start_states():
     rnd = task.start_states("random")
     assert len(rnd) == 4**5 - 1  # each fire 0–3, at least one burning
     assert all(max(levels(int(s))) <= 3 and not task.is_goal(int(s)) for s in rnd)
+
+
+def test_shipped_per_task_states_are_the_seeded_draws():
+    shipped = shipped_initials()
+    assert set(shipped) == {(float(w), float(d)) for w, d in (*TRAINING_TASKS, *TEST_TASKS)}
+    for (w, d), start in shipped.items():
+        assert start == draw_initial(w, d)  # the data is the draw, not typed by hand
+        assert FireTask(w, d, initial="per_task").initial == (start,)
+    assert len(set(shipped.values())) == len(shipped)  # every task its own state
+
+
+def test_per_task_state_of_an_unlisted_task_is_drawn_the_same_way():
+    start = task_initial(2.5, 1)
+    assert start == draw_initial(2.5, 1) == FireTask(2.5, 1, initial="per_task").initial[0]
+    assert 1 <= max(start) <= 3
+    assert draw_initial(2.5, 1, seed=1) != start or draw_initial(2.5, 1, seed=2) != start
+
+
+def test_draws_are_uniform_over_the_random_start_states():
+    task = FireTask(0, 0)
+    allowed = {int(x) for x in task.random_start_states()}
+    draws = [encode_fire(draw_initial(0, 0, seed=k)) for k in range(8000)]
+    assert set(draws) <= allowed
+    counts = np.bincount([sorted(allowed).index(x) for x in draws], minlength=len(allowed))
+    assert chisquare(counts).pvalue > 1e-4
+
+
+def test_single_start_stays_the_default_and_is_named():
+    assert FireTask(7, 3).initial == FireTask(7, 3, initial="single").initial == (DEFAULT_INITIAL,)
+    with pytest.raises(InvalidParameterError, match=r"initial='first'.*single, per_task"):
+        FireTask(7, 3, initial="first")
+    with pytest.raises(InvalidStateError, match="initial=5"):
+        FireTask(7, 3, initial=5)
 
 
 def test_labels_and_description():

@@ -57,6 +57,17 @@ def test_report_sets_results_beside_the_papers_claims(tiny):
     assert f"| AdaPT at or above Q-learning on most tasks | {k}/{n} tasks |" in md
 
 
+def test_fire_starts_per_task_unless_told(tiny, tmp_path):
+    out, doc = tiny
+    assert doc["domains"]["fire"]["config"]["initial"] == "per_task"
+    assert doc["domains"]["grid"]["config"]["initial"] is None
+    assert "initial states `per_task`" in (out / "report.md").read_text()
+    single = reproduce(tmp_path, initial="single", alternatives=False,
+                       overrides={**TINY, "algorithms": ("adapt",)})  # fmt: skip
+    assert single["domains"]["fire"]["config"]["initial"] == "single"
+    assert single["domains"]["fire"]["tasks"][0]["initial"] == [[1, 3, 0, 2, 3]]
+
+
 def test_every_alternative_is_measured(tiny):
     _, doc = tiny
     assert [(r["start"], r["eval_mode"]) for r in doc["alternatives"]] == list(ALTERNATIVES)

@@ -24,8 +24,10 @@ give probabilities above 100 % and are rejected.
 from __future__ import annotations
 
 import itertools
+import json
 from collections.abc import Sequence
 from functools import cache
+from importlib import resources
 
 import numpy as np
 
@@ -40,6 +42,11 @@ N_FIRE_STATES = N_LEVELS**N_HOUSES
 
 #: Initial fire state of every task unless told otherwise (the paper does not give one).
 DEFAULT_INITIAL = (1, 3, 0, 2, 3)
+#: ``initial=`` by name: ``"single"`` is :data:`DEFAULT_INITIAL` for every task; ``"per_task"``
+#: is the task's own state, drawn once per (wind, dryness) (:func:`task_initial`).
+INITIAL_MODES = ("single", "per_task")
+#: Seed of the per-task draws (with the task's wind and dryness; see :func:`draw_initial`).
+INITIAL_SEED = 2016
 #: The computational study's source tasks, ``(wind, dryness)`` (§5.1).
 TRAINING_TASKS = ((0, 0), (5, 0), (0, 5))
 #: Ten test tasks ``(wind, dryness)``: the paper names only [7,3] and [1,9]; the rest are ours.
@@ -171,7 +178,8 @@ class FireTask(TeamMDP):
         wind: w in 0–9 (real values allowed, e.g. a noisy estimate).
         dryness: d in 0–9.
         initial: initial intensities of A–E, each 0–3; several states may be given as a list of
-            tuples (each episode then starts from one of them, uniformly).
+            tuples (each episode then starts from one of them, uniformly); or by name, one of
+            :data:`INITIAL_MODES` (``"per_task"``: this task's own state, :func:`task_initial`).
         n_agents: team size; two (human, robot) is the paper's.
         step_cost, intensity_cost, burn_penalty: the reward's −10, proportion and −100.
         burn_penalty_mode: ``"on_burn"`` or ``"at_goal"`` (see module docstring).
@@ -187,7 +195,7 @@ class FireTask(TeamMDP):
         self,
         wind: float = 0,
         dryness: float = 0,
-        initial: Sequence[int] | Sequence[Sequence[int]] = DEFAULT_INITIAL,
+        initial: str | Sequence[int] | Sequence[Sequence[int]] = DEFAULT_INITIAL,
         *,
         n_agents: int = 2,
         step_cost: float = 10.0,
@@ -227,11 +235,19 @@ class FireTask(TeamMDP):
         self.spread_burns_out = bool(spread_burns_out)
         self.p_together = float(p_together)
         self.p_alone = float(p_alone)
+        if isinstance(initial, str):
+            initial = named_initial(initial, self.wind, self.dryness)
         self.initial = self._check_initial(initial)
 
     @staticmethod
     def _check_initial(initial) -> tuple[tuple[int, ...], ...]:
-        items = list(initial)
+        try:
+            items = list(initial)
+        except TypeError:
+            raise InvalidStateError(
+                f"initial={initial!r}: expected intensities of A to E, a list of such states, "
+                f"or one of {', '.join(INITIAL_MODES)}"
+            ) from None
         many = bool(items) and isinstance(items[0], Sequence | np.ndarray)
         states = [tuple(x) for x in items] if many else [tuple(items)]
         for st in states:
@@ -391,6 +407,49 @@ class FireTask(TeamMDP):
 
     def __repr__(self) -> str:
         return f"FireTask(wind={self.wind:g}, dryness={self.dryness:g}, initial={self.initial})"
+
+
+def check_initial_mode(mode: object) -> str:
+    if not isinstance(mode, str) or mode not in INITIAL_MODES:
+        raise InvalidParameterError(f"initial={mode!r}: expected one of {', '.join(INITIAL_MODES)}")
+    return mode
+
+
+def named_initial(mode: str, wind: float, dryness: float) -> tuple[int, ...]:
+    """The initial state called ``mode`` (one of :data:`INITIAL_MODES`) of task [wind, dryness]."""
+    if check_initial_mode(mode) == "single":
+        return DEFAULT_INITIAL
+    return task_initial(wind, dryness)
+
+
+def draw_initial(wind: float, dryness: float, seed: int = INITIAL_SEED) -> tuple[int, ...]:
+    """One initial state for task [wind, dryness], drawn uniformly from the 1,023 states with
+    every fire at 0–3 and at least one burning (§5.1: "each of the fires was initialized at
+    differing levels of intensity, from level 0 (no fire) to level 3 (large fire)"), by a
+    generator seeded with ``seed`` and the task (wind and dryness in thousandths)."""
+    key = [int(seed), round(1000 * float(wind)), round(1000 * float(dryness))]
+    rng = np.random.default_rng(np.random.SeedSequence(key))
+    while True:
+        st = tuple(int(x) for x in rng.integers(0, 4, size=N_HOUSES))
+        if any(st):
+            return st
+
+
+@cache
+def shipped_initials() -> dict[tuple[float, float], tuple[int, ...]]:
+    """``data/fire_initial_states.json``: the per-task states of the named tasks, as drawn."""
+    text = resources.files("perturb_robot.domains").joinpath("data/fire_initial_states.json")
+    doc = json.loads(text.read_text())
+    return {
+        (float(t["task"][0]), float(t["task"][1])): tuple(int(v) for v in t["initial"])
+        for t in doc["tasks"]
+    }
+
+
+def task_initial(wind: float, dryness: float) -> tuple[int, ...]:
+    """Task [wind, dryness]'s own initial state: the shipped one, else :func:`draw_initial`."""
+    found = shipped_initials().get((float(wind), float(dryness)))
+    return found if found is not None else draw_initial(wind, dryness)
 
 
 @cache

@@ -43,6 +43,8 @@ from perturb_robot.learning.q_learning import q_learning
 from perturb_robot.learning.rbdist import RBMParams, prql_rbdist, train_source_rbms
 from perturb_robot.learning.warmup import warm_up
 
+#: The fire test tasks' initial states unless told (see docs/readings.md, "Initial states").
+DEFAULT_FIRE_INITIAL = "per_task"
 ALGORITHMS = ("adapt", "prql", "prql_rbdist", "q_learning")
 LABELS = {
     "adapt": "AdaPT",
@@ -75,6 +77,10 @@ class CompareConfig:
     "initialized at a randomly selected state") or "task" (the task's own initial state).
     eval_mode: "frozen" (default; greedy executions of the learned Q) or "online" (each execution
     keeps learning; see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
+    initial: the fire test tasks' initial states, one of
+    :data:`~perturb_robot.domains.fire.INITIAL_MODES` — "per_task" (default for fire; each task's
+    own state, §5.1 "each of the fires was initialized at differing levels") or "single" (one
+    state for all); None for the grid (its start cells are the layout's).
     """
 
     domain: str = "fire"
@@ -85,6 +91,7 @@ class CompareConfig:
     eval_episodes: int = 100
     start: str = "random"
     eval_mode: str = "frozen"
+    initial: str | None = None
     hidden: tuple[int, ...] = RBDIST_HIDDEN
     rbdist_samples: int | None = None
     algorithms: tuple[str, ...] = ALGORITHMS
@@ -95,11 +102,20 @@ class CompareConfig:
 
     def __post_init__(self) -> None:
         check_domain(self.domain)
+        if self.domain == "fire":
+            self.initial = fire_mod.check_initial_mode(
+                DEFAULT_FIRE_INITIAL if self.initial is None else self.initial
+            )
+        elif self.initial is not None:
+            raise InvalidParameterError(
+                f"initial={self.initial!r} applies to the fire domain only; the grid's start "
+                "cells are its layout's"
+            )
         if not self.tasks:
             self.tasks = default_tests(self.domain)
         self.tasks = [tuple(t) for t in self.tasks]
         for t in self.tasks:
-            make_task(self.domain, t)  # validates
+            self.make(t)  # validates
         self.runs = check_positive_int("runs", self.runs)
         self.episodes = check_positive_int(
             "episodes", TEST_EPISODES[self.domain] if self.episodes is None else self.episodes
@@ -128,6 +144,12 @@ class CompareConfig:
                 )
         self.hidden = tuple(check_positive_int("hidden units", h) for h in self.hidden)
 
+    def make(self, key) -> TeamMDP:
+        """The test task ``key`` as this comparison runs it (fire: with its initial state)."""
+        if self.domain == "fire":
+            return make_task("fire", key, initial=self.initial)
+        return make_task(self.domain, key)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["tasks"] = [list(t) for t in self.tasks]
@@ -140,7 +162,7 @@ def _seeds(seed: int, run: int, n: int) -> list[int]:
 
 def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
     """One run over every test task: ``{"values": {task_index: {...}}, "seconds": {...}}``."""
-    tasks = [make_task(cfg.domain, t) for t in cfg.tasks]
+    tasks = [cfg.make(t) for t in cfg.tasks]
     n_src = len(library)
     per_task = 4 + n_src + len(cfg.hidden)
     seeds = _seeds(cfg.seed, run, 1 + len(cfg.hidden) + per_task * len(tasks))
@@ -286,8 +308,22 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
                     for i, h in enumerate(cfg.hidden)
                 },
             }  # fmt: skip
-        tasks_out.append({"task": list(key), "label": make_task(cfg.domain, key).task_label(),
-                          "algorithms": algos})  # fmt: skip
+            if "prql" in algos:
+                # RBDist picks a source, so it is matched against PRQL's best *source* prior
+                best = int(np.argmax(list(algos["prql"]["per_prior"].values())[1:]))
+                algos["prql_rbdist"]["matches_prql_best"] = {
+                    str(h): int(np.sum(choices[:, i] == best)) for i, h in enumerate(cfg.hidden)
+                }
+        if "prql" in algos:
+            priors = algos["prql"]["per_prior"]
+            sources = {k: v for k, v in priors.items() if k != "uninformative"}
+            algos["prql"]["best_prior"] = max(sources, key=sources.__getitem__)
+            algos["prql"]["best_prior_overall"] = max(priors, key=priors.__getitem__)
+        task = cfg.make(key)
+        row = {"task": list(key), "label": task.task_label(), "algorithms": algos}
+        if cfg.domain == "fire":
+            row["initial"] = [list(st) for st in task.describe()["initial"]]
+        tasks_out.append(row)
     seconds: dict[str, float | dict[str, float]] = {}
     for name in cfg.algorithms:
         xs = [x for r in runs for x in r["seconds"][name]]
@@ -325,15 +361,34 @@ def summarize(tasks_out: list[dict], algorithms: Sequence[str]) -> dict:
                 t["algorithms"][name]["max"] - t["algorithms"][name]["min"] for t in tasks_out
             ]
             out[f"{name}_mean_range"] = float(np.mean(ranges))
+    out.update(rbdist_match_summary(tasks_out))
     return out
+
+
+def rbdist_match_summary(tasks_out: list[dict]) -> dict:
+    """How often PRQL-RBDist's choice is PRQL's best source prior, per hidden-unit count, over
+    all runs and tasks: ``{"rbdist_matches_prql_best": {h: {"matches": k, "choices": n}}}``."""
+    rows = [t["algorithms"]["prql_rbdist"] for t in tasks_out if "prql_rbdist" in t["algorithms"]]
+    if not rows or "matches_prql_best" not in rows[0]:
+        return {}
+    out = {}
+    for h in rows[0]["matches_prql_best"]:
+        k = sum(r["matches_prql_best"][h] for r in rows)
+        n = sum(sum(r["chosen_source"][h].values()) for r in rows)
+        out[h] = {"matches": int(k), "choices": int(n)}
+    return {"rbdist_matches_prql_best": out}
 
 
 def format_table(result: dict) -> str:
     """The result as a plain-text table, one row per test task."""
     algos = [a for a in ALGORITHMS if a in result["tasks"][0]["algorithms"]]
-    head = f"{'task':>10} " + " ".join(f"{LABELS[a]:>22}" for a in algos)
+    # fire: each task's initial intensities A–E, e.g. 30222
+    starts = ["/".join("".join(map(str, x)) for x in t.get("initial", [])) for t in result["tasks"]]
+    sw = max(len("start"), *map(len, starts)) if any(starts) else 0
+    head = f"{'task':>10} " + (f"{'start':>{sw}} " if sw else "")
+    head += " ".join(f"{LABELS[a]:>22}" for a in algos)
     lines = [f"{result['domain']} domain: mean accumulated reward (higher is better)", head]
-    for t in result["tasks"]:
+    for t, start in zip(result["tasks"], starts, strict=True):
         cells = []
         for a in algos:
             v = t["algorithms"][a]
@@ -341,7 +396,8 @@ def format_table(result: dict) -> str:
             if "min" in v:
                 cell += f" [{v['min']:.0f},{v['max']:.0f}]"
             cells.append(f"{cell:>22}")
-        lines.append(f"{t['label']:>10} " + " ".join(cells))
+        lines.append(f"{t['label']:>10} " + (f"{start:>{sw}} " if sw else "") + " ".join(cells))
+    lines += format_rbdist_choices(result)
     secs = result["seconds"]
     lines.append("seconds per call: " + ", ".join(f"{LABELS[a]} {secs[a]:.4f}" for a in algos))
     s = result["summary"]
@@ -349,3 +405,37 @@ def format_table(result: dict) -> str:
         if a != "adapt" and f"adapt_at_least_{a}" in s:
             lines.append(f"AdaPT >= {LABELS[a]} on {s[f'adapt_at_least_{a}']}/{s['n_tasks']} tasks")
     return "\n".join(lines)
+
+
+def format_rbdist_choices(result: dict) -> list[str]:
+    """Lines: per task, PRQL's best source prior and PRQL-RBDist's choices per hidden-unit count
+    (``label×runs``), with how many runs chose PRQL's best prior; empty without both."""
+    tasks = result["tasks"]
+    if not tasks or "matches_prql_best" not in tasks[0]["algorithms"].get("prql_rbdist", {}):
+        return []
+    hidden = list(tasks[0]["algorithms"]["prql_rbdist"]["chosen_source"])
+    cells = []
+    for t in tasks:
+        p, r = t["algorithms"]["prql"], t["algorithms"]["prql_rbdist"]
+        row = [t["label"], p["best_prior"]]
+        for h in hidden:
+            counts = r["chosen_source"][h]
+            picks = " ".join(f"{k}×{v}" for k, v in counts.items() if v)
+            row.append(f"{picks} ({r['matches_prql_best'][h]}/{sum(counts.values())})")
+        cells.append(row)
+    head = ["task", "PRQL best", *(f"{h} hidden" for h in hidden)]
+    width = [max(len(x) for x in col) for col in zip(head, *cells, strict=True)]
+    lines = [
+        "",
+        "PRQL-RBDist's chosen source per hidden-unit count (runs; how many chose PRQL's best "
+        "source prior):",
+    ]
+    for row in [head, *cells]:
+        lines.append("  ".join(x.rjust(w) for x, w in zip(row, width, strict=True)))
+    total = result["summary"].get("rbdist_matches_prql_best", {})
+    lines.append(
+        "matches PRQL's best prior: "
+        + ", ".join(f"{h} hidden {v['matches']}/{v['choices']}" for h, v in total.items())
+    )
+    lines.append("")
+    return lines

@@ -68,14 +68,16 @@ def reproduce(
     jobs: int = 1,
     cluster: str | None = None,
     alternatives: bool = True,
+    initial: str | None = None,
     overrides: dict | None = None,
     progress_factory: Callable[[str, int], Callable[[int], None]] | None = None,
 ) -> dict:
     """Run everything and write the figures, JSON and report; returns the JSON document.
 
     ``overrides`` (optional) are CompareConfig fields applied to every comparison (e.g. fewer
-    episodes for a smoke test). ``progress_factory(label, total)`` (optional) returns a callback
-    advanced once per run. ``jobs``/``cluster``: where the runs go (see
+    episodes for a smoke test). ``initial``: the fire test tasks' initial states (CompareConfig's
+    ``initial``; None: its default). ``progress_factory(label, total)`` (optional) returns a
+    callback advanced once per run. ``jobs``/``cluster``: where the runs go (see
     :func:`perturb_robot.executor.run_map`); the results do not depend on it.
     """
     from perturb_robot.experiments.plots import plot_compare
@@ -86,6 +88,8 @@ def reproduce(
     overrides = dict(overrides or {})
     for kw in configs.values():
         kw.update(overrides)
+    if initial is not None:
+        configs["fire"]["initial"] = initial
     t0 = time.perf_counter()
     doc: dict = {"profile": profile, "seed": seed, "domains": {}, "alternatives": None}
     libraries = {}
@@ -251,7 +255,8 @@ def report_markdown(doc: dict) -> str:
             f"{cfg['runs']} runs, {len(res['tasks'])} test tasks, {cfg['episodes']:,} test "
             f"episodes, sources trained {cfg['train_episodes']:,} episodes each "
             f"({', '.join(res['sources'])}); test episodes start at `{cfg['start']}`, learned "
-            f"policies scored `{cfg['eval_mode']}` over {cfg['eval_episodes']} executions.",
+            f"policies scored `{cfg['eval_mode']}` over {cfg['eval_episodes']} executions"
+            + (f"; initial states `{cfg['initial']}`." if cfg.get("initial") else "."),
             "",
             f"![{domain}]({domain}.png)",
             "",
