@@ -68,6 +68,19 @@ def test_fire_starts_per_task_unless_told(tiny, tmp_path):
     assert single["domains"]["fire"]["tasks"][0]["initial"] == [[1, 3, 0, 2, 3]]
 
 
+def test_report_lists_rbdists_choices_against_prqls_best_prior(tiny):
+    out, doc = tiny
+    md = (out / "report.md").read_text()
+    for res in doc["domains"].values():
+        matches = res["summary"]["rbdist_matches_prql_best"]
+        assert set(matches) == {"1", "5"}
+        n = len(res["tasks"])  # one run each
+        assert all(v["choices"] == n for v in matches.values())
+        line = ", ".join(f"{h} hidden {v['matches']}/{n}" for h, v in matches.items())
+        assert f"matches PRQL's best prior: {line}" in md
+    assert md.count("PRQL-RBDist's chosen source per hidden-unit count") == 2
+
+
 def test_every_alternative_is_measured(tiny):
     _, doc = tiny
     assert [(r["start"], r["eval_mode"]) for r in doc["alternatives"]] == list(ALTERNATIVES)
