@@ -197,8 +197,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     _connect_cluster(args)
     bars = []
 
-    def factory(label: str, total: int):
-        bar = _bar(label, total)
+    def factory(label: str, total: int, unit: str = "run"):
+        bar = _bar(label, total, unit)
         bars.append(bar)
         return lambda n: bar.update(n)
 

@@ -24,10 +24,25 @@ TINY = {
 }
 
 
+#: (label, total) of every progress counter reproduce opened in the fixture, and its updates.
+OPENED: list[tuple[str, int]] = []
+UPDATES: dict[str, int] = {}
+
+
+def _factory(label: str, total: int, unit: str = "run"):
+    OPENED.append((label, total))
+    UPDATES[label] = 0
+
+    def update(n: int) -> None:
+        UPDATES[label] += n
+
+    return update
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro")
-    return out, reproduce(out, overrides=TINY)
+    return out, reproduce(out, overrides=TINY, progress_factory=_factory)
 
 
 def test_writes_figures_json_and_report(tiny):
@@ -79,6 +94,32 @@ def test_report_lists_rbdists_choices_against_prqls_best_prior(tiny):
         line = ", ".join(f"{h} hidden {v['matches']}/{n}" for h, v in matches.items())
         assert f"matches PRQL's best prior: {line}" in md
     assert md.count("PRQL-RBDist's chosen source per hidden-unit count") == 2
+
+
+def test_wall_time_per_part_in_json_and_report(tiny):
+    out, doc = tiny
+    parts = doc["seconds_per_part"]
+    assert list(parts) == [
+        "fire training", "fire compare", "fire figure",
+        "grid training", "grid compare", "grid figure",
+        "fire evaluation alternatives",
+    ]  # fmt: skip
+    assert all(v > 0 for v in parts.values())
+    assert sum(parts.values()) <= doc["seconds"]
+    md = (out / "report.md").read_text()
+    for name, v in parts.items():
+        assert f"| {name} | {v:,.1f} s |" in md
+
+
+def test_every_long_part_reports_progress(tiny):
+    assert tiny  # the fixture's run opened the counters
+    runs = TINY["runs"]
+    assert OPENED == [
+        ("fire sources", 3), ("fire compare", runs),
+        ("grid sources", 4), ("grid compare", runs),
+        ("fire evaluation alternatives", runs * len(ALTERNATIVES)),
+    ]  # fmt: skip
+    assert UPDATES == dict(OPENED)  # each counter reaches its total
 
 
 def test_every_alternative_is_measured(tiny):

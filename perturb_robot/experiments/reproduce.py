@@ -22,6 +22,7 @@ from perturb_robot.experiments.compare import (
     LABELS,
     CompareConfig,
     compare,
+    default_sources,
     get_library,
 )
 from perturb_robot.outputs import write_atomic, write_json
@@ -70,15 +71,16 @@ def reproduce(
     alternatives: bool = True,
     initial: str | None = None,
     overrides: dict | None = None,
-    progress_factory: Callable[[str, int], Callable[[int], None]] | None = None,
+    progress_factory: Callable[..., Callable[[int], None]] | None = None,
 ) -> dict:
     """Run everything and write the figures, JSON and report; returns the JSON document.
 
     ``overrides`` (optional) are CompareConfig fields applied to every comparison (e.g. fewer
     episodes for a smoke test). ``initial``: the fire test tasks' initial states (CompareConfig's
-    ``initial``; None: its default). ``progress_factory(label, total)`` (optional) returns a
-    callback advanced once per run. ``jobs``/``cluster``: where the runs go (see
-    :func:`perturb_robot.executor.run_map`); the results do not depend on it.
+    ``initial``; None: its default). ``progress_factory(label, total, unit="run")`` (optional)
+    returns a callback advanced once per unit (a run, or a source of the library).
+    ``jobs``/``cluster``: where the runs go (see :func:`perturb_robot.executor.run_map`); the
+    results do not depend on it. ``seconds_per_part`` in the result: wall time of each part.
     """
     from perturb_robot.experiments.plots import plot_compare
 
@@ -92,17 +94,34 @@ def reproduce(
         configs["fire"]["initial"] = initial
     t0 = time.perf_counter()
     doc: dict = {"profile": profile, "seed": seed, "domains": {}, "alternatives": None}
+    parts: dict[str, float] = {}  # wall time per part, in the order run
+    doc["seconds_per_part"] = parts
+
+    def timed(part: str, fn: Callable, *args, **kwargs):
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        parts[part] = time.perf_counter() - t
+        return out
+
     libraries = {}
     for domain, kw in configs.items():
         cfg = CompareConfig(**kw)
-        lib_prog = progress_factory(f"{domain} sources", 1) if progress_factory else None
-        libraries[domain] = get_library(cfg, None)
-        if lib_prog:
-            lib_prog(1)
+        n_sources = len(default_sources(domain))
+        lib_prog = (
+            progress_factory(f"{domain} sources", n_sources, unit="source")
+            if progress_factory
+            else None
+        )
+        libraries[domain] = timed(
+            f"{domain} training", get_library, cfg, None,
+            progress=(lambda _i, p=lib_prog: p(1)) if lib_prog else None,
+        )  # fmt: skip
         prog = progress_factory(f"{domain} compare", cfg.runs) if progress_factory else None
-        res = compare(cfg, libraries[domain], jobs=jobs, cluster=cluster, progress=prog)
-        plot_compare(res, out_dir / f"{domain}.png")
+        res = timed(f"{domain} compare", compare, cfg, libraries[domain], jobs=jobs,
+                    cluster=cluster, progress=prog)  # fmt: skip
+        timed(f"{domain} figure", plot_compare, res, out_dir / f"{domain}.png")
         doc["domains"][domain] = res
+    t_alt = time.perf_counter()
     if alternatives:
         alt_runs = overrides.get("runs", 5 if profile == "quick" else 20)
         rows = []
@@ -134,6 +153,7 @@ def reproduce(
                 }
             )
         doc["alternatives"] = rows
+        parts["fire evaluation alternatives"] = time.perf_counter() - t_alt
     doc["seconds"] = time.perf_counter() - t0
     write_json(out_dir / "reproduce.json", doc)
     write_atomic(out_dir / "report.md", report_markdown(doc))
@@ -246,6 +266,10 @@ def report_markdown(doc: dict) -> str:
         f"Total time {doc['seconds']:.0f} s.",
         "",
     ]
+    if doc.get("seconds_per_part"):
+        lines += ["| part | wall time |", "|---|---|"]
+        lines += [f"| {k} | {v:,.1f} s |" for k, v in doc["seconds_per_part"].items()]
+        lines.append("")
     for domain, res in doc["domains"].items():
         cfg = res["config"]
         fig = "Fig. 6" if domain == "fire" else "Fig. 8"
