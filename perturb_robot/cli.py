@@ -166,11 +166,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _check_outputs(args, inputs=[args.library] if args.library else [])
     _connect_cluster(args)
     library = QLibrary.load(args.library, domain=args.domain) if args.library else None
+    train_bar = None
     if library is None:
+        from perturb_robot.experiments.compare import default_sources
+
         print(
             f"training the {args.domain} source library ({cfg.train_episodes:,} episodes each)…",
             file=sys.stderr,
         )
+        train_bar = _bar(f"{args.domain} sources", len(default_sources(args.domain)), "source")
     bar = None
 
     def progress(n: int) -> None:
@@ -179,9 +183,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
             bar = _bar(f"{args.domain} runs", cfg.runs)
         bar.update(n)
 
-    result = compare(cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress)
-    if bar is not None:
-        bar.close()
+    result = compare(
+        cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress,
+        train_progress=(lambda _i: train_bar.update(1)) if train_bar else None,
+    )  # fmt: skip
+    for b in (train_bar, bar):
+        if b is not None:
+            b.close()
     print(format_table(result))
     from perturb_robot.experiments.plots import plot_compare
 

@@ -158,6 +158,15 @@ def test_compare_initial_states_by_name(fire_lib, tmp_path, capsys):
     assert "invalid choice: 'first'" in capsys.readouterr().err
 
 
+def test_compare_off_a_terminal_reports_training_and_runs_as_lines(capsys):
+    argv = ["compare", "--tasks", "4,4", "--runs", "2", "--episodes", "20", "--train-episodes",
+            "300", "--eval-episodes", "1", "--algorithms", "adapt", "--jobs", "1"]  # fmt: skip
+    assert main(argv) == 0
+    err = capsys.readouterr().err.splitlines()  # captured: not a terminal
+    assert any(x.startswith("fire sources: 3/3 sources (100 %),") for x in err)
+    assert any(x.startswith("fire runs: 2/2 runs (100 %),") for x in err)
+
+
 def test_unknown_domain_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["compare", "--domain", "water"])

@@ -250,19 +250,21 @@ def compare(
     jobs: int = 1,
     cluster: str | None = None,
     progress: Callable[[int], None] | None = None,
+    train_progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Run the comparison; returns the JSON-ready result (see module docstring).
 
     ``library`` defaults to one trained on the paper's source tasks with ``train_episodes``.
     The runs go through :func:`perturb_robot.executor.run_map`: ``jobs`` local processes, or
     ``cluster`` ("ray", "ray://HOST:PORT"); the results are the serial run's either way.
-    ``progress`` is called with 1 after each finished run.
+    ``progress`` is called with 1 after each finished run; ``train_progress`` with each source's
+    index as the library (when none is given) finishes training it.
     """
     jobs = check_positive_int("jobs", jobs)
     cluster = check_cluster(cluster)
     warm_up()
     t0 = time.perf_counter()
-    library = get_library(cfg, library)
+    library = get_library(cfg, library, progress=train_progress)
     train_seconds = time.perf_counter() - t0
     runs = run_map(
         _run_item, range(cfg.runs), shared=(cfg, library), jobs=jobs, cluster=cluster,
