@@ -4,7 +4,9 @@ For each run and test task every algorithm learns for K test episodes from the s
 library, then its learned Q is scored by the mean return of greedy executions of the task
 (:func:`perturb_robot.learning.evaluation.evaluate`). Per task we report AdaPT's and Q-learning's
 mean over runs, PRQL's mean and min–max over its priors (uninformative, then each source's Q) and
-PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do.
+PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do, and which
+source RBDist chose per hidden-unit count against PRQL's best source prior. Fire test tasks start
+from their own initial states unless ``initial="single"``.
 
 Runs are independent and seeded from ``(seed, run)``, so ``jobs > 1`` or a Ray cluster gives
 results identical to a serial run. The source RBMs of PRQL-RBDist do not depend on the target, so

@@ -7,7 +7,9 @@ policy is scored) on the fire domain, and writes ``DIR/fire.png``, ``DIR/grid.pn
 
 Profiles: ``paper`` (50 runs; the 10 fire test tasks; 50 random grid goals, as §5.2 says) and
 ``quick`` (a few minutes: 5 fire runs, 3 grid runs on the 6 shipped test goals; the paper's
-training and test episode counts are kept in both).
+training and test episode counts are kept in both). The fire test tasks start from their own
+initial states (``initial="per_task"``; docs/readings.md, "Initial states"). ``seconds_per_part``
+gives each part's wall time.
 """
 
 from __future__ import annotations
