@@ -439,7 +439,7 @@ def draw_initial(wind: float, dryness: float, seed: int = INITIAL_SEED) -> tuple
 def shipped_initials() -> dict[tuple[float, float], tuple[int, ...]]:
     """``data/fire_initial_states.json``: the per-task states of the named tasks, as drawn."""
     text = resources.files("perturb_robot.domains").joinpath("data/fire_initial_states.json")
-    doc = json.loads(text.read_text())
+    doc = json.loads(text.read_text(encoding="utf-8"))
     return {
         (float(t["task"][0]), float(t["task"][1])): tuple(int(v) for v in t["initial"])
         for t in doc["tasks"]
