@@ -24,7 +24,7 @@ from perturb_robot.experiments.config import CompareConfig, SweepConfig
 from perturb_robot.options import add_options, from_args
 from perturb_robot.options import parse_seed as _seed
 from perturb_robot.team.config import CoLearningConfig
-from perturb_robot.vocabulary import DOMAINS
+from perturb_robot.vocabulary import DOMAINS, INITIAL_MODES
 from perturb_robot.vocabulary import PARTNER_TYPES as PARTNER_CHOICES
 
 EXIT_USAGE = 2
@@ -172,11 +172,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _check_outputs(args, inputs=[args.library] if args.library else [])
     _connect_cluster(args)
     library = QLibrary.load(args.library, domain=cfg.domain) if args.library else None
+    train_bar = None
     if library is None:
+        from perturb_robot.experiments.compare import default_sources
+
         print(
             f"training the {cfg.domain} source library ({cfg.train_episodes:,} episodes each)…",
             file=sys.stderr,
         )
+        train_bar = _bar(f"{cfg.domain} sources", len(default_sources(cfg.domain)), "source")
     bar = None
 
     def progress(n: int) -> None:
@@ -185,9 +189,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
             bar = _bar(f"{cfg.domain} runs", cfg.runs)
         bar.update(n)
 
-    result = compare(cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress)
-    if bar is not None:
-        bar.close()
+    result = compare(
+        cfg, library, jobs=args.jobs, cluster=args.cluster, progress=progress,
+        train_progress=(lambda _i: train_bar.update(1)) if train_bar else None,
+    )  # fmt: skip
+    for b in (train_bar, bar):
+        if b is not None:
+            b.close()
     print(format_table(result))
     from perturb_robot.experiments.plots import plot_compare
 
@@ -203,8 +211,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     _connect_cluster(args)
     bars = []
 
-    def factory(label: str, total: int):
-        bar = _bar(label, total)
+    def factory(label: str, total: int, unit: str = "run"):
+        bar = _bar(label, total, unit)
         bars.append(bar)
         return lambda n: bar.update(n)
 
@@ -216,6 +224,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         cluster=args.cluster,
         alternatives=not args.no_alternatives,
+        initial=args.initial,
         progress_factory=factory,
     )
     for bar in bars:
@@ -757,6 +766,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-alternatives",
         action="store_true",
         help="skip measuring the evaluation-semantics alternatives",
+    )
+    r.add_argument(
+        "--initial",
+        choices=INITIAL_MODES,
+        help="fire: each test task's own initial state (default) or one for all (docs/readings.md)",
     )
     r.add_argument("--json", metavar="PATH", help="also write the JSON here")
     _cluster_arg(r)

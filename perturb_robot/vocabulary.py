@@ -31,6 +31,8 @@ PARTNER_TYPES: tuple[str, ...] = ("rational", "semi-rational", "random", "noisy-
 DOMAINS: tuple[str, ...] = ("fire", "grid")
 #: Where an episode starts: the task's own initial state, or a uniformly random state.
 START_MODES: tuple[str, ...] = ("task", "random")
+#: The fire tasks' initial states: one for every task, or each task its own (§5.1).
+INITIAL_MODES: tuple[str, ...] = ("single", "per_task")
 #: Scoring a learned Q: greedy executions that keep learning (online) or with Q frozen.
 EVAL_MODES: tuple[str, ...] = ("online", "frozen")
 

@@ -4,7 +4,9 @@ For each run and test task every algorithm learns for K test episodes from the s
 library, then its learned Q is scored by the mean return of greedy executions of the task
 (:func:`perturb_robot.learning.evaluation.evaluate`). Per task we report AdaPT's and Q-learning's
 mean over runs, PRQL's mean and min–max over its priors (uninformative, then each source's Q) and
-PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do.
+PRQL-RBDist's mean and min–max over hidden-unit counts, as the paper's figures do, and which
+source RBDist chose per hidden-unit count against PRQL's best source prior. Fire test tasks start
+from their own initial states unless ``initial="single"``.
 
 Runs are independent and seeded from ``(seed, run)``, so ``jobs > 1`` or a Ray cluster gives
 results identical to a serial run. The source RBMs of PRQL-RBDist do not depend on the target, so
@@ -27,6 +29,7 @@ from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.executor import check_cluster, run_map
 from perturb_robot.executor import single_threaded_blas_env as single_threaded_blas_env
 from perturb_robot.experiments.config import ALGORITHMS as ALGORITHMS
+from perturb_robot.experiments.config import DEFAULT_FIRE_INITIAL as DEFAULT_FIRE_INITIAL
 from perturb_robot.experiments.config import CompareConfig as CompareConfig
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.evaluation import evaluate
@@ -63,7 +66,7 @@ def _seeds(seed: int, run: int, n: int) -> list[int]:
 
 def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
     """One run over every test task: ``{"values": {task_index: {...}}, "seconds": {...}}``."""
-    tasks = [make_task(cfg.domain, t) for t in cfg.tasks]
+    tasks = [cfg.make(t) for t in cfg.tasks]
     n_src = len(library)
     per_task = 4 + n_src + len(cfg.hidden)
     seeds = _seeds(cfg.seed, run, 1 + len(cfg.hidden) + per_task * len(tasks))
@@ -151,19 +154,21 @@ def compare(
     jobs: int = 1,
     cluster: str | None = None,
     progress: Callable[[int], None] | None = None,
+    train_progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Run the comparison; returns the JSON-ready result (see module docstring).
 
     ``library`` defaults to one trained on the paper's source tasks with ``train_episodes``.
     The runs go through :func:`perturb_robot.executor.run_map`: ``jobs`` local processes, or
     ``cluster`` ("ray", "ray://HOST:PORT"); the results are the serial run's either way.
-    ``progress`` is called with 1 after each finished run.
+    ``progress`` is called with 1 after each finished run; ``train_progress`` with each source's
+    index as the library (when none is given) finishes training it.
     """
     jobs = check_positive_int("jobs", jobs)
     cluster = check_cluster(cluster)
     warm_up()
     t0 = time.perf_counter()
-    library = get_library(cfg, library)
+    library = get_library(cfg, library, progress=train_progress)
     train_seconds = time.perf_counter() - t0
     runs = run_map(
         _run_item, range(cfg.runs), shared=(cfg, library), jobs=jobs, cluster=cluster,
@@ -209,8 +214,22 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
                     for i, h in enumerate(cfg.hidden)
                 },
             }  # fmt: skip
-        tasks_out.append({"task": list(key), "label": make_task(cfg.domain, key).task_label(),
-                          "algorithms": algos})  # fmt: skip
+            if "prql" in algos:
+                # RBDist picks a source, so it is matched against PRQL's best *source* prior
+                best = int(np.argmax(list(algos["prql"]["per_prior"].values())[1:]))
+                algos["prql_rbdist"]["matches_prql_best"] = {
+                    str(h): int(np.sum(choices[:, i] == best)) for i, h in enumerate(cfg.hidden)
+                }
+        if "prql" in algos:
+            priors = algos["prql"]["per_prior"]
+            sources = {k: v for k, v in priors.items() if k != "uninformative"}
+            algos["prql"]["best_prior"] = max(sources, key=sources.__getitem__)
+            algos["prql"]["best_prior_overall"] = max(priors, key=priors.__getitem__)
+        task = cfg.make(key)
+        row = {"task": list(key), "label": task.task_label(), "algorithms": algos}
+        if cfg.domain == "fire":
+            row["initial"] = [list(st) for st in task.describe()["initial"]]
+        tasks_out.append(row)
     seconds: dict[str, float | dict[str, float]] = {}
     for name in cfg.algorithms:
         xs = [x for r in runs for x in r["seconds"][name]]
@@ -248,15 +267,34 @@ def summarize(tasks_out: list[dict], algorithms: Sequence[str]) -> dict:
                 t["algorithms"][name]["max"] - t["algorithms"][name]["min"] for t in tasks_out
             ]
             out[f"{name}_mean_range"] = float(np.mean(ranges))
+    out.update(rbdist_match_summary(tasks_out))
     return out
+
+
+def rbdist_match_summary(tasks_out: list[dict]) -> dict:
+    """How often PRQL-RBDist's choice is PRQL's best source prior, per hidden-unit count, over
+    all runs and tasks: ``{"rbdist_matches_prql_best": {h: {"matches": k, "choices": n}}}``."""
+    rows = [t["algorithms"]["prql_rbdist"] for t in tasks_out if "prql_rbdist" in t["algorithms"]]
+    if not rows or "matches_prql_best" not in rows[0]:
+        return {}
+    out = {}
+    for h in rows[0]["matches_prql_best"]:
+        k = sum(r["matches_prql_best"][h] for r in rows)
+        n = sum(sum(r["chosen_source"][h].values()) for r in rows)
+        out[h] = {"matches": int(k), "choices": int(n)}
+    return {"rbdist_matches_prql_best": out}
 
 
 def format_table(result: dict) -> str:
     """The result as a plain-text table, one row per test task."""
     algos = [a for a in ALGORITHMS if a in result["tasks"][0]["algorithms"]]
-    head = f"{'task':>10} " + " ".join(f"{LABELS[a]:>22}" for a in algos)
+    # fire: each task's initial intensities A–E, e.g. 30222
+    starts = ["/".join("".join(map(str, x)) for x in t.get("initial", [])) for t in result["tasks"]]
+    sw = max(len("start"), *map(len, starts)) if any(starts) else 0
+    head = f"{'task':>10} " + (f"{'start':>{sw}} " if sw else "")
+    head += " ".join(f"{LABELS[a]:>22}" for a in algos)
     lines = [f"{result['domain']} domain: mean accumulated reward (higher is better)", head]
-    for t in result["tasks"]:
+    for t, start in zip(result["tasks"], starts, strict=True):
         cells = []
         for a in algos:
             v = t["algorithms"][a]
@@ -264,7 +302,8 @@ def format_table(result: dict) -> str:
             if "min" in v:
                 cell += f" [{v['min']:.0f},{v['max']:.0f}]"
             cells.append(f"{cell:>22}")
-        lines.append(f"{t['label']:>10} " + " ".join(cells))
+        lines.append(f"{t['label']:>10} " + (f"{start:>{sw}} " if sw else "") + " ".join(cells))
+    lines += format_rbdist_choices(result)
     secs = result["seconds"]
     lines.append("seconds per call: " + ", ".join(f"{LABELS[a]} {secs[a]:.4f}" for a in algos))
     s = result["summary"]
@@ -272,3 +311,37 @@ def format_table(result: dict) -> str:
         if a != "adapt" and f"adapt_at_least_{a}" in s:
             lines.append(f"AdaPT >= {LABELS[a]} on {s[f'adapt_at_least_{a}']}/{s['n_tasks']} tasks")
     return "\n".join(lines)
+
+
+def format_rbdist_choices(result: dict) -> list[str]:
+    """Lines: per task, PRQL's best source prior and PRQL-RBDist's choices per hidden-unit count
+    (``label×runs``), with how many runs chose PRQL's best prior; empty without both."""
+    tasks = result["tasks"]
+    if not tasks or "matches_prql_best" not in tasks[0]["algorithms"].get("prql_rbdist", {}):
+        return []
+    hidden = list(tasks[0]["algorithms"]["prql_rbdist"]["chosen_source"])
+    cells = []
+    for t in tasks:
+        p, r = t["algorithms"]["prql"], t["algorithms"]["prql_rbdist"]
+        row = [t["label"], p["best_prior"]]
+        for h in hidden:
+            counts = r["chosen_source"][h]
+            picks = " ".join(f"{k}×{v}" for k, v in counts.items() if v)
+            row.append(f"{picks} ({r['matches_prql_best'][h]}/{sum(counts.values())})")
+        cells.append(row)
+    head = ["task", "PRQL best", *(f"{h} hidden" for h in hidden)]
+    width = [max(len(x) for x in col) for col in zip(head, *cells, strict=True)]
+    lines = [
+        "",
+        "PRQL-RBDist's chosen source per hidden-unit count (runs; how many chose PRQL's best "
+        "source prior):",
+    ]
+    for row in [head, *cells]:
+        lines.append("  ".join(x.rjust(w) for x, w in zip(row, width, strict=True)))
+    total = result["summary"].get("rbdist_matches_prql_best", {})
+    lines.append(
+        "matches PRQL's best prior: "
+        + ", ".join(f"{h} hidden {v['matches']}/{v['choices']}" for h, v in total.items())
+    )
+    lines.append("")
+    return lines

@@ -5,6 +5,7 @@ these dataclasses (:mod:`perturb_robot.options`); validation imports the domains
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.params import (
@@ -18,12 +19,23 @@ from perturb_robot.learning.params import (
 )
 from perturb_robot.options import option, parse_pair, parse_seed
 from perturb_robot.team.config import ProtocolOptions
-from perturb_robot.vocabulary import DOMAINS, EVAL_MODES, PARTNER_TYPES, START_MODES
+from perturb_robot.vocabulary import (
+    DOMAINS,
+    EVAL_MODES,
+    INITIAL_MODES,
+    PARTNER_TYPES,
+    START_MODES,
+)
+
+if TYPE_CHECKING:
+    from perturb_robot.domains.base import TeamMDP
 
 ALGORITHMS = ("adapt", "prql", "prql_rbdist", "q_learning")
 #: §6.2.1's threshold values: ε_sugg, ε_acc ∈ {0, 2, 5, 10}.
 THRESHOLDS = (0.0, 2.0, 5.0, 10.0)
 LEARNING_MODES = ("with_partner", "alone")
+#: The fire test tasks' initial states unless told (see docs/readings.md, "Initial states").
+DEFAULT_FIRE_INITIAL = "per_task"
 
 _PARAMS = "Q-learning (§5.1)"
 _TRANSFER = "the softmax over the library: AdaPT (Fig. 3) and PRQL (Fig. 4)"
@@ -44,6 +56,10 @@ class CompareConfig:
     "initialized at a randomly selected state") or "task" (the task's own initial state).
     eval_mode: "frozen" (default; greedy executions of the learned Q) or "online" (each execution
     keeps learning; see :func:`~perturb_robot.learning.evaluation.greedy_returns`).
+    initial: the fire test tasks' initial states, one of
+    :data:`~perturb_robot.vocabulary.INITIAL_MODES` — "per_task" (default for fire; each task's
+    own state, §5.1 "each of the fires was initialized at differing levels") or "single" (one
+    state for all); None for the grid (its start cells are the layout's).
     """
 
     domain: str = option("fire", choices=DOMAINS, help="the fire task or the GridWorld")
@@ -67,6 +83,10 @@ class CompareConfig:
     eval_mode: str = option(
         "frozen", choices=EVAL_MODES, help="score while still learning (online) or with Q frozen"
     )
+    initial: str | None = option(
+        None, parse=str, choices=INITIAL_MODES, default_text=f"{DEFAULT_FIRE_INITIAL} for fire",
+        help="the fire test tasks' initial states: each task its own (§5.1), or one for all",
+    )  # fmt: skip
     hidden: tuple[int, ...] = option(
         RBDIST_HIDDEN, many=True, help="PRQL-RBDist hidden-unit counts"
     )
@@ -84,16 +104,26 @@ class CompareConfig:
     )
 
     def __post_init__(self) -> None:
-        from perturb_robot.domains import check_domain, make_task
+        from perturb_robot.domains import check_domain
+        from perturb_robot.domains.fire import check_initial_mode
 
         check_domain(self.domain)
+        if self.domain == "fire":
+            self.initial = check_initial_mode(
+                DEFAULT_FIRE_INITIAL if self.initial is None else self.initial
+            )
+        elif self.initial is not None:
+            raise InvalidParameterError(
+                f"initial={self.initial!r} applies to the fire domain only; the grid's start "
+                "cells are its layout's"
+            )
         if not self.tasks:
             from perturb_robot.experiments.compare import default_tests
 
             self.tasks = default_tests(self.domain)
         self.tasks = [tuple(t) for t in self.tasks]
         for t in self.tasks:
-            make_task(self.domain, t)  # validates
+            self.make(t)  # validates
         self.runs = check_positive_int("runs", self.runs)
         self.episodes = check_positive_int(
             "episodes", TEST_EPISODES[self.domain] if self.episodes is None else self.episodes
@@ -115,6 +145,14 @@ class CompareConfig:
                     f"unknown algorithm {a!r}: expected some of {', '.join(ALGORITHMS)}"
                 )
         self.hidden = tuple(check_positive_int("hidden units", h) for h in self.hidden)
+
+    def make(self, key) -> TeamMDP:
+        """The test task ``key`` as this comparison runs it (fire: with its initial state)."""
+        from perturb_robot.domains import make_task
+
+        if self.domain == "fire":
+            return make_task("fire", key, initial=self.initial)
+        return make_task(self.domain, key)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -40,11 +40,11 @@ from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, q_update, seed_kernel
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.q_learning import q_learning
+from perturb_robot.team.compiled import local_update_joint
 from perturb_robot.team.config import DECISIONS as DECISIONS
 from perturb_robot.team.config import STUDY_TEST_TASKS as STUDY_TEST_TASKS
 from perturb_robot.team.config import CoLearningConfig as CoLearningConfig
 from perturb_robot.team.config import check_condition as check_condition
-from perturb_robot.team.compiled import local_update_joint
 from perturb_robot.team.exchange import Exchange, communicate, next_initiator
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import (
