@@ -14,9 +14,12 @@ import select
 import socket
 import tty
 
+from perturb_robot.errors import HardwareError
 
-class PortClosedError(OSError):
-    """A read or write on a port that has been closed."""
+
+class PortClosedError(HardwareError, OSError):
+    """A read or write on a port that has been closed (an OSError too, as a closed serial port's
+    is: the link treats both alike)."""
 
 
 class FdPort:
