@@ -20,6 +20,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import MISSING, dataclass
 from typing import Any, TypeVar
 
+from perturb_robot.errors import InvalidParameterError
+
 T = TypeVar("T")
 _KEY = "perturb_robot.option"
 _SEP = "__"
@@ -207,7 +209,14 @@ def from_args(
     shown, dests = getattr(args, _key(cls), ({}, ()))
     values = {**shown, **(base or {})}
     values.update({k: v for k, v in vars(args).items() if k in dests})
-    return _build(cls, values, "", overrides)
+    try:
+        return _build(cls, values, "", overrides)
+    except InvalidParameterError as exc:  # name the option the value came from
+        flags = {flag: dest for dest, flag, *_ in _options(cls) if flag and dest in vars(args)}
+        for flag, dest in flags.items():
+            if str(exc).startswith(dest.rsplit(_SEP, 1)[-1] + "="):
+                raise InvalidParameterError(f"{flag}: {exc}") from None
+        raise
 
 
 def _build(cls: type[T], values: dict[str, Any], path: str, overrides: dict[str, Any]) -> T:

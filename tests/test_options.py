@@ -87,9 +87,10 @@ def test_help_shows_the_dataclass_defaults():
     [
         (["compare", "--alpha", "fast"], "argument --alpha: 'fast' is not a number"),
         (["compare", "--tasks", "2;9"], "'2;9' is not of the form W,D"),
-        (["compare", "--alpha", "2"], "alpha"),  # the dataclass's range check, one line
+        (["compare", "--alpha", "2"], "--alpha: alpha=2"),  # the dataclass's check, one line
         (["sweep-comm", "--seed", "-1"], "-1 is negative"),
-        (["compare", "--rbm-epochs", "0", "--runs", "1"], "epochs"),
+        (["compare", "--rbm-epochs", "0", "--runs", "1"], "--rbm-epochs: epochs=0"),
+        (["study", "--horizon-rounds", "0"], "--horizon-rounds: horizon_rounds=0"),
     ],
 )
 def test_bad_option_is_one_line_and_exit_2(argv, says, tmp_path):
