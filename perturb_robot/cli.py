@@ -33,6 +33,8 @@ EXIT_INTERRUPTED = 130
 
 #: --quick for session and study: fewer simulated episodes (a rehearsal, not a study).
 QUICK = {"offline_episodes": 100_000, "round_episodes": 50_000}
+#: serve --quick: a rehearsal of the station in minutes.
+SERVE_QUICK = {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
 
 
 def _bar(desc: str, total: int, unit: str = "run"):
@@ -669,17 +671,13 @@ def cmd_hardware(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from perturb_robot.web.app import serve
 
-    quick = (
-        {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
-        if args.quick
-        else None
-    )
+    cfg = from_args(CoLearningConfig, args, base=SERVE_QUICK if args.quick else None)
     serve(
         host=args.host,
         port=args.port,
         log_dir=args.log_dir,
         token=args.token,
-        cfg=quick,
+        cfg={k: v for k, v in vars(cfg).items() if k != "condition"},
         embodiment=args.embodiment,
         board=args.board,
         voice=args.voice,
@@ -907,6 +905,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument(
         "--quick", action="store_true", help="fewer simulated episodes (rehearsals, not studies)"
     )
+    add_options(sv, CoLearningConfig)
     sv.set_defaults(func=cmd_serve)
 
     he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")

@@ -16,7 +16,7 @@ from perturb_robot.options import from_args
 from perturb_robot.team.config import CoLearningConfig, ProtocolOptions
 
 COMMANDS = {"compare": CompareConfig, "sweep-comm": SweepConfig, "session": CoLearningConfig,
-            "study": CoLearningConfig}  # fmt: skip
+            "study": CoLearningConfig, "serve": CoLearningConfig}  # fmt: skip
 REQUIRED = {"session": ["--participant", "P1"]}
 
 
