@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -565,3 +566,44 @@ def test_an_unfinished_header_gets_one_advice_and_one_repair(tmp_path, data):
     with pytest.raises(LogFileError, match="nothing to repair: its header line is complete"):
         set_aside(path)
     assert moved.read_bytes() == data and unfinished_header(path) is None
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    importlib.util.find_spec("mypy") is None,
+    reason="mypy is not installed (pip install -e '.[dev]')",
+)
+def test_a_misspelt_field_is_a_type_error_for_writer_and_readers(tmp_path):
+    """The records are typed (perturb_robot.team.records): a field name the schema does not have
+    is a mypy error where a log is written and where one is read."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    snippet = tmp_path / "uses_the_log.py"
+    snippet.write_text(
+        textwrap.dedent(
+            """
+            from perturb_robot.team.log import SessionLog, read_log
+
+            for r in read_log("x.jsonl"):
+                if r["kind"] == "step":
+                    print(r["sesion"])
+                elif r["kind"] == "round":
+                    print(r["team_reward"], r["phase"])
+
+
+            def write(log: SessionLog) -> None:
+                log.step(sesion="train-1")
+            """
+        )
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "mypy", "--config-file", str(root / "pyproject.toml"),
+         "--cache-dir", str(tmp_path / "cache"), "--follow-imports=silent", str(snippet)],
+        cwd=root, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    out = proc.stdout
+    assert proc.returncode == 1, out + proc.stderr
+    assert 'TypedDict "StepRecord" has no key "sesion"' in out
+    assert 'Unexpected keyword argument "sesion" for "step" of "SessionLog"' in out
+    assert "team_reward" not in out  # the fields the schema has type-check

@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from perturb_robot.errors import InvalidParameterError, LogFileError
-from perturb_robot.team.log import ABORTED, RESUMED, read_logs, validate_record
+from perturb_robot.team.log import ABORTED, RESUMED, header_of, read_logs, validate_record
+from perturb_robot.team.records import MessageRecord, Record, RoundRecord, StepRecord
 
 __all__ = [
     "CONDITIONS",
@@ -52,7 +53,8 @@ FISHER_TEST = "Fisher's exact, two-tailed"
 TEST_PREFIX = "test-"
 ALL_TESTS = "all"
 
-Records = Sequence[Mapping[str, Any]]
+#: One participant's log: the typed records of :mod:`perturb_robot.team.records`.
+Records = Sequence[Record]
 
 
 # --- one participant ------------------------------------------------------------------------
@@ -68,7 +70,7 @@ def _session_key(session: str) -> tuple[int, int | str]:
     return (0, int(m.group(1))) if m else (1, session)
 
 
-def _checked(records: Records) -> list[Mapping[str, Any]]:
+def _checked(records: Records) -> list[Record]:
     """Validate ``records`` as one participant's log (header first), naming the bad line."""
     if isinstance(records, (str, os.PathLike)) or not isinstance(records, Sequence):
         raise InvalidParameterError(
@@ -76,25 +78,25 @@ def _checked(records: Records) -> list[Mapping[str, Any]]:
         )
     if not records:
         raise InvalidParameterError("records=[]: expected a header record and what followed it")
-    for line, rec in enumerate(records, 1):
-        validate_record(rec, line)  # type: ignore[arg-type]
+    checked = [validate_record(rec, line) for line, rec in enumerate(records, 1)]
+    for line, rec in enumerate(checked, 1):
         if (line == 1) != (rec["kind"] == "header"):
             where = "the first record must be" if line == 1 else "only line 1 may be"
             raise LogFileError(f"line {line}: {where} the 'header', got kind {rec['kind']!r}")
-    header = records[0]
+    header = header_of(checked)
     if header["condition"] not in CONDITIONS:
         raise LogFileError(
             f"participant {header['participant']!r}: condition {header['condition']!r} is not a "
             f"study condition: expected one of {', '.join(CONDITIONS)}"
         )
-    return list(records)
+    return checked
 
 
 def _counts() -> dict[str, int]:
     return {"accepted": 0, "rejected": 0, "unanswered": 0}
 
 
-def _classify(messages: Sequence[Mapping[str, Any]]) -> tuple[str, str] | None:
+def _classify(messages: Sequence[MessageRecord]) -> tuple[str, str] | None:
     """``(who suggested, outcome)`` of a step whose messages open with a suggestion, else None.
 
     The outcome is "accepted"/"rejected" when the other teammate's next message accepts or
@@ -125,24 +127,23 @@ def participant_summary(records: Records) -> dict:
     timed out is ``timed_out_throughout`` and not complete.
     """
     recs = _checked(records)
-    header = recs[0]
+    header = header_of(recs)
     pid = header["participant"]
     # session -> round -> [task, its "end" marker or None]
     rounds: dict[str, dict[int, list[Any]]] = {}
-    steps: dict[tuple[str, int, int], Mapping[str, Any]] = {}
+    steps: dict[tuple[str, int, int], StepRecord] = {}
     answers: dict[str, list[int]] = {}
     missing: dict[str, int] = {}
     reasons: dict[str, int] = {}
     n_questionnaires = 0
     aborted = False
     for line, rec in enumerate(recs, 1):
-        kind = rec["kind"]
-        if kind == "event":
+        if rec["kind"] == "event":
             if rec["message"] == ABORTED:
                 aborted = True
             elif rec["message"] == RESUMED:
                 aborted = False
-        elif kind == "questionnaire":
+        elif rec["kind"] == "questionnaire":
             n_questionnaires += 1
             for statement, value in rec["answers"].items():
                 if value is None:
@@ -150,12 +151,11 @@ def participant_summary(records: Records) -> dict:
                     reasons[rec["missing_reason"]] = reasons.get(rec["missing_reason"], 0) + 1
                 else:
                     answers.setdefault(statement, []).append(value)
-        elif kind in ("round", "step") and _is_test(rec["session"]):
+        elif rec["kind"] == "step" and _is_test(rec["session"]):
+            steps[(rec["session"], rec["round"], rec["step"])] = rec
+            rounds.setdefault(rec["session"], {}).setdefault(rec["round"], [None, None])
+        elif rec["kind"] == "round" and _is_test(rec["session"]):
             session, rnd = rec["session"], rec["round"]
-            if kind == "step":
-                steps[(session, rnd, rec["step"])] = rec
-                rounds.setdefault(session, {}).setdefault(rnd, [None, None])
-                continue
             entry = rounds.setdefault(session, {}).setdefault(rnd, [None, None])
             entry[0] = entry[0] or list(rec["task"])
             if rec["phase"] == "start":
@@ -220,7 +220,7 @@ def participant_summary(records: Records) -> dict:
     }
 
 
-def _check_end(pid: str, line: int, end: Mapping[str, Any], steps: list) -> None:
+def _check_end(pid: str, line: int, end: RoundRecord, steps: list[StepRecord]) -> None:
     """An "end" marker must agree with the round's steps: reward sum and count."""
     total = math.fsum(s["reward"] for s in steps)
     where = f"participant {pid!r}: line {line}: the 'end' marker of {end['session']} round "
@@ -409,7 +409,7 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
 
 def _by_a_person(records: Records) -> bool:
     """Whether a log's human side was a person (console, page, voice), from its header."""
-    config = records[0].get("config", {}) if records else {}
+    config = header_of(records).get("config", {}) if records else {}
     kind = (config.get("partner") or {}).get("type", "") if isinstance(config, dict) else ""
     return isinstance(kind, str) and kind.startswith("human")
 

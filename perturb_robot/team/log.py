@@ -1,12 +1,14 @@
 """The participant log: one append-only JSONL file per participant that loses nothing.
 
 Line 1 is a ``"header"`` record; every later line is one ``"step"``, ``"round"``,
-``"questionnaire"`` or ``"event"`` record. Every record carries ``schema``, ``kind``, ``seq``
-(0, 1, 2, ... with no gaps) and ``time`` (unix seconds). :class:`SessionLog` validates a record,
-writes it with one ``write`` and ``fsync``-s it before :meth:`SessionLog.append` returns, so a
-record that was returned is on disk. A kill during a write leaves at most one last line without
-its newline: :func:`read_log` refuses such a file (and any malformed line, naming it), and
-:meth:`SessionLog.open_for_resume` repairs it, keeping the dropped bytes in an ``"event"``.
+``"questionnaire"`` or ``"event"`` record, each a typed record of
+:mod:`perturb_robot.team.records` (the schema: types and checks in one table). Every record
+carries ``schema``, ``kind``, ``seq`` (0, 1, 2, ... with no gaps) and ``time`` (unix seconds).
+:class:`SessionLog` validates a record, writes it with one ``write`` and ``fsync``-s it before
+:meth:`SessionLog.append` returns, so a record that was returned is on disk. A kill during a
+write leaves at most one last line without its newline: :func:`read_log` refuses such a file (and
+any malformed line, naming it), and :meth:`SessionLog.open_for_resume` repairs it, keeping the
+dropped bytes in an ``"event"``.
 
 A participant id is a name, not a path (:data:`PARTICIPANT_ID_RULE`). A log whose header line was
 never completely written (the process stopped while creating it) holds nothing to resume:
@@ -20,18 +22,38 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import math
 import os
-import re
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from time import time
-from typing import IO, Any
+from typing import IO, Any, Unpack, cast
 
 from perturb_robot import __version__
 from perturb_robot.errors import InvalidParameterError, LogFileError
+from perturb_robot.team.records import (
+    DECIDERS,
+    INITIATORS,
+    MESSAGE_TYPES,
+    PARTICIPANT_ID_RULE,
+    PHASES,
+    POST_SESSION,
+    RECORD_FIELDS,
+    RECORD_KINDS,
+    SCHEMA_VERSION,
+    SENDERS,
+    Common,
+    EventRecord,
+    HeaderRecord,
+    QuestionnaireRecord,
+    Record,
+    RoundRecord,
+    StepFields,
+    StepRecord,
+    field_checks,
+    is_participant,
+)
 
 try:
     import fcntl
@@ -46,11 +68,13 @@ __all__ = [
     "MESSAGE_TYPES",
     "PARTICIPANT_ID_RULE",
     "PHASES",
+    "POST_SESSION",
     "RECORD_KINDS",
     "RESUMED",
     "SCHEMA_VERSION",
     "SENDERS",
     "LogPosition",
+    "Record",
     "SessionLog",
     "check_participant_id",
     "fsync_dir",
@@ -61,89 +85,21 @@ __all__ = [
     "validate_record",
 ]
 
-SCHEMA_VERSION = 1
-RECORD_KINDS = ("header", "step", "round", "questionnaire", "event")
-INITIATORS = ("robot", "human")
-SENDERS = ("robot", "human")
-MESSAGE_TYPES = ("suggest", "update", "accept", "reject")
-DECIDERS = ("partner", "robot", "robot-timeout")
-PHASES = ("start", "end")
 RESERVED = ("schema", "kind", "seq", "time")
 #: The ``message`` of the events the session engine writes (and resume and analysis read).
 RESUMED = "session resumed"
 ABORTED = "session aborted"
 #: How deeply a record's JSON may nest (real records nest 4 levels; 100k ``[`` is not a record).
 MAX_DEPTH = 64
-#: A participant id: a name that is also a safe file name (it names ``<id>.jsonl``).
-PARTICIPANT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}", re.ASCII)
-PARTICIPANT_ID_RULE = (
-    "1 to 64 ASCII letters, digits, '-' or '_', starting with a letter or digit "
-    "(pattern [A-Za-z0-9][A-Za-z0-9_-]{0,63})"
-)
 #: Logs and checkpoints are created rw-r--r-- (less where the umask says so).
 FILE_MODE = 0o644
 
 Position = tuple[str, int, int]
 
 
-# --- value checks ---------------------------------------------------------------------------
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_nat(v: Any) -> bool:
-    return _is_int(v) and v >= 0
-
-
-def _is_num(v: Any) -> bool:
-    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
-
-
-def _is_str(v: Any) -> bool:
-    return isinstance(v, str) and v != ""
-
-
-def _is_int_list(v: Any) -> bool:
-    return isinstance(v, list) and all(_is_int(x) for x in v)
-
-
-def _is_pair(v: Any) -> bool:
-    return _is_int_list(v) and len(v) == 2
-
-
-def _one_of(options: Sequence[str]) -> Callable[[Any], bool]:
-    return lambda v: isinstance(v, str) and v in options
-
-
-def _is_num_tree(v: Any) -> bool:
-    return _is_num(v) or (isinstance(v, list) and all(_is_num_tree(x) for x in v))
-
-
-def _is_q_values(v: Any) -> bool:
-    return isinstance(v, dict) and all(_is_num_tree(x) for x in v.values())
-
-
-def _is_thresholds(v: Any) -> bool:
-    return isinstance(v, dict) and all(_is_num(v.get(k)) for k in ("eps_sugg", "eps_acc"))
-
-
-def _is_answers(v: Any) -> bool:
-    return isinstance(v, dict) and all(x is None or _is_likert(x) for x in v.values())
-
-
-def _is_likert(v: Any) -> bool:
-    return _is_int(v) and 1 <= v <= 5
-
-
-def _is_participant(v: Any) -> bool:
-    return isinstance(v, str) and PARTICIPANT_ID.fullmatch(v) is not None
-
-
 def check_participant_id(participant: Any) -> str:
     """Return ``participant`` if it is a valid id (:data:`PARTICIPANT_ID_RULE`), else raise."""
-    if not _is_participant(participant):
+    if not is_participant(participant):
         raise InvalidParameterError(
             f"participant id {_show(participant)} is not a name: expected {PARTICIPANT_ID_RULE}"
         )
@@ -166,55 +122,10 @@ def _choices(options: Sequence[str]) -> str:
     return " or ".join(repr(o) for o in options)
 
 
-_NAT = (_is_nat, "an int >= 0")
-_NAME = (_is_str, "a non-empty string")
-_SESSION = (_is_str, "a non-empty string such as 'practice-1', 'train-1' or 'test-2'")
-
-# kind -> ((field, check, what is expected, required), ...)
-_FIELDS: dict[str, tuple[tuple[str, Callable[[Any], bool], str, bool], ...]] = {
-    "header": (
-        ("participant", _is_participant, PARTICIPANT_ID_RULE, True),
-        ("condition", *_NAME, True),
-        ("created", *_NAME, True),
-        ("package_version", *_NAME, True),
-        ("config", lambda v: isinstance(v, dict), "a JSON object", True),
-    ),
-    "step": (
-        ("session", *_SESSION, True),
-        ("round", *_NAT, True),
-        ("step", *_NAT, True),
-        ("state", _is_int_list, "a list of ints (the fire intensities)", True),
-        ("initiator", _one_of(INITIATORS), _choices(INITIATORS), True),
-        ("messages", lambda v: isinstance(v, list), "a list of message objects", True),
-        ("joint_action", _is_pair, "a list of 2 ints [a_h, a_r]", True),
-        ("next_state", _is_int_list, "a list of ints (the fire intensities)", True),
-        ("reward", _is_num, "a finite number", True),
-        ("seconds", lambda v: _is_num(v) and v >= 0, "a finite number >= 0", True),
-        ("thresholds", _is_thresholds, "{'eps_sugg': number, 'eps_acc': number}", True),
-        ("q_values", _is_q_values, "an object of name -> number or list of numbers", True),
-        ("timed_out", lambda v: isinstance(v, bool), "true or false", True),
-        ("decided_by", _one_of(DECIDERS), _choices(DECIDERS), True),
-    ),
-    "round": (
-        ("session", *_SESSION, True),
-        ("round", *_NAT, True),
-        ("phase", _one_of(PHASES), _choices(PHASES), True),
-        ("task", _is_pair, "a list of 2 ints [wind, dryness]", True),
-        ("team_reward", _is_num, "a finite number", False),
-    ),
-    "questionnaire": (
-        ("session", *_SESSION, True),
-        ("round", *_NAT, True),
-        (
-            "answers",
-            _is_answers,
-            "an object of statement -> Likert answer (an int 1..5, or null when not answered)",
-            True,
-        ),
-        ("missing_reason", *_NAME, False),
-    ),
-    "event": (("message", *_NAME, True),),
-}
+#: kind -> ((field, check, required), ...): read from the record classes of
+#: :mod:`perturb_robot.team.records`, the one schema.
+_COMMON = field_checks(Common)
+_FIELDS = {kind: field_checks(cls) for kind, cls in RECORD_FIELDS.items()}
 
 
 def _show(v: Any, limit: int = 80) -> str:
@@ -226,7 +137,7 @@ def _show(v: Any, limit: int = 80) -> str:
     return text[:head] + "..." + text[-(limit - 3 - head) :]
 
 
-def validate_record(rec: dict, line: int | None = None) -> dict:
+def validate_record(rec: Any, line: int | None = None) -> Record:
     """Check ``rec`` against the schema for its kind; return it, or raise :class:`LogFileError`.
 
     ``line`` (1-based), when given, is named in the message. Extra keys are allowed.
@@ -235,7 +146,7 @@ def validate_record(rec: dict, line: int | None = None) -> dict:
     if not isinstance(rec, dict):
         raise LogFileError(f"{at}a record must be a JSON object, got {_show(rec)}")
     schema = rec.get("schema", "<missing>")
-    if not _is_int(schema) or schema != SCHEMA_VERSION:
+    if not isinstance(schema, int) or isinstance(schema, bool) or schema != SCHEMA_VERSION:
         raise LogFileError(
             f"{at}field 'schema' is {_show(schema)}; this perturb-robot reads schema "
             f"{SCHEMA_VERSION}"
@@ -246,14 +157,15 @@ def validate_record(rec: dict, line: int | None = None) -> dict:
     if kind not in RECORD_KINDS:
         raise LogFileError(f"{at}field 'kind' is {_show(kind)}: expected {_choices(RECORD_KINDS)}")
     at = f"{at}{kind} record: "
-    common = (("seq", *_NAT, True), ("time", lambda v: _is_num(v) and v >= 0, "unix seconds", True))
-    for name, check, expected, required in (*common, *_FIELDS[kind]):
+    for name, check, required in (*_COMMON, *_FIELDS[kind]):
         if name not in rec:
             if required:
-                raise LogFileError(f"{at}missing required field {name!r} ({expected})")
+                raise LogFileError(f"{at}missing required field {name!r} ({check.expected})")
             continue
-        if not check(rec[name]):
-            raise LogFileError(f"{at}field {name!r} must be {expected}, got {_show(rec[name])}")
+        if not check.test(rec[name]):
+            raise LogFileError(
+                f"{at}field {name!r} must be {check.expected}, got {_show(rec[name])}"
+            )
     if kind == "step":
         if len(rec["next_state"]) != len(rec["state"]):
             raise LogFileError(
@@ -269,7 +181,7 @@ def validate_record(rec: dict, line: int | None = None) -> dict:
                 f"{at}answers {unanswered} are null but there is no 'missing_reason': a missing "
                 "answer must say why it is missing (e.g. 'not asked: ...')"
             )
-    return rec
+    return cast(Record, rec)
 
 
 def _check_message(msg: Any, at: str) -> None:
@@ -296,7 +208,7 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"a {type(obj).__name__} is not JSON serializable")
 
 
-def _encode(kind: str, seq: int, fields: Mapping[str, Any]) -> tuple[bytes, dict]:
+def _encode(kind: str, seq: int, fields: Mapping[str, Any]) -> tuple[bytes, Record]:
     """Build, serialize and validate one record: its line (with newline) and the parsed record.
 
     The record is validated as it will be read back (tuples become lists, numpy values plain).
@@ -331,13 +243,13 @@ class LogPosition:
     digest: str
 
 
-def _parse(data: bytes, path: Path) -> tuple[list[dict], list[int], list[str]]:
+def _parse(data: bytes, path: Path) -> tuple[list[Record], list[int], list[str]]:
     """Validate every newline-terminated line of ``data``: the records, each one's end offset and
     digest. Bytes after the last newline (an incomplete last line) are not parsed: the caller
     decides."""
     lines = data.split(b"\n")
     lines.pop()  # b"" when the data ends with a newline, else the incomplete last line
-    records: list[dict] = []
+    records: list[Record] = []
     ends: list[int] = []
     digests: list[str] = []
     end = 0
@@ -354,7 +266,7 @@ def _parse(data: bytes, path: Path) -> tuple[list[dict], list[int], list[str]]:
                 f"{MAX_DEPTH} levels): {_show(raw)}"
             ) from None
         try:
-            validate_record(rec, number)
+            rec = validate_record(rec, number)
         except LogFileError as exc:
             raise LogFileError(f"{path}: {exc}") from None
         if number == 1 and rec["kind"] != "header":
@@ -377,7 +289,7 @@ def _parse(data: bytes, path: Path) -> tuple[list[dict], list[int], list[str]]:
 
 def _repair_hint(path: Path) -> str:
     name = path.name.removesuffix(".jsonl")
-    if path.name.endswith(".jsonl") and _is_participant(name):
+    if path.name.endswith(".jsonl") and is_participant(name):
         return (
             f"`perturb-robot session --participant {name} --log-dir {str(path.parent)!r} "
             "--repair` moves it aside"
@@ -440,7 +352,7 @@ def _read_bytes(path: Path) -> bytes:
         raise LogFileError(f"{path}: cannot read the log file ({exc})") from exc
 
 
-def read_log(path: str | os.PathLike) -> list[dict]:
+def read_log(path: str | os.PathLike) -> list[Record]:
     """Read and validate every record of a log file; any bad or incomplete line is an error.
 
     Use this for analysis. An incomplete last line (a write interrupted by a kill) is refused
@@ -463,13 +375,21 @@ def read_log(path: str | os.PathLike) -> list[dict]:
     return records
 
 
-def read_logs(paths: Iterable[str | os.PathLike]) -> dict[str, list[dict]]:
+def header_of(records: Sequence[Record]) -> HeaderRecord:
+    """The header of a log's records (line 1, as :func:`read_log` checked)."""
+    first = records[0]
+    if first["kind"] != "header":
+        raise LogFileError(f"the first record must be the 'header', got kind {first['kind']!r}")
+    return first
+
+
+def read_logs(paths: Iterable[str | os.PathLike]) -> dict[str, list[Record]]:
     """Read several log files, keyed by participant id; one file per participant."""
-    logs: dict[str, list[dict]] = {}
+    logs: dict[str, list[Record]] = {}
     where: dict[str, Path] = {}
     for p in paths:
         records = read_log(p)
-        pid = records[0]["participant"]
+        pid = header_of(records)["participant"]
         if pid in logs:
             raise LogFileError(
                 f"participant {pid!r} has two log files, {str(where[pid])!r} and {str(p)!r}: "
@@ -520,7 +440,7 @@ class SessionLog:
         self,
         path: Path,
         fh: IO[bytes],
-        records: list[dict],
+        records: list[Record],
         ends: list[int],
         digests: list[str],
         tail: bytes = b"",
@@ -629,7 +549,7 @@ class SessionLog:
 
     # writing
 
-    def append(self, kind: str, **fields: Any) -> dict:
+    def append(self, kind: str, **fields: Any) -> Record:
         """Validate and durably write one record (``schema``/``kind``/``seq``/``time`` added).
 
         Returns the record as it will be read back. Nothing is written if validation fails.
@@ -642,9 +562,10 @@ class SessionLog:
         self._write(data, rec)
         return copy.deepcopy(rec)
 
-    def step(self, **fields: Any) -> dict:
-        """Append a ``"step"`` record (see the module docstring for its required fields)."""
-        return self.append("step", **fields)
+    def step(self, **fields: Unpack[StepFields]) -> StepRecord:
+        """Append a ``"step"`` record (:class:`~perturb_robot.team.records.StepFields`; further
+        keys, such as what a participant reports, are written as given)."""
+        return cast(StepRecord, self.append("step", **fields))
 
     def round_marker(
         self,
@@ -653,26 +574,37 @@ class SessionLog:
         phase: str,
         task: Sequence[int],
         *,
+        model: Sequence[int] | None = None,
+        variant: int | None = None,
+        steps: int | None = None,
         team_reward: float | None = None,
-        **extra: Any,
-    ) -> dict:
-        """Append a ``"round"`` record marking the ``phase`` ("start"/"end") of a round."""
-        if team_reward is not None:
-            extra["team_reward"] = team_reward
-        return self.append("round", session=session, round=round, phase=phase, task=task, **extra)
+    ) -> RoundRecord:
+        """Append a ``"round"`` record marking the ``phase`` ("start"/"end") of a round
+        (:class:`~perturb_robot.team.records.RoundFields`; a field left None is left out)."""
+        optional = {"model": model, "variant": variant, "steps": steps, "team_reward": team_reward}
+        fields = {k: v for k, v in optional.items() if v is not None}
+        rec = self.append("round", session=session, round=round, phase=phase, task=task, **fields)
+        return cast(RoundRecord, rec)
 
     def questionnaire(
-        self, session: str, round: int, answers: Mapping[str, int | None], **extra: Any
-    ) -> dict:
+        self,
+        session: str,
+        round: int,
+        answers: Mapping[str, int | None],
+        *,
+        missing_reason: str | None = None,
+    ) -> QuestionnaireRecord:
         """Append a ``"questionnaire"`` record: Likert ``answers`` (statement -> 1..5, or None
-        for one not answered, with ``missing_reason`` in ``extra``)."""
-        return self.append("questionnaire", session=session, round=round, answers=answers, **extra)
+        for one not answered, with ``missing_reason`` saying why)."""
+        extra = {} if missing_reason is None else {"missing_reason": missing_reason}
+        rec = self.append("questionnaire", session=session, round=round, answers=answers, **extra)
+        return cast(QuestionnaireRecord, rec)
 
-    def event(self, message: str, **extra: Any) -> dict:
+    def event(self, message: str, **extra: Any) -> EventRecord:
         """Append a free-form ``"event"`` note (timeout, resume, error, ...)."""
-        return self.append("event", message=message, **extra)
+        return cast(EventRecord, self.append("event", message=message, **extra))
 
-    def _write(self, data: bytes, rec: dict) -> None:
+    def _write(self, data: bytes, rec: Record) -> None:
         if self._fh is None:
             raise LogFileError(f"{self._path}: the log is closed")
         if self._tail:
@@ -723,21 +655,21 @@ class SessionLog:
         return self._path
 
     @property
-    def records(self) -> list[dict]:
+    def records(self) -> list[Record]:
         """A copy of every record so far, header first."""
         return copy.deepcopy(self._records)
 
     @property
-    def header(self) -> dict:
-        return copy.deepcopy(self._records[0])
+    def header(self) -> HeaderRecord:
+        return copy.deepcopy(header_of(self._records))
 
     @property
     def participant(self) -> str:
-        return self._records[0]["participant"]
+        return header_of(self._records)["participant"]
 
     @property
     def condition(self) -> str:
-        return self._records[0]["condition"]
+        return header_of(self._records)["condition"]
 
     @property
     def next_seq(self) -> int:
@@ -765,7 +697,7 @@ class SessionLog:
             if r["kind"] == "round" and r["phase"] == "end"
         ]
 
-    def completed_steps(self, session: str, round: int) -> list[dict]:
+    def completed_steps(self, session: str, round: int) -> list[StepRecord]:
         """The step records logged for ``(session, round)``, in log order."""
         return [
             copy.deepcopy(r)

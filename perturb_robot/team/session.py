@@ -26,6 +26,7 @@ import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -56,6 +57,7 @@ from perturb_robot.team.log import (
 )
 from perturb_robot.team.partners import Partner
 from perturb_robot.team.protocol import FixedThresholds
+from perturb_robot.team.records import MessageRecord, Record, StepRecord
 from perturb_robot.team.roles import (
     Embodiment,
     Participant,
@@ -238,7 +240,7 @@ def _stamp(log: SessionLog, position: LogPosition) -> dict:
     }
 
 
-def _load_checkpoint(path: Path, log: SessionLog, prior: list[dict], rounds: list[Round]):
+def _load_checkpoint(path: Path, log: SessionLog, prior: list[Record], rounds: list[Round]):
     """The robot as it was when round ``index`` started, verified to belong to this log's state;
     None when no round has started (the robot is rebuilt from its start, exactly)."""
     marks = [r for r in prior if r["kind"] == "round"]
@@ -490,8 +492,8 @@ class SessionRun:
 
     def _record_answers(self, due: dict, answers: Mapping[str, int | None], reason: str) -> None:
         full = {k: answers.get(k) for k in LIKERT}
-        extra = {"missing_reason": reason} if None in full.values() else {}
-        self.log.questionnaire(due["session"], due["round"], full, **extra)
+        why = reason if None in full.values() else None
+        self.log.questionnaire(due["session"], due["round"], full, missing_reason=why)
 
     def _checkpoint(self, index: int, position: LogPosition) -> None:
         try:
@@ -549,7 +551,7 @@ class SessionRun:
 
     def replay(
         self, rnd: Round, task: FireTask, model: FireTask, play_seed: int
-    ) -> tuple[list[dict], int, float]:
+    ) -> tuple[list[StepRecord], int, float]:
         """The round's logged steps through the robot (after a kill), rebuilding it exactly;
         returns them with the state and reward sum they reached."""
         key = (rnd.session, rnd.round)
@@ -577,7 +579,7 @@ class SessionRun:
         task: FireTask,
         model: FireTask,
         play_seed: int,
-        steps_logged: list[dict],
+        steps_logged: list[StepRecord],
         state: int,
         total: float,
     ) -> None:
@@ -593,6 +595,8 @@ class SessionRun:
         def on_step(res: StepResult) -> None:
             texts = [m.text(task.action_names) for m in res.exchange.messages]
             extra = team.participant.step_report() or {}
+            if res.embodiment:
+                extra = {"embodiment": res.embodiment, **extra}
             log.step(
                 session=rnd.session,
                 round=rnd.round,
@@ -600,7 +604,7 @@ class SessionRun:
                 state=list(decode_fire(res.state)),
                 step_state=res.state,
                 initiator=res.exchange.initiator,
-                messages=res.exchange.message_dicts(task.action_names),
+                messages=cast(list[MessageRecord], res.exchange.message_dicts(task.action_names)),
                 joint_action=[res.exchange.human_action, res.exchange.robot_action],
                 next_state=list(decode_fire(res.next_state)),
                 next_state_index=res.next_state,
@@ -616,7 +620,6 @@ class SessionRun:
                 timed_out=res.exchange.timed_out,
                 decided_by=res.exchange.decided_by,
                 robot_q=res.active,
-                **({"embodiment": res.embodiment} if res.embodiment else {}),
                 **extra,
                 task=list(rnd.task),
             )

@@ -27,7 +27,7 @@ from typing import Any
 from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
 from perturb_robot.outputs import check_output_dir, write_atomic
 from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
-from perturb_robot.team.log import check_participant_id, read_log
+from perturb_robot.team.log import check_participant_id, header_of, read_log
 from perturb_robot.team.session import (
     config_from_dict,
     participant_log_path,
@@ -71,7 +71,7 @@ class Entry:
 def log_complete(path: Path) -> bool:
     """Whether a participant log holds the end of every round of its schedule."""
     recs = read_log(path)
-    header = recs[0]
+    header = header_of(recs)
     cfg = header.get("config", {})
     colearning = config_from_dict(cfg["colearning"]) if "colearning" in cfg else None
     rounds = schedule(header["condition"], colearning or CoLearningConfig(header["condition"]),
