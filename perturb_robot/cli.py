@@ -320,7 +320,13 @@ def cmd_session(args: argparse.Namespace) -> int:
     """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
     3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
     from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig, check_condition
-    from perturb_robot.team.log import check_participant_id, set_aside, unfinished_header
+    from perturb_robot.team.log import (
+        case_twin,
+        case_twin_message,
+        check_participant_id,
+        set_aside,
+        unfinished_header,
+    )
     from perturb_robot.team.session import (
         SessionAborted,
         SimulatedIO,
@@ -347,6 +353,9 @@ def cmd_session(args: argparse.Namespace) -> int:
             "for byte; now start the session again (the same command without --repair)"
         )
         return 0
+    twin = None if path.exists() else case_twin(path)
+    if twin is not None:  # 'p01' beside 'P01': one participant (and one file on macOS/Windows)
+        raise PerturbRobotError(case_twin_message(path, twin))
     if path.exists() and not args.resume:
         advice = unfinished_header(path)
         print(

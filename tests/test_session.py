@@ -27,7 +27,7 @@ from perturb_robot.team.colearning import (
     offline_base,
     training_schedule,
 )
-from perturb_robot.team.log import read_log
+from perturb_robot.team.log import SessionLog, read_log
 from perturb_robot.team.partners import make_partner
 from perturb_robot.team.roles import Participant
 from perturb_robot.team.session import (
@@ -625,6 +625,23 @@ def test_cli_refuses_to_start_over_an_existing_log(tmp_path, capsys):
     assert "exists" in err and "--resume" in err
     assert len(err.strip().splitlines()) == 1
     assert path.read_text() == "precious data\n"
+
+
+def test_cli_refuses_an_id_that_differs_from_a_logs_only_in_case(tmp_path, capsys):
+    """'p1' and 'P1' are two files on Linux, one on macOS/Windows, one participant to a person."""
+    path = tmp_path / "P1.jsonl"
+    path.write_text("precious data\n")
+    before = sorted(tmp_path.iterdir())
+    for extra in ((), ("--resume",)):
+        rc = main(session_argv(tmp_path, "--partner", "random", *extra, participant="p1"))
+        err = capsys.readouterr().err
+        assert rc == 2, err
+        assert len(err.strip().splitlines()) == 1
+        assert "'p1'" in err and "'P1'" in err and "letter case" in err
+    assert sorted(tmp_path.iterdir()) == before and path.read_text() == "precious data\n"
+    with pytest.raises(LogFileError, match="differ only in letter case"):  # the engine too
+        SessionLog.create(tmp_path / "p1.jsonl", participant="p1", condition="procedural-q")
+    assert sorted(tmp_path.iterdir()) == before
 
 
 def test_cli_resume_of_another_condition_exits_2(tmp_path, base, capsys):

@@ -147,3 +147,20 @@ def test_video_without_the_table_is_one_line(tmp_path):
                 "random", "--video", "v.mp4", "--log-dir", "logs", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 2 and "--embodiment tabletop" in proc.stderr, proc.stderr
     assert not (tmp_path / "logs" / "V1.jsonl").exists()
+
+
+def test_the_station_refuses_an_id_that_differs_only_in_case(tmp_path):
+    station = Station(tmp_path / "logs", cfg=QUICK)
+    station.create("P1")
+    (tmp_path / "logs" / "Q7.jsonl").write_text("a log the station does not know\n")
+    logs = tmp_path / "logs"
+    before = sorted(logs.iterdir()), (logs / "station.json").read_bytes()
+    for pid, other in (("p1", "P1"), ("q7", "Q7")):
+        with pytest.raises(InvalidParameterError) as err:
+            station.create(pid)
+        line = str(err.value)
+        assert f"{pid!r}" in line and f"{other!r}" in line and "letter case" in line
+        assert "\n" not in line
+    after = sorted(logs.iterdir()), (logs / "station.json").read_bytes()
+    assert after == before and [e.participant for e in station.entries.values()] == ["P1"]
+    station.shutdown()

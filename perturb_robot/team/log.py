@@ -76,6 +76,8 @@ __all__ = [
     "LogPosition",
     "Record",
     "SessionLog",
+    "case_twin",
+    "case_twin_message",
     "check_participant_id",
     "fsync_dir",
     "read_log",
@@ -104,6 +106,32 @@ def check_participant_id(participant: Any) -> str:
             f"participant id {_show(participant)} is not a name: expected {PARTICIPANT_ID_RULE}"
         )
     return participant
+
+
+def case_twin(path: str | os.PathLike) -> Path | None:
+    """Another log beside ``path`` whose name differs from it only in letter case
+    (``P01.jsonl`` for ``p01.jsonl``), or None. Such ids are one participant to a person and one
+    file on macOS and Windows, so a new log is never created beside one."""
+    path = Path(path)
+    try:
+        names = sorted(os.listdir(path.parent))
+    except OSError:  # no folder yet: no twin
+        return None
+    want = path.name.lower()
+    for name in names:
+        if name != path.name and name.lower() == want:
+            return path.with_name(name)
+    return None
+
+
+def case_twin_message(path: str | os.PathLike, twin: Path) -> str:
+    """One line refusing the id of ``path`` because of its twin ``twin`` (:func:`case_twin`)."""
+    new, old = Path(path).name.removesuffix(".jsonl"), twin.name.removesuffix(".jsonl")
+    return (
+        f"participant id {new!r} and the existing {old!r} ({twin}) differ only in letter case: "
+        f"they are one participant to a person and one file on macOS and Windows; continue "
+        f"{old!r} (--resume) or choose another id"
+    )
 
 
 def _depth_exceeds(v: Any, limit: int) -> bool:
@@ -469,6 +497,9 @@ class SessionLog:
         (or a symlink) is refused. ``participant`` must be a valid id (:data:`PARTICIPANT_ID_RULE`).
         """
         path = Path(path)
+        twin = case_twin(path)
+        if twin is not None:
+            raise LogFileError(case_twin_message(path, twin))
         fields = {
             "participant": participant,
             "condition": condition,

@@ -27,7 +27,13 @@ from typing import Any
 from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
 from perturb_robot.outputs import check_output_dir, write_atomic
 from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
-from perturb_robot.team.log import check_participant_id, header_of, read_log
+from perturb_robot.team.log import (
+    case_twin,
+    case_twin_message,
+    check_participant_id,
+    header_of,
+    read_log,
+)
 from perturb_robot.team.session import (
     config_from_dict,
     participant_log_path,
@@ -208,6 +214,16 @@ class Station:
         with self._lock:
             if participant in self.entries:
                 raise InvalidParameterError(f"participant {participant!r} exists already")
+            known = next((p for p in self.entries if p.lower() == participant.lower()), None)
+            if known is not None:
+                raise InvalidParameterError(
+                    f"participant id {participant!r} and the existing {known!r} differ only in "
+                    "letter case: they are one participant to a person and one file on macOS "
+                    "and Windows; choose another id"
+                )
+            twin = case_twin(self.log_path(participant))
+            if twin is not None:
+                raise InvalidParameterError(case_twin_message(self.log_path(participant), twin))
             if self.log_path(participant).exists():
                 raise InvalidParameterError(
                     f"a log for {participant!r} exists in {self.log_dir} but the station does "
@@ -249,6 +265,9 @@ class Station:
                     "on one table (stop or finish that session first)"
                 )
             log = self.log_path(participant)
+            twin = None if log.exists() else case_twin(log)
+            if twin is not None:  # a log made beside the station since this id was created
+                raise InvalidParameterError(case_twin_message(log, twin))
             if log.exists() and self._complete(log):
                 entry.state = "complete"
                 raise InvalidParameterError(f"participant {participant!r} has completed the study")
