@@ -7,6 +7,7 @@ its API refuse a missing token."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import socket
 import subprocess
@@ -242,12 +243,56 @@ def test_scripted_participant_plays_a_session_end_to_end(browser, server, tmp_pa
     ctx.close()
 
 
+def _drop_connection(page, routes: list, blocked: dict) -> None:
+    """Cut the page's state socket (as a network drop would) and hold it down; while it is down
+    every control is disabled, keys send nothing and the page says it is reconnecting."""
+    blocked["on"] = True
+    for side in routes[-1]:  # the server's end too: the station sees the page go
+        side.close()
+    page.wait_for_selector("body[data-connection='down']")
+    assert "reconnecting" in page.locator("#connection").inner_text()
+    assert page.locator("#live-area[disabled]").count() == 1
+    prompt = page.locator("body").get_attribute("data-prompt")
+    visible = page.locator("#live-area button:visible, #live-area input:visible")
+    assert visible.count() > 0
+    assert all(visible.nth(i).is_disabled() for i in range(visible.count()))
+    for key in ("y", "c", "Enter"):
+        page.keyboard.press(key)
+    page.wait_for_timeout(1500)  # at least one refused reconnect
+    assert page.locator("body").get_attribute("data-prompt") == prompt
+    blocked["on"] = False
+    page.wait_for_selector("body[data-connection='up']", timeout=10_000)
+    assert page.locator("#live-area[disabled]").count() == 0
+    assert page.locator("#connection").inner_text() == "connected"
+    # The keys sent nothing, and the station's countdown waited for the page: the same prompt.
+    assert page.locator("body").get_attribute("data-prompt") == prompt
+
+
 def test_reload_mid_round_loses_and_duplicates_nothing(browser, server):
     ctx, dash = _dashboard(browser, server)
     link = _create_and_start(dash, "P02")
     page = ctx.new_page()
+    routes: list = []
+    blocked = {"on": False}
+
+    def route(ws) -> None:  # pass the state socket through, or refuse it while "down"
+        if blocked["on"]:
+            ws.close()
+            return
+        routes.append((ws, ws.connect_to_server()))
+
+    page.route_web_socket(re.compile(r"/ws/p/"), route)
     page.goto(link)
-    clicked = _play(page, reload_at=5)
+    seen: set = set()
+    _play(page, stop_after=4, seen=seen)  # the introduction and the first steps
+    page.wait_for_selector("#controls-respond:visible, #controls-initiate:visible, "
+                           "#controls-choose:visible")  # fmt: skip
+    _drop_connection(page, routes, blocked)
+    steps_before = _steps(server.station.log_path("P02"))
+    clicked = _play(page, reload_at=5, seen=seen)
+    assert len(routes) >= 2 and _steps(server.station.log_path("P02"))[: len(steps_before)] == (
+        steps_before
+    )
     assert clicked["reloaded"]
     assert clicked["prompt_before_reload"] == clicked["prompt_after_reload"]
     steps = _steps(server.station.log_path("P02"))
@@ -265,6 +310,14 @@ def test_two_participants_at_once(browser, server):
     links = [_create_and_start(dash, pid) for pid in ("P03", "P04")]
     conditions = {r["participant"]: r["condition"] for r in server.station.status()}
     assert conditions["P03"] != conditions["P04"]  # counterbalanced
+    # 'p03' is 'P03' to a person (and one file on macOS/Windows): the create API refuses it.
+    twin = dash.request.post(server.url + "/api/participants", data={"participant": "p03"},
+                             headers={"Authorization": f"token {TOKEN}"})  # fmt: skip
+    assert twin.status == 400
+    error = twin.json()["error"]
+    assert "'p03'" in error and "'P03'" in error and "letter case" in error
+    assert "\n" not in error and not (server.station.log_dir / "p03.jsonl").exists()
+    assert sorted(server.station.entries) == ["P03", "P04"]
     # One browser context (a window) each, as two participants at two screens.
     pages = [browser.new_context().new_page() for _ in links]
     for p, link in zip(pages, links, strict=True):

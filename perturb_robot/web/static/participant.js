@@ -11,27 +11,33 @@ let prompt = null; // the open prompt, with its local deadline
 let pick = { human: null, robot: null };
 let spokenFor = null;
 let rendered = null; // the question and pick the buttons were last built for
+let live = false; // whether the station's state arrived on the open connection
 
 function connect() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
   ws = new WebSocket(`${proto}://${location.host}/ws/p/${secret}`);
-  ws.onopen = () => setConnection(true);
   ws.onclose = () => { setConnection(false); setTimeout(connect, 1000); };
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
-    if (msg.type === "snapshot") render(msg);
+    if (msg.type === "snapshot") { setConnection(true); render(msg); }
     else if (msg.error) $("feedback").textContent = msg.error;
   };
 }
 
+// Controls work only while the page shows the station's live state: from the first snapshot
+// of a connection until it drops (then every control is disabled, until the state is back).
 function setConnection(up) {
+  if (up === live) return;
   const el = $("connection");
   el.textContent = up ? "connected" : "connection lost: reconnecting…";
   el.classList.toggle("down", !up);
+  document.body.dataset.connection = up ? "up" : "down";
+  $("live-area").disabled = !up;
+  live = up;
 }
 
 function send(value) {
-  if (!prompt || !ws || ws.readyState !== WebSocket.OPEN) return;
+  if (!live || !prompt || !ws || ws.readyState !== WebSocket.OPEN) return;
   ws.send(JSON.stringify({ type: "answer", prompt: prompt.id, value }));
   $("feedback").textContent = "";
 }
@@ -250,7 +256,7 @@ function speak(text) {
 }
 
 function tick() {
-  if (prompt && prompt.deadline != null) {
+  if (live && prompt && prompt.deadline != null) { // offline, the station's countdown waits too
     const left = Math.max(0, (prompt.deadline - performance.now()) / 1000);
     $("countdown-text").textContent = `${left.toFixed(1)} s`;
     $("countdown-bar").style.width = `${prompt.time_limit ? (100 * left) / prompt.time_limit : 0}%`;
@@ -266,7 +272,7 @@ function keyAction(key) {
 }
 
 document.addEventListener("keydown", (ev) => {
-  if (!prompt) return;
+  if (!live || !prompt) return;
   if (prompt.kind === "continue" && ev.key === "Enter") return send({ type: "continue" });
   if (ev.key === "Enter" && prompt.heard && prompt.heard.answer && !(prompt.kind === "initiate" && pick.human != null)) {
     return send(prompt.heard.answer);
