@@ -435,3 +435,61 @@ def test_deeply_nested_json_in_a_log_is_one_line(tmp_path, study):
     with pytest.raises(LogFileError, match="JSON nested too deeply") as err:
         analyze(study)
     assert "\n" not in str(err.value)
+
+
+# --- the post-experiment questionnaire (§8) --------------------------------------------------
+
+ADAPTED = "team_adapted"
+POST_ANSWERS = {  # the team adapted well to different scenarios (1..5), per participant
+    "perturbation-adapt": [5, 5, 4, 4, 5],
+    "procedural-q": [2, 3, 2, 1, 3],
+}
+
+
+def _post_study(tmp_path) -> list:
+    paths = []
+    for c, answers in POST_ANSWERS.items():
+        for j, a in enumerate(answers):
+            pid = f"{c}-{j}"
+            path = write_participant(tmp_path / f"{pid}.jsonl", pid, c, {"test-1": -100.0},
+                                     likert=[{SATISFIED: 3}])  # fmt: skip
+            with SessionLog.open_for_resume(path) as log:
+                log.questionnaire("post-experiment", 0, {"satisfied_test_1": 6 - a, ADAPTED: a})
+            paths.append(path)
+    return paths
+
+
+def test_analyze_tests_the_post_experiment_block_between_conditions(tmp_path):
+    result = analyze(_post_study(tmp_path))
+    adapt, proc = (result["conditions"][c] for c in POST_ANSWERS)
+    assert adapt["likert"] == proc["likert"] == {SATISFIED: 3.0}  # between rounds: apart
+    assert [t["statement"] for t in result["likert_tests"]] == [SATISFIED]
+    assert adapt["post_experiment"][ADAPTED] == {"mean": 4.6, "std": pytest.approx(0.5477, 1e-3),
+                                                 "n": 5}  # fmt: skip
+    tests = result["post_experiment_tests"]
+    assert [t["statement"] for t in tests] == ["satisfied_test_1", ADAPTED]  # as asked
+    t = tests[1]
+    assert (t["a"], t["b"], t["n_a"], t["n_b"]) == ("perturbation-adapt", "procedural-q", 5, 5)
+    # every AdaPT answer is above every procedural one: U = 5 * 5 pairs
+    assert t["U"] == 25.0 and t["test"] == "Mann-Whitney U, two-sided"
+    expected = mannwhitneyu(POST_ANSWERS["perturbation-adapt"], POST_ANSWERS["procedural-q"],
+                            alternative="two-sided")  # fmt: skip
+    assert t["p"] == float(expected.pvalue) < 0.05
+    assert tests[0]["U"] == 0.0  # the mirrored answers: no pair above
+    text = format_analysis(result)
+    assert "Post-experiment questionnaire" in text
+    assert "'The team adapted well to different scenarios.'  perturbation-adapt: 4.60" in text
+    assert "I was satisfied with the team's performance during test task 1." in text
+
+
+def test_a_post_block_not_asked_is_counted_missing_never_averaged(tmp_path):
+    reason = "not asked: hardware session has no questionnaire device"
+    path = write_participant(tmp_path / "h1.jsonl", "h1", "procedural-q", {"test-1": -50.0})
+    with SessionLog.open_for_resume(path) as log:
+        log.questionnaire("post-experiment", 0, {"satisfied_test_1": None, ADAPTED: None},
+                          missing_reason=reason)  # fmt: skip
+    s = participant_summary(read_log(path))
+    assert s["post_experiment"] == {} and s["likert_missing"] == {"satisfied_test_1": 1, ADAPTED: 1}
+    result = analyze([path])
+    assert result["post_experiment_tests"] == []
+    assert f"2 of 2 Likert answers missing ({reason}: 2)" in format_analysis(result)

@@ -22,7 +22,7 @@ from perturb_robot.team.exchange import communicate
 from perturb_robot.team.log import ABORTED, RESUMED, read_log
 from perturb_robot.team.partners import Turn
 from perturb_robot.team.protocol import FixedThresholds, Message
-from perturb_robot.team.session import LIKERT, SessionAborted, run_session
+from perturb_robot.team.session import LIKERT, SessionAborted, post_statements, run_session
 
 TASK = FireTask(0, 0)
 NAMES = TASK.action_names  # A B C D E WAIT
@@ -307,12 +307,17 @@ def test_console_session_in_process(tmp_path):
     assert steps and all(r["decided_by"] == "partner" for r in steps)
     assert {r["joint_action"][0] for r in steps} == {0}  # the participant always took A
     qs = [r for r in records if r["kind"] == "questionnaire"]
-    assert len(qs) == 6 and all(set(q["answers"].values()) == {3} for q in qs)
+    assert len(qs) == 7 and all(set(q["answers"].values()) == {3} for q in qs)
+    assert qs[-1]["session"] == "post-experiment" and list(qs[-1]["answers"]) == list(
+        post_statements(3)
+    )
     assert len(res.team_rewards) == 9
     text = out.getvalue()
     assert "=== train-1, round 1: wind 0, dryness 0 ===" in text
     assert "=== test-2, round 1: wind 2, dryness 9 ===" in text
     assert "Round over: team reward" in text and "-> you: A, robot:" in text
+    assert "The tests are over. About the test tasks, rate each statement" in text
+    assert "I was satisfied with the team's performance during test task 3. [1-5]" in text
 
 
 SMALL_CFG = {"offline_episodes": 3000, "round_episodes": 2000, "decision_episodes": 50}
@@ -407,7 +412,8 @@ def test_keyboard_session_subprocess(tmp_path):
         if not r["timed_out"]
     )
     qs = [r for r in records if r["kind"] == "questionnaire"]
-    assert len(qs) == 6 and all(q["answers"] == dict.fromkeys(LIKERT, 3) for q in qs)
+    assert len(qs) == 7 and all(q["answers"] == dict.fromkeys(LIKERT, 3) for q in qs[:6])
+    assert qs[6]["answers"] == dict.fromkeys(post_statements(3), 3)
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")

@@ -188,9 +188,10 @@ def test_a_hardware_session_logs_null_answers_with_the_reason(board, tmp_path):
     )
     run_session("H1", "procedural-q", who, path, embodiments=[board_], cfg=cfg, practice=False)
     qs = [r for r in read_log(path) if r["kind"] == "questionnaire"]
-    assert len(qs) == 6
+    assert len(qs) == 7 and qs[-1]["session"] == "post-experiment"  # 6 between rounds, 1 after
     for q in qs:
         assert set(q["answers"].values()) == {None}
         assert q["missing_reason"] == "not asked: hardware session has no questionnaire device"
     s = participant_summary(read_log(path))
-    assert s["likert"] == {} and sum(s["likert_missing"].values()) == 30
+    assert s["likert"] == {} and s["post_experiment"] == {}
+    assert sum(s["likert_missing"].values()) == 30 + 5  # 5 post statements: 3 test tasks + 2

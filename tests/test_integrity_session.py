@@ -268,12 +268,12 @@ def setup_hardware(tmp: Path) -> tuple:
 
 def null_answers_with_reason(tmp: Path, proc) -> None:
     qs = [r for r in read_log(tmp / "logs" / "R1.jsonl") if r["kind"] == "questionnaire"]
-    assert len(qs) == 6
+    assert len(qs) == 7  # 6 between rounds, the post-experiment block after the tests
     assert all(set(q["answers"].values()) == {None} for q in qs)
     assert all(q["missing_reason"] == HW_REASON for q in qs)
     out = cli("analyze", str(tmp / "logs" / "R1.jsonl"))
     assert (
-        out.returncode == 0 and f"30 of 30 Likert answers missing ({HW_REASON}: 30)" in out.stdout
+        out.returncode == 0 and f"35 of 35 Likert answers missing ({HW_REASON}: 35)" in out.stdout
     )
 
 

@@ -1,6 +1,6 @@
 """Logs written by an older perturb-robot (tests/data/legacy_logs, made by its make.py before the
 typed record schema) still read, analyze and resume; a new session writes the same records, key
-for key in the same order, as the old code did."""
+for key in the same order, as the old code did (and then the post-experiment questionnaire)."""
 
 from __future__ import annotations
 
@@ -47,6 +47,10 @@ def test_a_new_session_writes_the_old_records(tmp_path, base):
     io = SimulatedIO(make_partner("random"), seed=0)
     run_session("L01", cfg.condition, io, tmp_path / "L01.jsonl", cfg=cfg, base=base, seed=0)
     new, old = read_log(tmp_path / "L01.jsonl"), read_log(DATA / "L01.jsonl")
+    # What the post-experiment questionnaire (§8) added since: the header's flag, its record.
+    assert new[0]["config"].pop("post_questionnaire") is True
+    post = new.pop()
+    assert post["kind"] == "questionnaire" and post["session"] == "post-experiment"
     assert _layout(new) == _layout(old)
 
 
@@ -65,6 +69,10 @@ def test_an_old_aborted_log_resumes_to_the_end(tmp_path, base):
     assert path.read_bytes().startswith(old)  # not a byte of the old log changed
     records = read_log(path)
     assert records[len(old.splitlines())]["message"] == "session resumed"
+    # Its session ran without the post-experiment block (the header does not ask it): not added.
+    assert records[-1]["kind"] == "round" and records[-1]["session"] == "test-3"
+    assert not any(r["kind"] == "questionnaire" and r["session"] == "post-experiment"
+                   for r in records)  # fmt: skip
     summary = analyze([path])["conditions"]["perturbation-adapt"]
     assert summary["incomplete"] == 0
     assert [t["n"] for t in summary["tests"].values()] == [1, 1, 1]

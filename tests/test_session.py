@@ -27,7 +27,7 @@ from perturb_robot.team.colearning import (
     offline_base,
     training_schedule,
 )
-from perturb_robot.team.log import SessionLog, read_log
+from perturb_robot.team.log import POST_SESSION, SessionLog, read_log
 from perturb_robot.team.partners import make_partner
 from perturb_robot.team.roles import Participant
 from perturb_robot.team.session import (
@@ -35,6 +35,7 @@ from perturb_robot.team.session import (
     PRACTICE_LIMITS,
     STEP_LIMIT,
     SimulatedIO,
+    post_statements,
     run_session,
     schedule,
     time_limit_for,
@@ -70,7 +71,8 @@ def steps_of(records) -> list[dict]:
 
 def check_complete_log(path, condition: str, practice: bool = True) -> list[dict]:
     """The log of a finished session: every round started and ended once, in schedule order,
-    its steps consecutive from 0 between the markers; one questionnaire per training round."""
+    its steps consecutive from 0 between the markers; one questionnaire per training round, and
+    the post-experiment one after the last test round."""
     records = read_log(path)
     header = records[0]
     assert header["kind"] == "header" and header["condition"] == condition
@@ -96,6 +98,12 @@ def check_complete_log(path, condition: str, practice: bool = True) -> list[dict
         elif kind == "step":
             assert current == (rec["session"], rec["round"]), "a step outside its round"
             steps.append(rec)
+        elif kind == "questionnaire" and rec["session"] == POST_SESSION:
+            assert current is None and last_end == rounds[-1] and rec["round"] == 0
+            n_tests = sum(r.test for r in schedule(condition, small_cfg(condition), practice))
+            assert list(rec["answers"]) == list(post_statements(n_tests))
+            assert all(isinstance(v, int) and 1 <= v <= 5 for v in rec["answers"].values())
+            questionnaires.append((rec["session"], rec["round"]))
         elif kind == "questionnaire":
             assert current is None, "a questionnaire during a round"
             assert (rec["session"], rec["round"]) == last_end
@@ -104,7 +112,8 @@ def check_complete_log(path, condition: str, practice: bool = True) -> list[dict
             questionnaires.append((rec["session"], rec["round"]))
     assert current is None
     assert order == rounds
-    assert questionnaires == expected_q
+    assert questionnaires == [*expected_q, (POST_SESSION, 0)]
+    assert records[-1]["kind"] == "questionnaire"  # the post-experiment block ends the session
     positions = Counter((r["session"], r["round"], r["step"]) for r in records if "step" in r)
     assert max(positions.values()) == 1
     return records
@@ -1141,6 +1150,43 @@ def test_an_aborted_session_is_logged_and_resumable(tmp_path, base, where, n):
     assert max(starts.values()) == 1  # never a second start marker
 
 
+def test_an_abort_in_the_post_questionnaire_is_logged_and_not_asked_again(tmp_path, base):
+    path = tmp_path / "P01.jsonl"
+    with pytest.raises(session_mod.SessionAborted):
+        run(path, base, io=AbortingIO("ask", 7))  # the 7th questionnaire: the post-experiment one
+    records = read_log(path)
+    qs = [r for r in records if r["kind"] == "questionnaire"]
+    assert len(qs) == 7 and qs[-1]["session"] == POST_SESSION
+    assert set(qs[-1]["answers"].values()) == {None}  # what it had was not a post statement
+    assert qs[-1]["missing_reason"] == "not answered: input closed (test)"
+    assert records[-1]["message"] == "session aborted"
+    run(path, base, resume=True)
+    after = read_log(path)
+    assert [r for r in after if r["kind"] == "questionnaire"] == qs  # asked once, never again
+    assert after[-1]["message"] == "session resumed"
+
+
+def test_simulated_post_answers_follow_the_rule():
+    """Satisfied with test task k as its reward went; adapted well as the later tasks went;
+    useful suggestions as the steps that carried out a robot suggestion went."""
+    rng = np.random.default_rng(0)
+    statements = post_statements(3)
+    good = {"test-1": -40.0, "test-2": -50.0, "test-3": -60.0}
+    bad = {"test-1": -400.0, "test-2": -500.0, "test-3": -600.0}
+    helped = [(True, -5.0), (False, -40.0)] * 5
+    hurt = [(True, -60.0), (False, -10.0)] * 5
+    hi = session_mod._post_from(statements, good, helped, rng)
+    lo = session_mod._post_from(statements, bad, hurt, rng)
+    assert list(hi) == list(statements)
+    assert all(hi[k] >= 4 for k in hi) and all(lo[k] <= 2 for k in lo)
+    assert (
+        session_mod._post_from(statements, good, [(False, -5.0)], rng)[
+            "teammate_useful_suggestions"
+        ]
+        <= 3
+    )  # no suggestion carried out: none was useful
+
+
 def test_a_missing_reason_comes_from_the_io(tmp_path, base):
     class NotAsked(SimulatedIO):
         missing_reason = "not asked: no device"
@@ -1151,7 +1197,7 @@ def test_a_missing_reason_comes_from_the_io(tmp_path, base):
     path = tmp_path / "P01.jsonl"
     run(path, base, io=NotAsked(make_partner("random")))
     qs = [r for r in read_log(path) if r["kind"] == "questionnaire"]
-    assert len(qs) == 6
+    assert len(qs) == 7 and qs[-1]["session"] == POST_SESSION  # 6 between rounds, 1 at the end
     assert all(set(q["answers"].values()) == {None} for q in qs)
     assert all(q["missing_reason"] == "not asked: no device" for q in qs)
 

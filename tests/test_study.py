@@ -47,7 +47,8 @@ def test_study_writes_one_log_per_participant(study):
         assert header["config"]["partner"]["type"] == "semi-rational"
         ends = [r for r in records if r["kind"] == "round" and r["phase"] == "end"]
         assert len(ends) == 11
-        assert sum(r["kind"] == "questionnaire" for r in records) == 6
+        qs = [r for r in records if r["kind"] == "questionnaire"]
+        assert len(qs) == 7 and qs[-1]["session"] == "post-experiment"  # 6 between rounds + 1
     assert conditions == dict(zip(IDS, [c for c in CONDITIONS for _ in (1, 2)], strict=True))
 
 

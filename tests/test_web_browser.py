@@ -132,7 +132,7 @@ def _play(
     """Answer every prompt by clicking until the study is complete; returns what was clicked.
     ``seen``: prompts already answered (kept across calls); ``patience``: return when no new
     prompt comes within that many seconds (to take turns between pages)."""
-    clicked: dict = {"likert": [], "prompts": 0, "reloaded": False}
+    clicked: dict = {"likert": [], "likert_titles": [], "prompts": 0, "reloaded": False}
     seen = set() if seen is None else seen
     deadline = time.monotonic() + 240
     idle_since = time.monotonic()
@@ -185,6 +185,7 @@ def _play(
                 answers[st.get_attribute("data-key")] = v
             page.click("#do-likert")
             clicked["likert"].append(answers)
+            clicked["likert_titles"].append(page.locator("#likert-title").inner_text())
         if stop_after is not None and n >= stop_after:
             return clicked
     raise AssertionError(f"the session did not finish; last phase {phase!r}, prompt {pid!r}")
@@ -229,7 +230,11 @@ def test_scripted_participant_plays_a_session_end_to_end(browser, server, tmp_pa
     steps = _steps(log)
     assert len(steps) == len(set(steps)) > 0
     logged = [r["answers"] for r in records if r["kind"] == "questionnaire"]
-    assert logged == clicked["likert"] and len(logged) == 6
+    assert logged == clicked["likert"] and len(logged) == 7  # 6 between rounds, 1 after the tests
+    post = [r for r in records if r["kind"] == "questionnaire"][-1]
+    assert post["session"] == "post-experiment" and list(post["answers"]) == [
+        "satisfied_test_1", "team_adapted", "teammate_useful_suggestions"]  # fmt: skip
+    assert "The tests are over" in clicked["likert_titles"][-1]
     assert not any(r["timed_out"] for r in records if r["kind"] == "step")
     cmd = [sys.executable, "-m", "perturb_robot", "analyze", str(log)]
     out = subprocess.run([*cmd, "--json", str(tmp_path / "a.json")], capture_output=True, text=True)

@@ -8,7 +8,9 @@ answered in the test sessions. A session that was aborted (and not resumed), or 
 where every step timed out (nobody answered), is not complete; an unknown condition is refused.
 
 :func:`analyze` groups the summaries by condition and runs the paper's tests: two-sided
-Mann–Whitney U on test rewards and on Likert answers, two-tailed Fisher's exact test on
+Mann–Whitney U on test rewards, on the Likert answers between rounds and on the post-experiment
+questionnaire about the test tasks (§8: "we used the two-sided Mann-Whitney U test to compare
+Likert-scale answers from the post-experiment questionnaire"), two-tailed Fisher's exact test on
 accepted vs rejected robot suggestions. :func:`format_analysis` prints it; :func:`plot_analysis`
 draws Fig. 13. ``scipy`` (a dev dependency) is imported only when the tests run.
 """
@@ -26,7 +28,14 @@ from typing import Any
 
 from perturb_robot.errors import InvalidParameterError, LogFileError
 from perturb_robot.team.log import ABORTED, RESUMED, header_of, read_logs, validate_record
-from perturb_robot.team.records import MessageRecord, Record, RoundRecord, StepRecord
+from perturb_robot.team.records import (
+    POST_SESSION,
+    MessageRecord,
+    Record,
+    RoundRecord,
+    StepRecord,
+)
+from perturb_robot.team.session import post_statements
 
 __all__ = [
     "CONDITIONS",
@@ -133,6 +142,7 @@ def participant_summary(records: Records) -> dict:
     rounds: dict[str, dict[int, list[Any]]] = {}
     steps: dict[tuple[str, int, int], StepRecord] = {}
     answers: dict[str, list[int]] = {}
+    post: dict[str, int] = {}  # the post-experiment block: one answer per statement
     missing: dict[str, int] = {}
     reasons: dict[str, int] = {}
     n_questionnaires = 0
@@ -149,6 +159,8 @@ def participant_summary(records: Records) -> dict:
                 if value is None:
                     missing[statement] = missing.get(statement, 0) + 1
                     reasons[rec["missing_reason"]] = reasons.get(rec["missing_reason"], 0) + 1
+                elif rec["session"] == POST_SESSION:
+                    post[statement] = value
                 else:
                     answers.setdefault(statement, []).append(value)
         elif rec["kind"] == "step" and _is_test(rec["session"]):
@@ -209,7 +221,8 @@ def participant_summary(records: Records) -> dict:
         "complete": bool(tests) and all(t["complete"] for t in tests.values()) and not aborted,
         "aborted": aborted,
         "likert": {s: statistics.fmean(v) for s, v in sorted(answers.items())},
-        "likert_answers": sum(len(v) for v in answers.values()),
+        "likert_answers": sum(len(v) for v in answers.values()) + len(post),
+        "post_experiment": dict(sorted(post.items(), key=lambda kv: _statement_key(kv[0]))),
         "likert_missing": dict(sorted(missing.items())),
         "missing_reasons": dict(sorted(reasons.items())),
         "questionnaires": n_questionnaires,
@@ -353,6 +366,12 @@ def _cohort_tasks(summaries: Sequence[dict]) -> dict[str, list[int] | None]:
     return {k: tasks[k] for k in sorted(tasks, key=_session_key)}
 
 
+def _statement_key(statement: str) -> tuple[int, int, str]:
+    """The post-experiment statements in the order they are asked (test tasks 1, 2, ..., 10)."""
+    m = re.fullmatch(r"satisfied_test_(\d+)", statement)
+    return (0, int(m.group(1)), "") if m else (1, 0, statement)
+
+
 def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | None]) -> dict:
     tests = {}
     for session, task in tasks.items():
@@ -370,6 +389,14 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
     statements = sorted({k for m in members for k in m["likert"]})
     likert = {
         k: statistics.fmean(m["likert"][k] for m in members if k in m["likert"]) for k in statements
+    }
+    post_keys = sorted({k for m in members for k in m["post_experiment"]}, key=_statement_key)
+    post = {
+        k: {
+            **_describe([m["post_experiment"][k] for m in members if k in m["post_experiment"]]),
+            "n": sum(k in m["post_experiment"] for m in members),
+        }
+        for k in post_keys
     }
     missing: dict[str, int] = {}
     reasons: dict[str, int] = {}
@@ -395,6 +422,7 @@ def _condition_block(members: Sequence[dict], tasks: Mapping[str, list[int] | No
         "tests": tests,
         "likert": likert,
         "likert_answers": sum(m["likert_answers"] for m in members),
+        "post_experiment": post,
         "likert_missing": dict(sorted(missing.items())),
         "missing_reasons": dict(sorted(reasons.items())),
         "suggestions": {
@@ -422,8 +450,10 @@ def analyze(paths_or_records: Any) -> dict:
     out (the participant still counts in ``n`` and in ``incomplete``), and so are those of test
     sessions where every step timed out; an aborted participant is ``incomplete`` too. Missing
     Likert answers are counted (``likert_missing``, ``missing_reasons``), never averaged. ``U``
-    is scipy's statistic for condition ``a``. ``suggestion_tests`` compare accepted vs rejected
-    robot suggestions over all test sessions (``session: "all"``) and per test session.
+    is scipy's statistic for condition ``a``. ``post_experiment_tests`` compare the answers to
+    the post-experiment questionnaire (one per participant and statement). ``suggestion_tests``
+    compare accepted vs rejected robot suggestions over all test sessions (``session: "all"``)
+    and per test session.
     """
     summaries = []
     kinds: dict[str, list[str]] = {"people": [], "simulated partners": []}
@@ -462,6 +492,16 @@ def analyze(paths_or_records: Any) -> dict:
             va = [m["likert"][statement] for m in groups[a] if statement in m["likert"]]
             vb = [m["likert"][statement] for m in groups[b] if statement in m["likert"]]
             likert_tests.append({"statement": statement, "a": a, "b": b, **_mwu(va, vb)})
+    post_tests = []
+    post_keys = {k for s in summaries for k in s["post_experiment"]}
+    for statement in sorted(post_keys, key=_statement_key):
+        for a, b in pairs:
+            va, vb = (
+                [m["post_experiment"][statement] for m in groups[c]
+                 if statement in m["post_experiment"]]
+                for c in (a, b)
+            )  # fmt: skip
+            post_tests.append({"statement": statement, "a": a, "b": b, **_mwu(va, vb)})
     suggestion_tests = []
     for session in (ALL_TESTS, *tasks):
         for a, b in pairs:
@@ -479,6 +519,7 @@ def analyze(paths_or_records: Any) -> dict:
         "conditions": conditions,
         "reward_tests": reward_tests,
         "likert_tests": likert_tests,
+        "post_experiment_tests": post_tests,
         "suggestion_tests": suggestion_tests,
     }
 
@@ -497,6 +538,12 @@ def _num(x: float | None, spec: str = ".2f") -> str:
 
 def _p(t: Mapping[str, Any]) -> str:
     return f"p={_num(t['p'], '.4g')}" + (f"  ({t['note']})" if "note" in t else "")
+
+
+def post_text(statement: str) -> str:
+    """The words of a post-experiment statement (its key when it is not one of ours)."""
+    m = re.fullmatch(r"satisfied_test_(\d+)", statement)
+    return post_statements(int(m.group(1)) if m else 0).get(statement, statement)
 
 
 def format_analysis(result: Mapping[str, Any]) -> str:
@@ -533,6 +580,18 @@ def format_analysis(result: Mapping[str, Any]) -> str:
         for t in result["likert_tests"]:
             lines.append(f"  {t['statement']!r}  {t['a']} vs {t['b']}: "
                          f"U={_num(t['U'], '.1f')}  {_p(t)}")  # fmt: skip
+    if result.get("post_experiment_tests"):
+        lines += ["", f"Post-experiment questionnaire (mean ± std, n; {MWU_TEST})"]
+        keys = list(dict.fromkeys(t["statement"] for t in result["post_experiment_tests"]))
+        for k in keys:
+            cells = []
+            for c in conds:
+                d = result["conditions"][c]["post_experiment"].get(k)
+                cells.append(f"{c}: n/a" if d is None else
+                             f"{c}: {_num(d['mean'])} ± {_num(d['std'])} (n={d['n']})")  # fmt: skip
+            lines.append(f"  {post_text(k)!r}  " + "; ".join(cells))
+            for t in (t for t in result["post_experiment_tests"] if t["statement"] == k):
+                lines.append(f"    {t['a']} vs {t['b']}: U={_num(t['U'], '.1f')}  {_p(t)}")
     lines += ["", "Robot suggestions answered by the human (test sessions)"]
     lines.append(f"{'condition':<{width}}{'accepted':>10}{'rejected':>10}{'unanswered':>12}"
                  f"{'rate':>8}")  # fmt: skip

@@ -29,7 +29,7 @@ from perturb_robot.domains.fire import BURNED, HOUSES, FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
 from perturb_robot.team.roles import Participant, run_in_thread
-from perturb_robot.team.session import SessionAborted
+from perturb_robot.team.session import POST_BLOCK, SessionAborted
 
 INPUT_CLOSED = "input closed (end of file on the console)"
 
@@ -205,10 +205,14 @@ class ConsoleIO(Participant):
         self._say(f"Round over: team reward {team_reward:g} in {steps} steps.")
 
     def ask(self, statements, context) -> dict[str, int]:
-        self._say(
-            "While the robot practises, rate each statement "
-            "(1 strongly disagree … 5 strongly agree)."
-        )
+        if context.get("block") == POST_BLOCK:
+            self._say("\nThe tests are over. About the test tasks, rate each statement "
+                      "(1 strongly disagree … 5 strongly agree).")  # fmt: skip
+        else:
+            self._say(
+                "While the robot practises, rate each statement "
+                "(1 strongly disagree … 5 strongly agree)."
+            )
         out: dict[str, int] = {}
         for key, text in statements.items():
             while True:

@@ -75,8 +75,10 @@ class Participant(ABC):
 
     @abstractmethod
     def ask(self, statements: dict[str, str], context: dict) -> Mapping[str, int | None]:
-        """The Likert answers (1–5) for one round; None (or leaving a statement out) for one the
-        participant was not asked, with :attr:`missing_reason` saying why. Never invent one."""
+        """The Likert answers (1–5) to ``statements``: after a training round, or the
+        post-experiment block (``context["block"] == "post-experiment"``, with the tests'
+        ``test_rewards``); None (or leaving a statement out) for one the participant was not
+        asked, with :attr:`missing_reason` saying why. Never invent one."""
 
     def questionnaire(
         self, statements, context, during=None, label: str = ""

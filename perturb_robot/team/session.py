@@ -1,5 +1,6 @@
 """A participant session (§7.2): introduction, two practice rounds, three training sessions of two
-rounds with a questionnaire between rounds, three test sessions — logged step by step.
+rounds with a questionnaire between rounds, three test sessions, then the post-experiment
+questionnaire about the test tasks (§8) — logged step by step.
 
 The engine talks to the participant (who decides and answers: the console, the browser, a
 synthetic or a spoken partner) and to a list of embodiments (what shows the state and performs
@@ -57,7 +58,7 @@ from perturb_robot.team.log import (
 )
 from perturb_robot.team.partners import Partner
 from perturb_robot.team.protocol import FixedThresholds
-from perturb_robot.team.records import MessageRecord, Record, StepRecord
+from perturb_robot.team.records import POST_SESSION, MessageRecord, Record, StepRecord
 from perturb_robot.team.roles import (
     Embodiment,
     Participant,
@@ -77,6 +78,24 @@ LIKERT = {
     "team_improved": "Our team improved over the rounds.",
     "robot_understood": "The robot understood how I wanted to fight the fires.",
 }
+
+
+def post_statements(n_tests: int) -> dict[str, str]:
+    """The post-experiment questionnaire, asked once after the ``n_tests`` test tasks: the
+    statements §8 reports tests on ("satisfied with the team's performance during test task 1",
+    "the team adapted well to different scenarios", "their teammate offered useful suggestions
+    during testing"), the first one for every test task (docs/readings.md)."""
+    out = {
+        f"satisfied_test_{k}": f"I was satisfied with the team's performance during test task {k}."
+        for k in range(1, n_tests + 1)
+    }
+    out["team_adapted"] = "The team adapted well to different scenarios."
+    out["teammate_useful_suggestions"] = "My teammate offered useful suggestions during testing."
+    return out
+
+
+#: What a participant's ``ask`` is told of the post-experiment block (its ``context["block"]``).
+POST_BLOCK = "post-experiment"
 
 INTRO = """\
 Five houses A-E are on fire. Each fire has an intensity: 1 low, 2 medium, 3 high; 4 means the house
@@ -118,9 +137,48 @@ def time_limit_for(rnd: Round) -> float:
     return STEP_LIMIT
 
 
+def _likert_level(team_reward: float) -> float:
+    """A synthetic participant's agreement (1..5) with "it went well" after a team reward."""
+    return 1 + 4 / (1 + np.exp(-(team_reward + 150.0) / 60.0))
+
+
+def _likert_value(v: float, rng) -> int:
+    return int(min(5, max(1, round(v + rng.normal(0, 0.4)))))
+
+
+def _post_from(
+    statements: Mapping[str, str], test_rewards: Mapping[str, float],
+    steps: Sequence[tuple[bool, float]], rng,
+) -> dict[str, int]:  # fmt: skip
+    """A synthetic participant's post-experiment answers (docs/readings.md): satisfied with test
+    task k as its reward went; adapted well as the rewards of the tasks after the first went;
+    useful suggestions as the test steps that carried out a robot suggestion went against the
+    other test steps, 2 when none did (``steps``: (carried out a robot suggestion, reward) per
+    test step)."""
+    followed = [r for s, r in steps if s]
+    other = [r for s, r in steps if not s]
+    out = {}
+    later = [r for k, r in sorted(test_rewards.items()) if k != "test-1"] or list(
+        test_rewards.values()
+    )
+    for key in statements:
+        if key.startswith("satisfied_test_"):
+            reward = test_rewards.get("test-" + key.removeprefix("satisfied_test_"))
+            level = _likert_level(reward) if reward is not None else 3.0
+        elif key == "team_adapted":
+            level = _likert_level(float(np.mean(later))) if later else 3.0
+        elif not followed:  # teammate_useful_suggestions: none carried out, none useful
+            level = 2.0
+        else:  # 3 + 2 tanh(reward gap / 10)
+            gap = float(np.mean(followed) - np.mean(other)) if other else 0.0
+            level = 3 + 2 * float(np.tanh(gap / 10.0))
+        out[key] = _likert_value(level, rng)
+    return out
+
+
 def _likert_from(team_reward: float, accepted: int, offered: int, rng) -> dict[str, int]:
     """A synthetic participant's answers: higher for better rounds (documented in readings)."""
-    base = 1 + 4 / (1 + np.exp(-(team_reward + 150.0) / 60.0))
+    base = _likert_level(team_reward)
     out = {}
     for k in LIKERT:
         v = (
@@ -147,6 +205,8 @@ class SimulatedIO(Participant):
         self.rng = np.random.default_rng(seed)
         self.echo = echo
         self._accepted = self._offered = 0
+        self._test = False  # whether the round now playing is a test round
+        self._test_steps: list[tuple[bool, float]] = []  # (robot's suggestion done, reward)
 
     def introduce(self, text: str) -> None:
         if self.echo:
@@ -154,6 +214,7 @@ class SimulatedIO(Participant):
 
     def round_started(self, rnd, task, state) -> None:
         self._accepted = self._offered = 0
+        self._test = bool(rnd.test)
         if self.echo:
             self.echo(
                 f"== {rnd.session} round {rnd.round}: {task.task_label()} "
@@ -165,6 +226,13 @@ class SimulatedIO(Participant):
         if outcome:
             self._offered += 1
             self._accepted += outcome == "accepted"
+        if self._test:
+            ex = result.exchange
+            first = ex.messages[0] if ex.messages else None
+            done = (first is not None and first.sender == "robot" and first.type == "suggest"
+                    and (first.human_action, first.robot_action)
+                    == (ex.human_action, ex.robot_action))  # fmt: skip
+            self._test_steps.append((done, float(result.reward)))
         if self.echo:
             self.echo(
                 f"  {list(decode_fire(result.state))} "
@@ -178,6 +246,9 @@ class SimulatedIO(Participant):
             self.echo(f"  team reward {team_reward:g} in {steps} steps")
 
     def ask(self, statements, context) -> dict[str, int]:
+        if context.get("block") == POST_BLOCK:
+            rewards = context.get("test_rewards", {})
+            return _post_from(statements, rewards, self._test_steps, self.rng)
         return _likert_from(
             context.get("team_reward", 0.0), self._accepted, self._offered, self.rng
         )
@@ -399,6 +470,7 @@ class SessionRun:
         self.robot: Robot
         self.robot_state: dict | None = None
         self.pending: dict | None = None  # a questionnaire due after a training round
+        self.post = True  # the post-experiment questionnaire is due after the tests
         self.rewards: dict[str, float] = {}
 
     # -- opening ---------------------------------------------------------------------------------
@@ -410,6 +482,7 @@ class SessionRun:
             "seed": self.seed,
             "practice": self.practice,
             "partner": self.team.partner.describe(),
+            "post_questionnaire": True,  # asked after the tests (older logs lack it: not asked)
         }
         self.log = SessionLog.create(
             self.log_path, participant=self.participant, condition=self.condition, config=config
@@ -428,6 +501,7 @@ class SessionRun:
             config = log.header.get("config", {})
             self.seed = config.get("seed", self.seed)
             self.practice = config.get("practice", self.practice)
+            self.post = bool(config.get("post_questionnaire", False))
             if "thresholds" in config:
                 t = config["thresholds"]
                 self.th = FixedThresholds(t["eps_sugg"], t["eps_acc"])
@@ -479,19 +553,34 @@ class SessionRun:
         )
 
     # -- the named steps ---------------------------------------------------------------------------
-    def questionnaire(self, due: dict, work=None, label: str = "") -> None:
+    def questionnaire(
+        self, due: dict, work=None, label: str = "", statements: Mapping[str, str] = LIKERT
+    ) -> None:
         """The Likert questionnaire of round ``due`` (while ``work`` runs), logged as answered."""
         who = self.team.participant
         try:
-            answers = who.questionnaire(LIKERT, due, during=work, label=label)
+            answers = who.questionnaire(dict(statements), due, during=work, label=label)
         except SessionAborted as exc:
             if exc.answers:  # what the participant did answer is kept
-                self._record_answers(due, exc.answers, f"not answered: {exc.reason}")
+                self._record_answers(due, exc.answers, f"not answered: {exc.reason}", statements)
             raise
-        self._record_answers(due, answers, who.missing_reason)
+        self._record_answers(due, answers, who.missing_reason, statements)
 
-    def _record_answers(self, due: dict, answers: Mapping[str, int | None], reason: str) -> None:
-        full = {k: answers.get(k) for k in LIKERT}
+    def post_questionnaire(self) -> None:
+        """§8's post-experiment questionnaire, once after the test sessions (not asked again
+        after a resume that finds it in the log, answered or not)."""
+        if not self.post or self._has_record("questionnaire", POST_SESSION, 0):
+            return
+        tests = [r for r in self.rounds if r.test]
+        rewards = {k.split("/")[0]: v for k, v in self.rewards.items() if k.startswith("test-")}
+        due = {"session": POST_SESSION, "round": 0, "block": POST_BLOCK, "test_rewards": rewards}
+        self.questionnaire(due, statements=post_statements(len(tests)))
+
+    def _record_answers(
+        self, due: dict, answers: Mapping[str, int | None], reason: str,
+        statements: Mapping[str, str],
+    ) -> None:  # fmt: skip
+        full = {k: answers.get(k) for k in statements}
         why = reason if None in full.values() else None
         self.log.questionnaire(due["session"], due["round"], full, missing_reason=why)
 
@@ -698,6 +787,8 @@ class SessionRun:
                 self.play(rnd, task, model, play_seed, steps_logged, state, total)
             if self.pending is not None:
                 self.questionnaire(self.pending)
+                self.pending = None
+            self.post_questionnaire()
         except (SessionAborted, KeyboardInterrupt) as exc:
             reason = exc.reason if isinstance(exc, SessionAborted) else "interrupted (Ctrl-C)"
             last = self.log.last_position()

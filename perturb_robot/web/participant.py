@@ -26,6 +26,7 @@ from perturb_robot.domains.fire import FireTask, decode_fire
 from perturb_robot.team.partners import Partner, Turn
 from perturb_robot.team.protocol import Message
 from perturb_robot.team.roles import Participant, run_in_thread
+from perturb_robot.team.session import POST_BLOCK
 from perturb_robot.web.channel import Channel
 
 
@@ -188,7 +189,12 @@ class BrowserIO(Participant):
             return out
 
         self.channel.show(phase="questionnaire")
-        payload = {"statements": [{"key": k, "text": statements[k]} for k in keys]}
+        title = (
+            "The tests are over: about the test tasks, please rate each statement"
+            if context.get("block") == POST_BLOCK
+            else "While the robot practises, please rate each statement"
+        )
+        payload = {"title": title, "statements": [{"key": k, "text": statements[k]} for k in keys]}
         return self.channel.ask("likert", payload, None, parse)
 
     def wait_for(self, worker: threading.Thread, label: str) -> None:

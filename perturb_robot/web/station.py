@@ -28,6 +28,7 @@ from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRob
 from perturb_robot.outputs import check_output_dir, write_atomic
 from perturb_robot.team.colearning import CONDITIONS, CoLearningConfig
 from perturb_robot.team.log import (
+    POST_SESSION,
     case_twin,
     case_twin_message,
     check_participant_id,
@@ -75,7 +76,8 @@ class Entry:
 
 
 def log_complete(path: Path) -> bool:
-    """Whether a participant log holds the end of every round of its schedule."""
+    """Whether a participant log holds the end of every round of its schedule (and the
+    post-experiment questionnaire, when its session asks one)."""
     recs = read_log(path)
     header = header_of(recs)
     cfg = header.get("config", {})
@@ -85,7 +87,9 @@ def log_complete(path: Path) -> bool:
     ended = {
         (r["session"], r["round"]) for r in recs if r["kind"] == "round" and r["phase"] == "end"
     }
-    return all((r.session, r.round) in ended for r in rounds)
+    asked = any(r["kind"] == "questionnaire" and r["session"] == POST_SESSION for r in recs)
+    post_due = bool(cfg.get("post_questionnaire")) and not asked
+    return all((r.session, r.round) in ended for r in rounds) and not post_due
 
 
 class Station:

@@ -216,6 +216,7 @@ function renderLast(screen) {
 
 function renderLikert(p, same) {
   show("questionnaire");
+  $("likert-title").textContent = p.title || "Please rate each statement";
   const form = $("likert");
   if (!same || !form.children.length) {
     form.replaceChildren();
