@@ -607,3 +607,18 @@ def test_a_misspelt_field_is_a_type_error_for_writer_and_readers(tmp_path):
     assert 'TypedDict "StepRecord" has no key "sesion"' in out
     assert 'Unexpected keyword argument "sesion" for "step" of "SessionLog"' in out
     assert "team_reward" not in out  # the fields the schema has type-check
+
+
+def test_every_field_of_the_schema_carries_its_check():
+    """The record classes are the one table: a field with no check is refused at import."""
+    from typing import Annotated, NotRequired, TypedDict
+
+    from perturb_robot.team.records import NAT, field_checks
+
+    # The functional form: real annotations (this module's are strings, __future__).
+    fields = {"round": Annotated[int, NAT], "steps": NotRequired[Annotated[int, NAT]]}
+    good = TypedDict("good", fields)  # type: ignore[misc]
+    bad = TypedDict("bad", {"round": int})  # noqa: UP013
+    assert field_checks(good) == (("round", NAT, True), ("steps", NAT, False))
+    with pytest.raises(TypeError, match=r"bad.round: expected Annotated\[type, Check"):
+        field_checks(bad)

@@ -80,6 +80,7 @@ __all__ = [
     "case_twin_message",
     "check_participant_id",
     "fsync_dir",
+    "header_of",
     "read_log",
     "read_logs",
     "set_aside",

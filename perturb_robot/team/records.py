@@ -29,8 +29,10 @@ __all__ = [
     "POST_SESSION",
     "RECORD_FIELDS",
     "RECORD_KINDS",
+    "SCHEMA_VERSION",
     "SENDERS",
     "Check",
+    "Common",
     "EventFields",
     "EventRecord",
     "HeaderFields",
@@ -44,6 +46,8 @@ __all__ = [
     "StepFields",
     "StepRecord",
     "field_checks",
+    "is_likert",
+    "is_participant",
 ]
 
 SCHEMA_VERSION = 1
@@ -269,7 +273,9 @@ def field_checks(cls: type) -> tuple[tuple[str, Check, bool], ...]:
         while typing.get_origin(hint) in (NotRequired, typing.Required):
             hint = typing.get_args(hint)[0]
         checks = [m for m in getattr(hint, "__metadata__", ()) if isinstance(m, Check)]
-        if not checks:
-            continue  # no check: schema (checked on its own) and the unchecked ones
+        if name == "schema":
+            continue  # checked on its own (its message names the version this code reads)
+        if len(checks) != 1:  # a field of the schema is validated, or it is not in the schema
+            raise TypeError(f"{cls.__name__}.{name}: expected Annotated[type, Check(...)]")
         out.append((name, checks[0], name in required))
     return tuple(out)
