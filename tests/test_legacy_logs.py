@@ -18,7 +18,10 @@ from perturb_robot.team.session import SimulatedIO, run_session
 
 DATA = Path(__file__).parent / "data" / "legacy_logs"
 SMALL = {"offline_episodes": 3000, "round_episodes": 2000, "decision_episodes": 50}
-VOLATILE = ("time", "seconds", "decision_seconds", "created", "package_version")
+#: What the robot learns may move by float rounding between versions (the Q-update became the
+#: kernels' own in 80b26de), and with it every later decision and a round's length; what must not
+#: move is each kind of record's keys, in order, and the order of the rounds and questionnaires.
+MARKER_FIELDS = ("kind", "session", "round")
 
 
 @pytest.fixture(scope="module")
@@ -26,9 +29,13 @@ def base():
     return offline_base(3000, seed=0)
 
 
-def _layout(records: list[dict]) -> list[list[tuple[str, object]]]:
-    """Every record's keys in order, with their values where they do not vary run to run."""
-    return [[(k, None if k in VOLATILE else v) for k, v in r.items()] for r in records]
+def _layout(records: list[dict]) -> tuple[dict[str, set[tuple[str, ...]]], list[tuple]]:
+    """Each record kind's key orders, and the sequence of every record that is not a step."""
+    keys: dict[str, set[tuple[str, ...]]] = {}
+    for r in records:
+        keys.setdefault(r["kind"], set()).add(tuple(r))
+    markers = [tuple(r.get(k) for k in MARKER_FIELDS) for r in records if r["kind"] != "step"]
+    return keys, markers
 
 
 def test_old_logs_read_and_analyze():
