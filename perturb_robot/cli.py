@@ -495,6 +495,7 @@ def _hardware_io(args: argparse.Namespace):
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:
     from perturb_robot.domains.fire import TEST_TASKS
+    from perturb_robot.errors import check_positive_int
     from perturb_robot.experiments.compare import default_sources
     from perturb_robot.experiments.sweep import (
         SweepConfig,
@@ -508,6 +509,8 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
     from perturb_robot.team.protocol import ProtocolOptions
 
     _check_outputs(args, inputs=[args.library] if args.library else [])
+    check_positive_int("--jobs", args.jobs)  # before the library is trained
+    _connect_cluster(args)
     tasks = _tasks("fire", args.tasks) or list(TEST_TASKS)
     protocol = ProtocolOptions(local_value=args.local_value, line4=args.line4)
     cfgs = [
@@ -525,11 +528,14 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
         lib = QLibrary.load(args.library, domain="fire")
     else:
         print("training the fire source library (400,000 episodes each)…", file=sys.stderr)
-        lib = train_library(default_sources("fire"), 400_000, seed=args.seed)
+        sources = default_sources("fire")
+        tbar = _bar("training sources", len(sources))
+        lib = train_library(sources, 400_000, seed=args.seed, progress=lambda _i: tbar.update(1))
+        tbar.close()
     docs = []
     for c in cfgs:
         bar = _bar(f"sweep {c.partner}", len(c.tasks) * c.runs)
-        docs.append(sweep_comm(c, lib, progress=bar.update))
+        docs.append(sweep_comm(c, lib, jobs=args.jobs, cluster=args.cluster, progress=bar.update))
         bar.close()
         print(format_sweep(docs[-1]))
     print(format_tables(docs))
@@ -550,6 +556,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                 f"{opt} {value!r} is where study writes its participants' logs ({out}): "
                 "write it outside --out, or under another name"
             )
+    _connect_cluster(args)
     kw = _colearning_kw(args)
     n = args.participants * 3
     bar = _bar("synthetic participants", n)
@@ -560,6 +567,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         cfg_kw=kw,
         seed=args.seed,
         jobs=args.jobs,
+        cluster=args.cluster,
         progress=bar.update,
     )
     bar.close()
@@ -928,8 +936,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
+    sw.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel runs (results identical to --jobs 1)",
+    )
     sw.add_argument("--json", metavar="PATH")
     sw.add_argument("--plot", metavar="PNG")
+    _cluster_arg(sw)
     sw.set_defaults(func=cmd_sweep_comm)
 
     st = sub.add_parser("study", help="§7–8 with synthetic participants, then the analysis")
@@ -944,9 +959,15 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
-    st.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    st.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel participants (results identical to --jobs 1)",
+    )
     st.add_argument("--json", metavar="PATH")
     st.add_argument("--plot", metavar="PNG")
+    _cluster_arg(st)
     st.set_defaults(func=cmd_study)
 
     de = sub.add_parser("demo", help="the main job: train, then a test task on the MuJoCo table")

@@ -79,27 +79,29 @@ def run_map(
     cluster: str | None = None,
     init: Callable[[], object] | None = None,
     progress: Callable[[int], None] | None = None,
+    on_result: Callable[[int, Any], None] | None = None,
 ) -> list:
     """``[fn(shared, item) for item in items]`` on the chosen backend (module docstring).
 
     ``shared`` is sent once per worker (once per cluster for Ray); ``init`` runs once per worker
     process before its first item (e.g. loading compiled kernels); ``progress(1)`` follows each
-    finished item. ``jobs`` is the number of local workers; Ray schedules every item on the
-    cluster's CPUs, one CPU each.
+    finished item, after ``on_result(index, result)`` (in this process, in finishing order: e.g.
+    to save each result as soon as it exists). ``jobs`` is the number of local workers; Ray
+    schedules every item on the cluster's CPUs, one CPU each.
     """
     jobs = check_positive_int("jobs", jobs)
     cluster = check_cluster(cluster)
     items = list(items)
     if cluster is not None:
-        return _run_ray(fn, items, shared, jobs, cluster, init, progress)
+        return _run_ray(fn, items, shared, cluster, init, _finished(progress, on_result))
+    finished = _finished(progress, on_result)
     out: list = [None] * len(items)
     if jobs == 1 or len(items) <= 1:
         if init is not None:
             init()
         for i, item in enumerate(items):
             out[i] = fn(shared, item)
-            if progress:
-                progress(1)
+            finished(i, out[i])
         return out
     pool = ProcessPoolExecutor(
         max_workers=min(jobs, len(items)), mp_context=mp.get_context("spawn"),
@@ -108,10 +110,22 @@ def run_map(
     with single_threaded_blas_env(), pool:
         futures = {pool.submit(_call, fn, item): i for i, item in enumerate(items)}
         for f in as_completed(futures):
-            out[futures[f]] = f.result()
-            if progress:
-                progress(1)
+            i = futures[f]
+            out[i] = f.result()
+            finished(i, out[i])
     return out
+
+
+def _finished(
+    progress: Callable[[int], None] | None, on_result: Callable[[int, Any], None] | None
+) -> Callable[[int, Any], None]:
+    def finished(i: int, result: Any) -> None:
+        if on_result is not None:
+            on_result(i, result)
+        if progress is not None:
+            progress(1)
+
+    return finished
 
 
 def _ray():
@@ -153,7 +167,7 @@ def _ray_body(fn: Callable, shared: Any, init: Callable[[], object] | None, item
     return fn(shared, item)
 
 
-def _run_ray(fn, items, shared, jobs, cluster, init, progress) -> list:
+def _run_ray(fn, items, shared, cluster, init, finished) -> list:
     ray = connect_ray(cluster)
     if "task" not in _RAY_TASK:
         _RAY_TASK["task"] = ray.remote(num_cpus=1)(_ray_body)
@@ -164,7 +178,7 @@ def _run_ray(fn, items, shared, jobs, cluster, init, progress) -> list:
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         for d in done:
-            out[pending.pop(d)] = ray.get(d)
-            if progress:
-                progress(1)
+            i = pending.pop(d)
+            out[i] = ray.get(d)
+            finished(i, out[i])
     return out

@@ -30,6 +30,7 @@ import numpy as np
 from perturb_robot.domains import FireTask
 from perturb_robot.domains.fire import TEST_TASKS
 from perturb_robot.errors import InvalidParameterError, check_positive_int
+from perturb_robot.executor import run_map
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.library import QLibrary
 from perturb_robot.learning.params import QParams, TransferParams
@@ -108,61 +109,76 @@ def _init_kwargs(th) -> dict:
     return {"eps_max": th.eps_max, "scale": th.scale, "rate": th.rate}
 
 
+def _sweep_run(shared: tuple, item: tuple[int, int]) -> tuple[list[float], float | None]:
+    """One run ``r`` of test task ``ti``: every condition's team reward (and the adaptive
+    rule's). Its seeds come from (cfg.seed, ti, r) alone, so runs are independent items."""
+    cfg, library = shared
+    ti, r = item
+    task = FireTask(*cfg.tasks[ti])
+    n, n_states = task.n_actions, task.n_states
+    learn_seed = round_seed(cfg.seed, ti, r)
+    play_seed = round_seed(cfg.seed, 1000 + ti, r)
+    shared_res = None
+    if cfg.learning == "alone":
+        kw: dict[str, Any] = dict(start=cfg.start, params=cfg.params, transfer=cfg.transfer,
+                                  seed=learn_seed)  # fmt: skip
+        if cfg.protocol.local_value == "stored":
+            shared_res = learn_alone(task, library.Q, None, cfg.episodes, **kw)
+        else:
+            shared_res = adapt(task, library.Q, cfg.episodes, **kw)
+            shared_res.library_local = np.stack([max_local(Q, n) for Q in shared_res.library])
+    ths: list[FixedThresholds | AdaptiveThresholds]
+    ths = [FixedThresholds(es, ea) for es, ea in cfg.conditions()]
+    if cfg.adaptive:
+        ths.append(AdaptiveThresholds())
+    values = []
+    for th in ths:
+        res = shared_res
+        counts = np.zeros((n_states, n, n))
+        if res is None:
+            res = adapt_with_partner(
+                task,
+                library.Q,
+                None,
+                make_partner(cfg.partner),
+                th,
+                cfg.episodes,
+                start=cfg.start,
+                params=cfg.params,
+                transfer=cfg.transfer,
+                seed=learn_seed,
+                options=cfg.protocol,
+                counts=counts,
+            )
+            th = type(th)(**_init_kwargs(th))  # fresh state for the execution
+        values.append(_play(task, res, counts, cfg.partner, th, play_seed, cfg))
+    n_fixed = len(cfg.conditions())
+    return values[:n_fixed], (values[n_fixed] if cfg.adaptive else None)
+
+
 def sweep_comm(
-    cfg: SweepConfig, library: QLibrary, *, progress: Callable[[int], None] | None = None
+    cfg: SweepConfig,
+    library: QLibrary,
+    *,
+    jobs: int = 1,
+    cluster: str | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """Run the sweep; returns the JSON-ready result (see module docstring)."""
+    """Run the sweep; returns the JSON-ready result (see module docstring).
+
+    The (task, run) pairs are independent items of :func:`perturb_robot.executor.run_map`:
+    ``jobs`` local processes or ``cluster`` ("ray", "ray://HOST:PORT"), with the serial run's
+    results either way. ``progress`` is called with 1 after each finished run."""
     conds = cfg.conditions()
-    stored = cfg.protocol.local_value == "stored"
+    items = [(ti, r) for ti in range(len(cfg.tasks)) for r in range(cfg.runs)]
+    runs = run_map(_sweep_run, items, shared=(cfg, library), jobs=jobs, cluster=cluster,
+                   progress=progress)  # fmt: skip
     out_tasks = []
     for ti, key in enumerate(cfg.tasks):
-        task = FireTask(*key)
-        n, n_states = task.n_actions, task.n_states
-        vals = np.zeros((cfg.runs, len(conds)))
-        adaptive = np.zeros(cfg.runs)
-        for r in range(cfg.runs):
-            learn_seed = round_seed(cfg.seed, ti, r)
-            play_seed = round_seed(cfg.seed, 1000 + ti, r)
-            shared = None
-            if cfg.learning == "alone":
-                kw: dict[str, Any] = dict(start=cfg.start, params=cfg.params, transfer=cfg.transfer,
-                          seed=learn_seed)  # fmt: skip
-                if stored:
-                    shared = learn_alone(task, library.Q, None, cfg.episodes, **kw)
-                else:
-                    shared = adapt(task, library.Q, cfg.episodes, **kw)
-                    shared.library_local = np.stack([max_local(Q, n) for Q in shared.library])
-            ths: list[FixedThresholds | AdaptiveThresholds]
-            ths = [FixedThresholds(es, ea) for es, ea in conds]
-            if cfg.adaptive:
-                ths.append(AdaptiveThresholds())
-            for ci, th in enumerate(ths):
-                res = shared
-                counts = np.zeros((n_states, n, n))
-                if res is None:
-                    res = adapt_with_partner(
-                        task,
-                        library.Q,
-                        None,
-                        make_partner(cfg.partner),
-                        th,
-                        cfg.episodes,
-                        start=cfg.start,
-                        params=cfg.params,
-                        transfer=cfg.transfer,
-                        seed=learn_seed,
-                        options=cfg.protocol,
-                        counts=counts,
-                    )
-                    th = type(th)(**_init_kwargs(th))  # fresh state for the execution
-                v = _play(task, res, counts, cfg.partner, th, play_seed, cfg)
-                if ci < len(conds):
-                    vals[r, ci] = v
-                else:
-                    adaptive[r] = v
-            if progress:
-                progress(1)
-        out_tasks.append(_task_entry(task, key, vals, adaptive, conds, cfg, ti))
+        mine = runs[ti * cfg.runs : (ti + 1) * cfg.runs]
+        vals = np.array([v for v, _ in mine], dtype=float).reshape(cfg.runs, len(conds))
+        adaptive = np.array([a if a is not None else 0.0 for _, a in mine], dtype=float)
+        out_tasks.append(_task_entry(FireTask(*key), key, vals, adaptive, conds, cfg, ti))
     cvs = [t["cv"] for t in out_tasks if t["cv"] is not None]
     cv_ses = [t["cv_se"] for t in out_tasks if t.get("cv_se") is not None]
     doc: dict[str, Any] = {

@@ -8,7 +8,11 @@ target's. PRQL-RBDist trains one RBM per source task on N samples, scores the ta
 samples, and seeds PRQL with the Q of the lowest-error source.
 
 Samples are binary codes (one-hot state digits, per-agent actions, next-state digits: see each
-domain's ``transition_features``), drawn under uniformly random joint actions.
+domain's ``transition_features``). A source's samples (``source_samples``) are drawn under
+uniformly random joint actions from random starts (``"random"``, the default), or taken from the
+source's own learning trajectories (``"trajectories"``: ε-greedy Q-learning episodes from random
+starts continuing from the source's learned Q, as its training would go on — the paper's "N
+samples from each training task"; docs/readings.md).
 
 Two implementations of the same CD-k training (``method``): ``"batched"`` (default) trains all
 source RBMs at once in float32 — the dense hidden-to-visible product on one BLAS thread, the
@@ -30,10 +34,14 @@ from perturb_robot._jit import njit
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
+from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, epsilon_greedy, q_update
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.learning.prql import PRQLResult, prql
+from perturb_robot.learning.q_learning import check_q
 
 METHODS = ("batched", "reference")
+#: Where a source RBM's samples come from (module docstring).
+SOURCE_SAMPLES = ("random", "trajectories")
 #: BLAS threads for RBDist: its products are small (a 50-row minibatch), so a second thread only
 #: adds contention — measured 5–10× slower than one thread on the shared 2-core machine.
 BLAS_THREADS = 1
@@ -283,6 +291,53 @@ def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int
     return mdp.transition_features(s, a, s2)
 
 
+@njit
+def _trajectory_kernel(kind, p, cells, Q, starts, H, alpha, gamma, eps, seed, s_out, a_out, s2_out):
+    """Fill ⟨s, a, s'⟩ from ε-greedy Q-learning episodes of at most H steps, updating ``Q``."""
+    np.random.seed(seed)
+    work = np.zeros(WORK_SIZE, dtype=np.int64)
+    n = s_out.shape[0]
+    i = 0
+    while i < n:
+        s = starts[np.random.randint(starts.shape[0])]
+        env_reset(kind, work)
+        for _ in range(H):
+            if i >= n:
+                break
+            a = epsilon_greedy(Q, s, eps)
+            s2, r, done = env_step(kind, p, cells, work, s, a)
+            q_update(Q, s, a, r, s2, done, alpha, gamma)
+            s_out[i], a_out[i], s2_out[i] = s, a, s2
+            i += 1
+            s = s2
+            if done:
+                break
+
+
+def trajectory_data(
+    mdp: TeamMDP, Q: np.ndarray, n: int, *, params: QParams = QParams(), seed: int = 0
+) -> np.ndarray:
+    """``n`` binary-coded ⟨s, a, s'⟩ samples of ``mdp`` from its own learning trajectories:
+    ε-greedy Q-learning (``params``) from random starts, continuing from ``Q`` (a copy)."""
+    n = check_positive_int("n", n)
+    Q = check_q(mdp, Q).copy()
+    s, a, s2 = (np.zeros(n, dtype=np.int64) for _ in range(3))
+    kind, (p, cells) = mdp.kernel_kind, mdp.kernel_params()
+    _trajectory_kernel(
+        kind, p, cells, Q, mdp.start_states("random"), params.horizon, params.alpha,
+        params.gamma, params.epsilon, seed, s, a, s2,
+    )  # fmt: skip
+    return mdp.transition_features(s, a, s2)
+
+
+def check_source_samples(source_samples: str) -> str:
+    if source_samples not in SOURCE_SAMPLES:
+        raise InvalidParameterError(
+            f"source_samples={source_samples!r}: expected one of {', '.join(SOURCE_SAMPLES)}"
+        )
+    return source_samples
+
+
 def train_source_rbms(
     sources: list[TeamMDP],
     n_samples: int,
@@ -292,16 +347,35 @@ def train_source_rbms(
     horizon: int = 30,
     seed: int = 0,
     method: str = "batched",
+    source_samples: str = "random",
+    library: np.ndarray | None = None,
+    params: QParams | None = None,
 ) -> list[RBM]:
-    """One RBM per source task, each on ``n_samples`` samples from its random start states
-    (``method``: see the module docstring; both consume the same seeds the same way)."""
+    """One RBM per source task, each on ``n_samples`` samples of that source (``method``: see
+    the module docstring; both consume the same seeds the same way).
+
+    ``source_samples``: ``"random"`` — random joint actions from random starts, episodes of at
+    most ``horizon``; ``"trajectories"`` — the source's own learning trajectories, continuing
+    Q-learning (``params``, default :class:`QParams` with ``horizon``) from ``library[i]``, the
+    source's learned Q (required)."""
     n_hidden = check_positive_int("n_hidden", n_hidden)
     check_method(method)
+    check_source_samples(source_samples)
     seeds = np.random.SeedSequence(seed).generate_state(2 * len(sources))
-    datas = [
-        transition_data(mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i]))
-        for i, mdp in enumerate(sources)
-    ]
+    if source_samples == "trajectories":
+        if library is None or len(library) != len(sources):
+            raise InvalidParameterError(
+                "source_samples='trajectories' needs library: one learned Q per source task "
+                f"({len(sources)}), got {'none' if library is None else len(library)}"
+            )
+        qp = params if params is not None else QParams(horizon=horizon)
+        datas = [trajectory_data(mdp, library[i], n_samples, params=qp, seed=int(seeds[2 * i]))
+                 for i, mdp in enumerate(sources)]  # fmt: skip
+    else:
+        datas = [
+            transition_data(mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i]))
+            for i, mdp in enumerate(sources)
+        ]
     rngs = [np.random.default_rng(int(seeds[2 * i + 1])) for i in range(len(sources))]
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if method == "batched":
@@ -356,10 +430,13 @@ def prql_rbdist(
     transfer: TransferParams = TransferParams(),
     seed: int = 0,
     method: str = "batched",
+    source_samples: str = "random",
 ) -> RBDistResult:
     """The whole PRQL-RBDist pipeline: RBMs on the sources (unless ``rbms`` are given, trained
-    with ``n_hidden`` units by ``method``), the target's samples scored, PRQL seeded with the
-    winner."""
+    with ``n_hidden`` units by ``method`` on ``source_samples``: random-action samples, or the
+    sources' own learning trajectories continuing from ``library``), the target's samples
+    scored, PRQL seeded with the winner."""
+    check_source_samples(source_samples)
     if len(sources) != len(library):
         raise InvalidParameterError(
             f"{len(sources)} source tasks but {len(library)} library Q's: one Q per source"
@@ -368,7 +445,7 @@ def prql_rbdist(
     if rbms is None:
         rbms = train_source_rbms(
             sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
-            method=method,
+            method=method, source_samples=source_samples, library=library, params=params,
         )  # fmt: skip
     errors = rbdist_errors(
         target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target
