@@ -84,3 +84,23 @@ def test_no_cluster_to_reach_is_one_line_before_any_work(tmp_path):
     lines = [x for x in proc.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "cluster 'ray'" in lines[0], proc.stderr[-2000:]
     assert "training" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sweep-comm", "--tasks", "2,9", "--runs", "1", "--episodes", "10"],
+        ["study", "--participants", "1", "--quick"],
+    ],
+)
+def test_sweep_and_study_with_no_cluster_to_reach_exit_2_before_any_work(tmp_path, argv):
+    if argv[0] == "study":
+        argv = [*argv, "--out", str(tmp_path / "logs")]
+    proc = subprocess.run(
+        [sys.executable, "-m", "perturb_robot", *argv, "--cluster", "ray"],
+        cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = [x for x in proc.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "cluster 'ray'" in lines[0], proc.stderr[-2000:]
+    assert not (tmp_path / "logs").exists() or not list((tmp_path / "logs").iterdir())

@@ -10,20 +10,25 @@ import pytest
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.executor import check_cluster, run_map, single_threaded_blas_env
+from perturb_robot.team.log import read_log
 
 
 def test_serial_map_in_order_with_progress():
-    calls = []
-    assert run_map(operator.pow, [3, 0, 2], shared=2, progress=calls.append) == [8, 1, 4]
-    assert calls == [1, 1, 1]
+    calls, order = [], []
+    out = run_map(operator.pow, [3, 0, 2], shared=2, progress=calls.append,
+                  on_result=lambda i, r: order.append((i, r, len(calls))))  # fmt: skip
+    assert out == [8, 1, 4] and calls == [1, 1, 1]
+    assert order == [(0, 8, 0), (1, 1, 1), (2, 4, 2)]  # each result before its progress tick
     assert run_map(operator.add, [], shared=1) == []
 
 
 def test_local_processes_keep_item_order():
-    calls = []
+    calls, results = [], {}
     items = list(range(7))
-    out = run_map(operator.mul, items, shared=3, jobs=2, progress=calls.append)
+    out = run_map(operator.mul, items, shared=3, jobs=2, progress=calls.append,
+                  on_result=results.__setitem__)  # fmt: skip
     assert out == [3 * i for i in items] and calls == [1] * 7
+    assert results == dict(enumerate(out))
 
 
 @pytest.mark.parametrize("good", [None, "", "local", "ray", "ray://head:10001", "ray://[::1]:1"])
@@ -60,9 +65,11 @@ def ray_local():
 
 
 def test_ray_map_in_order(ray_local):
-    calls = []
-    out = run_map(operator.mul, list(range(6)), shared=5, cluster="ray", progress=calls.append)
+    calls, results = [], {}
+    out = run_map(operator.mul, list(range(6)), shared=5, cluster="ray", progress=calls.append,
+                  on_result=results.__setitem__)  # fmt: skip
     assert out == [0, 5, 10, 15, 20, 25] and calls == [1] * 6
+    assert results == dict(enumerate(out))
 
 
 def test_ray_compare_equals_the_serial_run(ray_local):
@@ -80,6 +87,35 @@ def test_ray_compare_equals_the_serial_run(ray_local):
     assert [t["algorithms"]["adapt"]["runs"] for t in on_ray["tasks"]] == [
         t["algorithms"]["adapt"]["runs"] for t in serial["tasks"]
     ]
+
+
+def test_ray_sweep_and_study_equal_the_serial_runs(ray_local, tmp_path):
+    """sweep-comm's (task, run) pairs and study's participants: serial == 2 local processes ==
+    the local Ray instance, number for number and byte for byte in the logs."""
+    from perturb_robot.domains import FireTask
+    from perturb_robot.experiments.study import run_study
+    from perturb_robot.experiments.sweep import SweepConfig, sweep_comm
+    from perturb_robot.learning import train_library
+
+    library = train_library([FireTask(0, 0), FireTask(5, 0), FireTask(0, 5)], 2000)
+    cfg = SweepConfig(tasks=[(2, 9), (9, 2)], runs=2, episodes=30, thresholds=(0.0, 10.0))
+    serial = sweep_comm(cfg, library, jobs=1)
+    assert sweep_comm(cfg, library, cluster="ray") == serial
+    assert sweep_comm(cfg, library, jobs=2) == serial
+    kw = {"offline_episodes": 1000, "round_episodes": 300, "decision_episodes": 20}
+    args = {"participants": 1, "conditions": ("perturbation-adapt", "procedural-q"),
+            "cfg_kw": kw, "seed": 2}  # fmt: skip
+    a = run_study(tmp_path / "serial", jobs=1, **args)
+    b = run_study(tmp_path / "ray", cluster="ray", **args)
+    assert [p.name for p in a] == [p.name for p in b] == ["PA01.jsonl", "SQ01.jsonl"]
+    volatile = ("time", "seconds", "decision_seconds", "created")
+    for pa, pb in zip(a, b, strict=True):
+        ra, rb = ([{k: v for k, v in r.items() if k not in volatile} for r in read_log(p)]
+                  for p in (pa, pb))  # fmt: skip
+        assert ra == rb
+    assert sorted(x.name for x in (tmp_path / "ray").iterdir()) == sorted(
+        x.name for x in (tmp_path / "serial").iterdir()
+    )
 
 
 def test_no_ray_cluster_is_one_clear_error(monkeypatch):

@@ -18,6 +18,7 @@ from perturb_robot.learning.rbdist import (
     fit_batched,
     rbdist_errors,
     train_source_rbms,
+    trajectory_data,
     transition_data,
 )
 
@@ -53,6 +54,47 @@ def test_transition_data_is_one_hot_per_digit(sources):
     edges = np.cumsum([0, *blocks])
     for lo, hi in itertools.pairwise(edges):
         np.testing.assert_array_equal(data[:, lo:hi].sum(axis=1), 1.0)
+
+
+def _preferring(task, joint: int) -> np.ndarray:
+    """A Q whose greedy action is ``joint`` everywhere, by a margin no update can close."""
+    Q = np.zeros((task.n_states, task.n_joint))
+    Q[:, joint] = 1e6
+    return Q
+
+
+def test_trajectory_data_follows_the_sources_learning(sources):
+    """ε-greedy on the learned Q: the greedy joint action in about 1 − ε + ε/36 of the samples
+    (random actions: 1/36); encoded as the random-action samples are; the library unchanged."""
+    task = sources[1]
+    Q = _preferring(task, 8)
+    data = trajectory_data(task, Q, 3000, seed=0)
+    assert data.shape == (3000, N_FEATURES) and set(np.unique(data).tolist()) <= {0.0, 1.0}
+    first, second = task.split_joint(8)
+    acts = data[:, 25 : 25 + 12]  # the two agents' one-hot actions
+    share = np.mean((acts[:, first] == 1) & (acts[:, 6 + second] == 1))
+    assert 0.85 < share < 0.96, share
+    assert np.all(Q[:, 8] == 1e6) and np.count_nonzero(Q) == task.n_states
+    np.testing.assert_array_equal(data, trajectory_data(task, Q, 3000, seed=0))
+
+
+def test_trajectory_samples_train_the_source_rbms(sources):
+    library = np.stack([_preferring(m, j) for m, j in zip(sources, (0, 7, 35), strict=True)])
+    a = train_source_rbms(sources, 400, 5, seed=1, source_samples="trajectories",
+                          library=library)  # fmt: skip
+    b = train_source_rbms(sources, 400, 5, seed=1)
+    assert len(a) == 3 and not np.array_equal(a[0].W, b[0].W)
+    # each source's RBM explains its own trajectories best
+    for i, m in enumerate(sources):
+        data = trajectory_data(m, library[i], 400, seed=50 + i)
+        assert int(np.argmin([r.reconstruction_error(data) for r in a])) == i
+
+
+def test_trajectory_samples_need_the_library(sources):
+    with pytest.raises(InvalidParameterError, match="needs library"):
+        train_source_rbms(sources, 100, 2, source_samples="trajectories")
+    with pytest.raises(InvalidParameterError, match="source_samples='replay'"):
+        train_source_rbms(sources, 100, 2, source_samples="replay")
 
 
 # -- the RBM ------------------------------------------------------------------------------------
@@ -224,6 +266,17 @@ def test_prql_rbdist_with_given_rbms_is_seeded(sources, library, rbms):
     c = prql_rbdist(target, sources, library, 10, rbms=rbms, n_samples=500, seed=3)
     np.testing.assert_array_equal(a.errors, b.errors)
     np.testing.assert_array_equal(a.Q, b.Q)
+    assert not np.array_equal(a.errors, c.errors)
+
+
+def test_prql_rbdist_on_the_sources_trajectories(sources, library):
+    target = FireTask(1, 5)
+    kw = dict(n_hidden=5, n_samples=300, seed=2, source_samples="trajectories")
+    a = prql_rbdist(target, sources, library, 5, **kw)
+    b = prql_rbdist(target, sources, library, 5, **kw)
+    c = prql_rbdist(target, sources, library, 5, **{**kw, "source_samples": "random"})
+    assert a.chosen == int(np.argmin(a.errors))
+    np.testing.assert_array_equal(a.errors, b.errors)
     assert not np.array_equal(a.errors, c.errors)
 
 
