@@ -14,12 +14,14 @@ source's own learning trajectories (``"trajectories"``: ε-greedy Q-learning epi
 starts continuing from the source's learned Q, as its training would go on — the paper's "N
 samples from each training task"; docs/readings.md).
 
-Two implementations of the same CD-k training (``method``): ``"batched"`` (default) trains all
-source RBMs at once in float32 — the dense hidden-to-visible product on one BLAS thread, the
-products with the binary visible units as compiled row sums — drawing each RBM's uniforms from
-the same generator stream, in the same order, as ``"reference"``: the plain float64
-one-RBM-at-a-time numpy loop kept as the specification. They differ only by float32 rounding
-(a sampled unit flips where a uniform falls within rounding of its probability);
+Two implementations of the same CD-k training (``method``): ``"reference"``, the plain float64
+one-RBM-at-a-time numpy loop kept as the specification (:meth:`RBM.fit`), and ``"batched"``
+(default), all source RBMs at once in float32 — the dense hidden-to-visible product on one BLAS
+thread, the sigmoids as numpy's vectorised tanh, the products with the binary visible units (the
+data, the reconstructions, the gradient's) as compiled row sums. Both read each RBM's generator
+the same way: a permutation per epoch, and per minibatch one block of 24-bit uniforms taken two
+per 64-bit draw of the bit generator (:func:`uniforms`). They differ only by float32 rounding (a
+sampled unit flips where a uniform falls within rounding of its probability);
 tests/test_rbdist.py checks that both choose the same source and agree on reconstruction errors.
 """
 
@@ -49,15 +51,6 @@ BLAS_THREADS = 1
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))  # overflow-free logistic
-
-
-def _sigmoid_(x: np.ndarray) -> np.ndarray:
-    """In-place :func:`_sigmoid` (keeps the dtype)."""
-    x *= 0.5
-    np.tanh(x, out=x)
-    x += 1.0
-    x *= 0.5
-    return x
 
 
 def check_method(method: str) -> str:
@@ -111,23 +104,31 @@ class RBM:
         return _sigmoid(h @ self.W.T + self.b)
 
     def fit(self, data: np.ndarray, params: RBMParams, rng: np.random.Generator) -> RBM:
+        """CD-k on ``data`` (the specification ``fit_batched`` follows): per epoch a random order,
+        per minibatch one block of uniforms (:func:`minibatch_draws`) for its samples, in order:
+        h₀, then per step v and (but for the last step) h."""
         data = np.asarray(data, dtype=np.float64)
         vel_w, vel_b, vel_c = np.zeros_like(self.W), np.zeros_like(self.b), np.zeros_like(self.c)
-        n = data.shape[0]
-        self.b = np.log(np.clip(data.mean(axis=0), 1e-3, 1 - 1e-3))
-        self.b -= np.log1p(-np.clip(data.mean(axis=0), 1e-3, 1 - 1e-3))
+        n, nv = data.shape
+        nh, k = self.W.shape[1], params.cd_steps
+        self.b = _visible_bias(data)
         for _ in range(params.epochs):
             order = rng.permutation(n)
             for start in range(0, n, params.batch_size):
                 v0 = data[order[start : start + params.batch_size]]
-                ph0 = self.hidden_probs(v0)
-                h = (rng.random(ph0.shape) < ph0).astype(np.float64)
-                for _ in range(params.cd_steps):
-                    pv = self.visible_probs(h)
-                    v = (rng.random(pv.shape) < pv).astype(np.float64)
-                    ph = self.hidden_probs(v)
-                    h = (rng.random(ph.shape) < ph).astype(np.float64)
                 m = v0.shape[0]
+                u = uniforms(rng, minibatch_draws(m, nv, nh, k))
+                pos = m * nh
+                ph0 = self.hidden_probs(v0)
+                h = (u[:pos].reshape(m, nh) < ph0).astype(np.float64)
+                for step in range(k):
+                    pv = self.visible_probs(h)
+                    v = (u[pos : pos + m * nv].reshape(m, nv) < pv).astype(np.float64)
+                    pos += m * nv
+                    ph = self.hidden_probs(v)
+                    if step < k - 1:
+                        h = (u[pos : pos + m * nh].reshape(m, nh) < ph).astype(np.float64)
+                        pos += m * nh
                 grad_w = (v0.T @ ph0 - v.T @ ph) / m - params.weight_decay * self.W
                 vel_w = params.momentum * vel_w + params.learning_rate * grad_w
                 vel_b = params.momentum * vel_b + params.learning_rate * (v0 - v).mean(axis=0)
@@ -153,75 +154,116 @@ def _visible_bias(data: np.ndarray) -> np.ndarray:
     return np.log(p) - np.log1p(-p)
 
 
-class _Stream:
-    """One RBM's generator, consumed exactly as the reference's loop consumes it. The reference
-    draws a last hidden sample in each CD-k chain that no update reads; this skips it with PCG64's
-    ``advance`` and keeps the buffered 32-bit half that the next permutation reads."""
+def minibatch_draws(m: int, nv: int, nh: int, k: int) -> int:
+    """Uniforms one CD-k minibatch of ``m`` samples reads: h₀, then per step v and (but for the
+    last step, whose hidden sample no update reads) h."""
+    return m * nh + k * m * nv + (k - 1) * m * nh
 
-    def __init__(self, rng: np.random.Generator):
-        self.rng, self.bg = rng, rng.bit_generator
-        self._buffer: tuple | None = None
 
-    def permutation(self, n: int) -> np.ndarray:
-        if self._buffer is not None:  # advance() dropped the buffered half: put it back
-            st = dict(self.bg.state)
-            st["has_uint32"], st["uinteger"] = self._buffer
-            self.bg.state = st
-        order = self.rng.permutation(n)
-        now = self.bg.state
-        self._buffer = (now["has_uint32"], now["uinteger"]) if "has_uint32" in now else None
-        return order
+def _raw(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` 32-bit words from ``rng``'s bit generator, two per 64-bit draw (⌈n/2⌉ draws)."""
+    return rng.bit_generator.random_raw((n + 1) // 2).view(np.uint32)[:n]
 
-    def skip(self, k: int) -> None:
-        if self._buffer is not None and hasattr(self.bg, "advance"):
-            self.bg.advance(k)
-        else:
-            self.bg.random_raw(k)
 
-    def finish(self) -> None:
-        self.permutation(0)  # restores the buffer; an empty permutation draws nothing
+def uniforms(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` uniforms on [0, 1) with 24 bits each (exact in float32 and float64), from 32-bit
+    words of the bit generator: a unit is on when its uniform is below its probability."""
+    return (_raw(rng, n) >> 8) * 2.0**-24
 
 
 @njit
-def _binary_product(V, W, c, out):
-    """out[s] = V[s] @ W[s] + c[s] for a binary V (a minibatch of visible units): each row sums
-    the rows of W its units select, so the one-hot data cost ~1/10 of a dense product."""
-    S, m, nv = V.shape
-    nh = W.shape[2]
+def _add_rows(A, s, idx, n, out, o, sign):
+    """out[s, o] += sign · Σ_{t < n} A[s, idx[t]], four rows per pass over the output row."""
+    nh = out.shape[2]
+    g = 0
+    while g + 4 <= n:
+        a, b, c, d = idx[g], idx[g + 1], idx[g + 2], idx[g + 3]
+        for q in range(nh):
+            out[s, o, q] += sign * ((A[s, a, q] + A[s, b, q]) + (A[s, c, q] + A[s, d, q]))
+        g += 4
+    while g < n:
+        a = idx[g]
+        for q in range(nh):
+            out[s, o, q] += sign * A[s, a, q]
+        g += 1
+
+
+@njit
+def _hidden_half(V, rows, W, c, out):
+    """out[s, r] = (c[s] + V[s, rows[s, r]] @ W[s]) / 2 for binary (0/1) V: each row adds up the
+    rows of W its active units select (one-hot data: ~1/8 of a dense product)."""
+    S, m = rows.shape
+    nv, nh = W.shape[1], W.shape[2]
+    idx = np.empty(nv, dtype=np.int64)
+    one = out.dtype.type(1.0)
     for s in range(S):
         for r in range(m):
-            for k in range(nh):
-                out[s, r, k] = c[s, 0, k]
+            i, n = rows[s, r], 0
             for j in range(nv):
-                x = V[s, r, j]
-                if x != 0.0:
-                    for k in range(nh):
-                        out[s, r, k] += x * W[s, j, k]
+                if V[s, i, j] != 0.0:
+                    idx[n] = j
+                    n += 1
+            for q in range(nh):
+                out[s, r, q] = c[s, q]
+            _add_rows(W, s, idx, n, out, r, one)
+            for q in range(nh):
+                out[s, r, q] *= 0.5
     return out
 
 
 @njit
-def _momentum_step(v0, ph0, v, ph, W, vW, mom, scale, decay):
-    """vW ← mom·vW − decay·W + scale·(v0ᵀph0 − vᵀph), then W ← W + vW, reading only the
-    active visible units of the binary v0 and v; one visible row of vW at a time, so the row
-    stays in cache while its samples are added."""
-    S, m, nv = v0.shape
-    nh = W.shape[2]
+def _sample(t, raw, pos, value, out):
+    """out = value where u < p else 0, for p = (1 + t) / 2 given as t = tanh(x / 2) and the
+    24-bit uniforms u of raw[s, pos:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
+    S, m, n = t.shape
     for s in range(S):
+        for r in range(m):
+            base = pos + r * n
+            for q in range(n):
+                u = np.float32(raw[s, base + q] >> np.uint32(8))  # 24 bits: exact
+                w = u * np.float32(2.0**-23) - np.float32(1.0)
+                out[s, r, q] = value if w < t[s, r, q] else 0.0
+    return out
+
+
+@njit
+def _update(V0, rows, p0, v, p, W, vW, b, vb, c, vc, mom, scale, decay):
+    """Momentum CD step: vW ← mom·vW − decay·W + scale·(v₀ᵀp₀ − vᵀp), vb, vc alike (no decay);
+    then W, b, c += their velocities. ``p0``, ``p`` arrive as tanh(x / 2) and are turned into
+    probabilities (times ``scale``) in place; the products add up the rows of p₀ and p that the
+    active units of the binary (0/1) v₀ and v select."""
+    S, m = rows.shape
+    nv, nh = W.shape[1], W.shape[2]
+    pos, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    one = W.dtype.type(1.0)
+    half = W.dtype.type(0.5) * scale
+    for s in range(S):
+        for q in range(nh):
+            vc[s, q] *= mom
+        for r in range(m):
+            for q in range(nh):
+                p0[s, r, q] = half + half * p0[s, r, q]
+                p[s, r, q] = half + half * p[s, r, q]
+                vc[s, q] += p0[s, r, q] - p[s, r, q]
         for j in range(nv):
-            for k in range(nh):
-                vW[s, j, k] = mom * vW[s, j, k] - decay * W[s, j, k]
+            n_pos, n_neg = 0, 0
             for r in range(m):
-                if v0[s, r, j] != 0.0:
-                    g = scale * v0[s, r, j]
-                    for k in range(nh):
-                        vW[s, j, k] += g * ph0[s, r, k]
+                if V0[s, rows[s, r], j] != 0.0:
+                    pos[n_pos] = r
+                    n_pos += 1
                 if v[s, r, j] != 0.0:
-                    g = scale * v[s, r, j]
-                    for k in range(nh):
-                        vW[s, j, k] -= g * ph[s, r, k]
-            for k in range(nh):
-                W[s, j, k] += vW[s, j, k]
+                    neg[n_neg] = r
+                    n_neg += 1
+            for q in range(nh):
+                vW[s, j, q] = mom * vW[s, j, q] - decay * W[s, j, q]
+            _add_rows(p0, s, pos, n_pos, vW, j, one)
+            _add_rows(p, s, neg, n_neg, vW, j, -one)
+            for q in range(nh):
+                W[s, j, q] += vW[s, j, q]
+            vb[s, j] = mom * vb[s, j] + scale * (n_pos - n_neg)
+            b[s, j] += vb[s, j]
+        for q in range(nh):
+            c[s, q] += vc[s, q]
 
 
 def fit_batched(
@@ -232,57 +274,50 @@ def fit_batched(
     dtype: type[np.floating] = np.float32,
 ) -> list[RBM]:
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
-    with generator ``rngs[i]``: the same initial weights, minibatch orders, CD-k chains and
-    momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``. The products with binary
-    visible units (the data, the reconstructions) add up the rows they select; the one with the
-    dense hidden sample is a BLAS product."""
+    with generator ``rngs[i]``: the same initial weights, minibatch orders, uniforms, CD-k chains
+    and momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, in float32. Sigmoids as
+    tanh(x/2) (numpy's vectorised tanh); the products with binary visible units (the data, the
+    reconstructions) add up the rows they select; the one with the dense hidden sample is BLAS."""
     S, n, nv = data.shape
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
-    lr, mom, wd = params.learning_rate, params.momentum, params.weight_decay
-    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(dtype)
-    b = _visible_bias(data).astype(dtype)[:, None, :]  # (S, 1, nv)
-    c = np.zeros((S, 1, nh), dtype=dtype)
+    dt = np.dtype(dtype).type
+    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(dt)
+    b = _visible_bias(data).astype(dt)  # (S, nv)
+    c = np.zeros((S, nh), dtype=dt)
     vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
-    X = np.asarray(data, dtype=dtype)
-    streams = [_Stream(r) for r in rngs]
-    rows = np.arange(S)[:, None]
-    n_draw = bs * nh + (k - 1) * bs * (nv + nh) + bs * nv  # all but the unread last sample
-    U = np.empty((S, n_draw))
-    f_mom, f_decay = dtype(mom), dtype(lr * wd)
+    X = np.ascontiguousarray(data, dtype=dt)
+    raw = np.empty((S, minibatch_draws(bs, nv, nh, k)), dtype=np.uint32)
+    T0, T, H = (np.empty((S, bs, nh), dt) for _ in range(3))
+    V, PV = np.empty((S, bs, nv), dt), np.empty((S, bs, nv), dt)
+    own_rows = np.tile(np.arange(bs), (S, 1))  # a minibatch's own rows, for v
+    Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
+    mom, decay = dt(params.momentum), dt(params.learning_rate * params.weight_decay)
+    half, one = dt(0.5), dt(1.0)
     for _ in range(params.epochs):
-        orders = np.stack([st.permutation(n) for st in streams])
+        orders = np.stack([r.permutation(n) for r in rngs])
         for start in range(0, n, bs):
             m = min(bs, n - start)
-            draw = m * nh + (k - 1) * m * (nv + nh) + m * nv
-            for i, st in enumerate(streams):
-                st.rng.random(out=U[i, :draw])
-                st.skip(m * nh)
-            v0 = X[rows, orders[:, start : start + m]]  # (S, m, nv)
-            ph0 = _sigmoid_(_binary_product(v0, W, c, np.empty((S, m, nh), dtype)))
-            pos = 0
-            h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph0).astype(dtype)
-            pos += m * nh
-            Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
+            t0, t, h, v, pv = T0[:, :m], T[:, :m], H[:, :m], V[:, :m], PV[:, :m]
+            draws = minibatch_draws(m, nv, nh, k)
+            for i, r in enumerate(rngs):
+                raw[i, :draws] = _raw(r, draws)
+            rows = orders[:, start : start + m]
+            np.tanh(_hidden_half(X, rows, W, c, t0), out=t0)  # t = tanh(x/2): p = (1 + t)/2
+            _sample(t0, raw, 0, half, h)  # h/2, so that h/2 @ Wᵀ is x/2
+            pos = m * nh
             for step in range(k):
-                pv = np.matmul(h, Wt)  # h is dense: BLAS
-                pv += b
-                pv = _sigmoid_(pv)
-                v = (U[:, pos : pos + m * nv].reshape(S, m, nv) < pv).astype(dtype)
+                np.matmul(h, Wt, out=pv)
+                pv += half * b[:, None, :]
+                np.tanh(pv, out=pv)
+                _sample(pv, raw, pos, one, v)
                 pos += m * nv
-                ph = _sigmoid_(_binary_product(v, W, c, np.empty((S, m, nh), dtype)))
+                np.tanh(_hidden_half(v, own_rows[:, :m], W, c, t), out=t)
                 if step < k - 1:
-                    h = (U[:, pos : pos + m * nh].reshape(S, m, nh) < ph).astype(dtype)
+                    _sample(t, raw, pos, half, h)
                     pos += m * nh
-            vb *= mom
-            vb += (lr / m) * (v0.sum(axis=1, keepdims=True) - v.sum(axis=1, keepdims=True))
-            vc *= mom
-            vc += (lr / m) * (ph0.sum(axis=1, keepdims=True) - ph.sum(axis=1, keepdims=True))
-            _momentum_step(v0, ph0, v, ph, W, vW, f_mom, dtype(lr / m), f_decay)
-            b += vb
-            c += vc
-    for st in streams:
-        st.finish()
-    return [RBM.from_arrays(W[i], b[i, 0], c[i, 0]) for i in range(S)]
+            _update(X, rows, t0, v, t, W, vW, b, vb, c, vc, mom, dt(params.learning_rate / m),
+                    decay)  # fmt: skip
+    return [RBM.from_arrays(W[i], b[i], c[i]) for i in range(S)]
 
 
 def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
