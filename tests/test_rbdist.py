@@ -151,7 +151,9 @@ def test_cd_k_with_several_steps_trains(sources):
 # -- batched against reference ------------------------------------------------------------------
 #: Batched (float32) and reference (float64) reconstruction errors agree to this relative
 #: tolerance; a sampled unit can flip where a uniform lies within float32 rounding of its
-#: probability, after which the two trainings drift apart slightly (measured ≤ 1.3e-3).
+#: probability, after which the two trainings drift apart slightly (measured ≤ 2.2e-3 on these
+#: cases; ≤ 1.7e-2 with the paper's 5,000 fire samples and 100 or 500 hidden units, where the
+#: source chosen was the same on every task tried).
 BATCHED_RTOL = 1e-2
 
 

@@ -206,7 +206,9 @@ def test_cli_study_end_to_end(tmp_path, capsys):
         str(js),
     ]
     assert main(argv) == 0
-    assert f"logs in {out}" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert f"logs in {out}" in captured.out
+    assert "synthetic participants: 3/3 runs (100 %)" in captured.err  # a line, not a bar
     assert sorted(p.name for p in out.glob("*.jsonl")) == ["PA01.jsonl", "PQ01.jsonl", "SQ01.jsonl"]
     doc = json.loads(js.read_text())
     assert doc["participants"] == 3

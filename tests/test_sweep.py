@@ -314,8 +314,11 @@ def test_cli_sweep_comm_end_to_end(lib_file, tmp_path, capsys):
         "--plot",
         str(png),
     ]
-    assert main(argv) == 0
-    out = capsys.readouterr().out
+    assert main([*argv, "--jobs", "1"]) == 0
+    captured = capsys.readouterr()
+    out = captured.out
+    # stderr is no terminal here: the progress is a line (what, done/total, elapsed), not a bar
+    assert "sweep random: 1/1 runs (100 %)" in captured.err and "done" in captured.err
     assert "threshold sweep, random partner (1 runs)" in out
     assert "Table 1: random partner" in out
     assert f"wrote {js}" in out and f"wrote {png}" in out

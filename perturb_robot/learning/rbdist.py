@@ -150,7 +150,7 @@ class RBM:
 
 def _visible_bias(data: np.ndarray) -> np.ndarray:
     """The reference's initial visible bias: the log-odds of each unit's mean (clipped)."""
-    p = np.clip(data.mean(axis=-2), 1e-3, 1 - 1e-3)
+    p = np.clip(data.mean(axis=-2, dtype=np.float64), 1e-3, 1 - 1e-3)
     return np.log(p) - np.log1p(-p)
 
 
@@ -199,10 +199,9 @@ def _hidden_half(V, rows, W, c, out):
     for s in range(S):
         for r in range(m):
             i, n = rows[s, r], 0
-            for j in range(nv):
-                if V[s, i, j] != 0.0:
-                    idx[n] = j
-                    n += 1
+            for j in range(nv):  # the active units, without a branch to mispredict
+                idx[n] = j
+                n += V[s, i, j] != 0.0
             for q in range(nh):
                 out[s, r, q] = c[s, q]
             _add_rows(W, s, idx, n, out, r, one)
@@ -234,7 +233,8 @@ def _update(V0, rows, p0, v, p, W, vW, b, vb, c, vc, mom, scale, decay):
     active units of the binary (0/1) v₀ and v select."""
     S, m = rows.shape
     nv, nh = W.shape[1], W.shape[2]
-    pos, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    pos, neg = np.empty((nv, m), dtype=np.int64), np.empty((nv, m), dtype=np.int64)
+    n_pos, n_neg = np.empty(nv, dtype=np.int64), np.empty(nv, dtype=np.int64)
     one = W.dtype.type(1.0)
     half = W.dtype.type(0.5) * scale
     for s in range(S):
@@ -245,22 +245,23 @@ def _update(V0, rows, p0, v, p, W, vW, b, vb, c, vc, mom, scale, decay):
                 p0[s, r, q] = half + half * p0[s, r, q]
                 p[s, r, q] = half + half * p[s, r, q]
                 vc[s, q] += p0[s, r, q] - p[s, r, q]
+        n_pos[:] = 0
+        n_neg[:] = 0
+        for r in range(m):  # per unit, the rows where it is on (row-major, branch-free)
+            i = rows[s, r]
+            for j in range(nv):
+                pos[j, n_pos[j]] = r
+                n_pos[j] += V0[s, i, j] != 0.0
+                neg[j, n_neg[j]] = r
+                n_neg[j] += v[s, r, j] != 0.0
         for j in range(nv):
-            n_pos, n_neg = 0, 0
-            for r in range(m):
-                if V0[s, rows[s, r], j] != 0.0:
-                    pos[n_pos] = r
-                    n_pos += 1
-                if v[s, r, j] != 0.0:
-                    neg[n_neg] = r
-                    n_neg += 1
             for q in range(nh):
                 vW[s, j, q] = mom * vW[s, j, q] - decay * W[s, j, q]
-            _add_rows(p0, s, pos, n_pos, vW, j, one)
-            _add_rows(p, s, neg, n_neg, vW, j, -one)
+            _add_rows(p0, s, pos[j], n_pos[j], vW, j, one)
+            _add_rows(p, s, neg[j], n_neg[j], vW, j, -one)
             for q in range(nh):
                 W[s, j, q] += vW[s, j, q]
-            vb[s, j] = mom * vb[s, j] + scale * (n_pos - n_neg)
+            vb[s, j] = mom * vb[s, j] + scale * (n_pos[j] - n_neg[j])
             b[s, j] += vb[s, j]
         for q in range(nh):
             c[s, q] += vc[s, q]
@@ -414,7 +415,10 @@ def train_source_rbms(
     rngs = [np.random.default_rng(int(seeds[2 * i + 1])) for i in range(len(sources))]
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if method == "batched":
-            return fit_batched(np.stack(datas), n_hidden, rbm, rngs)
+            X = np.empty((len(datas), *datas[0].shape), dtype=np.float32)
+            for i, d in enumerate(datas):
+                X[i] = d  # binary: exact in float32
+            return fit_batched(X, n_hidden, rbm, rngs)
         return [
             RBM(d.shape[1], n_hidden, r, rbm.init_scale).fit(d, rbm, r)
             for d, r in zip(datas, rngs, strict=True)
