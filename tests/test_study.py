@@ -216,3 +216,19 @@ def test_cli_study_end_to_end(tmp_path, capsys):
     assert header["config"]["colearning"]["offline_episodes"] == 100_000
     assert main(argv) == 2  # the logs exist now
     assert "exists" in capsys.readouterr().err
+
+
+def test_each_participant_is_saved_whole_and_never_over_a_file(tmp_path):
+    from perturb_robot.experiments.study import _save
+
+    _save(tmp_path, {"PA01.jsonl": b"log\n", "PA01.jsonl.robot.npz": b"ckpt"})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["PA01.jsonl", "PA01.jsonl.robot.npz"]
+    assert (tmp_path / "PA01.jsonl").read_bytes() == b"log\n"
+    with pytest.raises(InvalidParameterError, match=r"PA01\.jsonl exists"):
+        _save(tmp_path, {"PA01.jsonl": b"other\n"})
+    assert (tmp_path / "PA01.jsonl").read_bytes() == b"log\n"
+    assert not list(tmp_path.glob("*.part"))
+    (tmp_path / "PQ01.jsonl.part").write_bytes(b"half")
+    with pytest.raises(InvalidParameterError, match=r"PQ01\.jsonl\.part is left"):
+        _save(tmp_path, {"PQ01.jsonl": b"log\n"})
+    assert not (tmp_path / "PQ01.jsonl").exists()

@@ -43,18 +43,32 @@ def _run_one(base: tuple, job: tuple) -> dict[str, bytes]:
 
 
 def _save(out: Path, files: dict[str, bytes]) -> None:
-    """Write one participant's files; never over an existing file."""
+    """Write one participant's files, each whole or not at all (a ``.part`` file, synced, then
+    linked in place: a link never replaces an existing file)."""
     for name, data in files.items():
-        path = out / name
+        path, part = out / name, out / f"{name}.part"
+        exists = InvalidParameterError(
+            f"{path} exists: choose another --out or remove the old logs"
+        )
         try:
-            with open(path, "xb") as f:
+            with open(part, "xb") as f:
                 f.write(data)
                 f.flush()
                 os.fsync(f.fileno())
         except FileExistsError:
             raise InvalidParameterError(
-                f"{path} exists: choose another --out or remove the old logs"
+                f"{part} is left from an interrupted study: remove it, or choose another --out"
             ) from None
+        try:
+            os.link(part, path)
+        except FileExistsError:
+            raise exists from None
+        except OSError:  # a file system without hard links: refuse if taken, else rename
+            if path.exists():
+                raise exists from None
+            os.rename(part, path)
+        finally:
+            part.unlink(missing_ok=True)
 
 
 def run_study(
