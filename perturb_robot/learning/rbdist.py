@@ -189,22 +189,48 @@ def _add_rows(A, s, idx, n, out, o, sign):
 
 
 @njit
-def _hidden_half(V, rows, W, c, out):
-    """out[s, r] = (c[s] + V[s, rows[s, r]] @ W[s]) / 2 for binary (0/1) V: each row adds up the
-    rows of W its active units select (one-hot data: ~1/8 of a dense product)."""
+def _actives(V, act, cnt):
+    """act[s, i, :cnt[s, i]]: the units on in the binary (0/1) row V[s, i], in order (``act``
+    has a spare last column: the lists are written without a branch to mispredict)."""
+    S, N, nv = V.shape
+    for s in range(S):
+        for i in range(N):
+            n = 0
+            for j in range(nv):
+                act[s, i, n] = j
+                n += V[s, i, j] != 0.0
+            cnt[s, i] = n
+
+
+@njit
+def _sample_actives(t, raw, pos, act, cnt):
+    """The visible sample (a unit is on where 2u − 1 < t, as :func:`_sample`), kept only as its
+    active-unit lists."""
+    S, m, nv = t.shape
+    for s in range(S):
+        for r in range(m):
+            base, n = pos + r * nv, 0
+            for j in range(nv):
+                u = np.float32(raw[s, base + j] >> np.uint32(8))
+                act[s, r, n] = j
+                n += u * np.float32(2.0**-23) - np.float32(1.0) < t[s, r, j]
+            cnt[s, r] = n
+
+
+@njit
+def _hidden_half(act, cnt, rows, W, c, out):
+    """out[s, r] = (c[s] + v @ W[s]) / 2 for the binary v whose active units are
+    act[s, i, :cnt[s, i]], i = rows[s, r]: the sum of the rows of W they select (one-hot data:
+    ~1/8 of a dense product)."""
     S, m = rows.shape
-    nv, nh = W.shape[1], W.shape[2]
-    idx = np.empty(nv, dtype=np.int64)
+    nh = W.shape[2]
     one = out.dtype.type(1.0)
     for s in range(S):
         for r in range(m):
-            i, n = rows[s, r], 0
-            for j in range(nv):  # the active units, without a branch to mispredict
-                idx[n] = j
-                n += V[s, i, j] != 0.0
+            i = rows[s, r]
             for q in range(nh):
                 out[s, r, q] = c[s, q]
-            _add_rows(W, s, idx, n, out, r, one)
+            _add_rows(W, s, act[s, i], cnt[s, i], out, r, one)
             for q in range(nh):
                 out[s, r, q] *= 0.5
     return out
@@ -226,11 +252,12 @@ def _sample(t, raw, pos, value, out):
 
 
 @njit
-def _update(V0, rows, p0, v, p, W, vW, b, vb, c, vc, mom, scale, decay):
+def _update(act0, cnt0, rows, act, cnt, p0, p, W, vW, b, vb, c, vc, mom, scale, decay):
     """Momentum CD step: vW ← mom·vW − decay·W + scale·(v₀ᵀp₀ − vᵀp), vb, vc alike (no decay);
-    then W, b, c += their velocities. ``p0``, ``p`` arrive as tanh(x / 2) and are turned into
-    probabilities (times ``scale``) in place; the products add up the rows of p₀ and p that the
-    active units of the binary (0/1) v₀ and v select."""
+    then W, b, c += their velocities. v₀ (the data rows ``rows``) and v (the minibatch's own
+    rows) come as active-unit lists; ``p0``, ``p`` arrive as tanh(x / 2) and are turned into
+    probabilities (times ``scale``) in place; each row of the gradient sums the rows of p₀ and
+    p where its unit is on."""
     S, m = rows.shape
     nv, nh = W.shape[1], W.shape[2]
     pos, neg = np.empty((nv, m), dtype=np.int64), np.empty((nv, m), dtype=np.int64)
@@ -247,13 +274,16 @@ def _update(V0, rows, p0, v, p, W, vW, b, vb, c, vc, mom, scale, decay):
                 vc[s, q] += p0[s, r, q] - p[s, r, q]
         n_pos[:] = 0
         n_neg[:] = 0
-        for r in range(m):  # per unit, the rows where it is on (row-major, branch-free)
+        for r in range(m):  # per unit, the rows where it is on
             i = rows[s, r]
-            for j in range(nv):
+            for t in range(cnt0[s, i]):
+                j = act0[s, i, t]
                 pos[j, n_pos[j]] = r
-                n_pos[j] += V0[s, i, j] != 0.0
+                n_pos[j] += 1
+            for t in range(cnt[s, r]):
+                j = act[s, r, t]
                 neg[j, n_neg[j]] = r
-                n_neg[j] += v[s, r, j] != 0.0
+                n_neg[j] += 1
         for j in range(nv):
             for q in range(nh):
                 vW[s, j, q] = mom * vW[s, j, q] - decay * W[s, j, q]
@@ -277,8 +307,9 @@ def fit_batched(
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
     with generator ``rngs[i]``: the same initial weights, minibatch orders, uniforms, CD-k chains
     and momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, in float32. Sigmoids as
-    tanh(x/2) (numpy's vectorised tanh); the products with binary visible units (the data, the
-    reconstructions) add up the rows they select; the one with the dense hidden sample is BLAS."""
+    tanh(x/2) (numpy's vectorised tanh); the binary visible vectors (the data, the
+    reconstructions) are kept as lists of their active units, and their products add up the rows
+    those select; the product with the dense hidden sample is BLAS."""
     S, n, nv = data.shape
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
     dt = np.dtype(dtype).type
@@ -287,37 +318,44 @@ def fit_batched(
     c = np.zeros((S, nh), dtype=dt)
     vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
     X = np.ascontiguousarray(data, dtype=dt)
+    if not np.all((X == 0) | (X == 1)):
+        raise InvalidParameterError("RBDist samples must be binary (0/1) codes")
+    kmax = int((X != 0).sum(axis=2).max(initial=0))
+    act0 = np.empty((S, n, kmax + 1), dtype=np.int32)  # the data rows' active units
+    cnt0 = np.empty((S, n), dtype=np.int64)
+    _actives(X, act0, cnt0)
+    act, cnt = np.empty((S, bs, nv + 1), dtype=np.int32), np.empty((S, bs), dtype=np.int64)
     raw = np.empty((S, minibatch_draws(bs, nv, nh, k)), dtype=np.uint32)
     T0, T, H = (np.empty((S, bs, nh), dt) for _ in range(3))
-    V, PV = np.empty((S, bs, nv), dt), np.empty((S, bs, nv), dt)
+    PV = np.empty((S, bs, nv), dt)
     own_rows = np.tile(np.arange(bs), (S, 1))  # a minibatch's own rows, for v
     Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
     mom, decay = dt(params.momentum), dt(params.learning_rate * params.weight_decay)
-    half, one = dt(0.5), dt(1.0)
+    half = dt(0.5)
     for _ in range(params.epochs):
         orders = np.stack([r.permutation(n) for r in rngs])
         for start in range(0, n, bs):
             m = min(bs, n - start)
-            t0, t, h, v, pv = T0[:, :m], T[:, :m], H[:, :m], V[:, :m], PV[:, :m]
+            t0, t, h, pv = T0[:, :m], T[:, :m], H[:, :m], PV[:, :m]
             draws = minibatch_draws(m, nv, nh, k)
             for i, r in enumerate(rngs):
                 raw[i, :draws] = _raw(r, draws)
             rows = orders[:, start : start + m]
-            np.tanh(_hidden_half(X, rows, W, c, t0), out=t0)  # t = tanh(x/2): p = (1 + t)/2
+            np.tanh(_hidden_half(act0, cnt0, rows, W, c, t0), out=t0)  # t = tanh(x/2)
             _sample(t0, raw, 0, half, h)  # h/2, so that h/2 @ Wᵀ is x/2
             pos = m * nh
             for step in range(k):
                 np.matmul(h, Wt, out=pv)
                 pv += half * b[:, None, :]
                 np.tanh(pv, out=pv)
-                _sample(pv, raw, pos, one, v)
+                _sample_actives(pv, raw, pos, act, cnt)  # v, as its active units
                 pos += m * nv
-                np.tanh(_hidden_half(v, own_rows[:, :m], W, c, t), out=t)
+                np.tanh(_hidden_half(act, cnt, own_rows[:, :m], W, c, t), out=t)
                 if step < k - 1:
                     _sample(t, raw, pos, half, h)
                     pos += m * nh
-            _update(X, rows, t0, v, t, W, vW, b, vb, c, vc, mom, dt(params.learning_rate / m),
-                    decay)  # fmt: skip
+            _update(act0, cnt0, rows, act, cnt, t0, t, W, vW, b, vb, c, vc, mom,
+                    dt(params.learning_rate / m), decay)  # fmt: skip
     return [RBM.from_arrays(W[i], b[i], c[i]) for i in range(S)]
 
 
