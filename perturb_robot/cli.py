@@ -507,6 +507,7 @@ def _hardware_io(args: argparse.Namespace):
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:
+    from perturb_robot.errors import check_positive_int
     from perturb_robot.experiments.compare import default_sources
     from perturb_robot.experiments.sweep import (
         control_tables,
@@ -518,16 +519,21 @@ def cmd_sweep_comm(args: argparse.Namespace) -> int:
     from perturb_robot.learning import QLibrary, train_library
 
     _check_outputs(args, inputs=[args.library] if args.library else [])
+    check_positive_int("--jobs", args.jobs)  # before the library is trained
+    _connect_cluster(args)
     cfgs = [from_args(SweepConfig, args, partner=p) for p in args.partner]
     if args.library:
         lib = QLibrary.load(args.library, domain="fire")
     else:
         print("training the fire source library (400,000 episodes each)…", file=sys.stderr)
-        lib = train_library(default_sources("fire"), 400_000, seed=cfgs[0].seed)
+        sources = default_sources("fire")
+        tbar = _bar("training sources", len(sources))
+        lib = train_library(sources, 400_000, seed=cfgs[0].seed, progress=lambda _i: tbar.update(1))
+        tbar.close()
     docs = []
     for c in cfgs:
         bar = _bar(f"sweep {c.partner}", len(c.tasks) * c.runs)
-        docs.append(sweep_comm(c, lib, progress=bar.update))
+        docs.append(sweep_comm(c, lib, jobs=args.jobs, cluster=args.cluster, progress=bar.update))
         bar.close()
         print(format_sweep(docs[-1]))
     print(format_tables(docs))
@@ -548,6 +554,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                 f"{opt} {value!r} is where study writes its participants' logs ({out}): "
                 "write it outside --out, or under another name"
             )
+    _connect_cluster(args)
     cfg = _colearning(args)
     kw = {k: v for k, v in vars(cfg).items() if k != "condition"}
     n = args.participants * 3
@@ -559,6 +566,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         cfg_kw=kw,
         seed=args.seed,
         jobs=args.jobs,
+        cluster=args.cluster,
         progress=bar.update,
     )
     bar.close()
@@ -866,8 +874,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_options(sw, SweepConfig, skip={"partner"})
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
+    sw.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel runs (results identical to --jobs 1)",
+    )
     sw.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     sw.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    _cluster_arg(sw)
     sw.set_defaults(func=cmd_sweep_comm)
 
     st = sub.add_parser("study", help="§7–8 with synthetic participants, then the analysis")
@@ -879,10 +894,16 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
-    st.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel sessions")
+    st.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel participants (results identical to --jobs 1)",
+    )
     st.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     st.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
     add_options(st, CoLearningConfig)
+    _cluster_arg(st)
     st.set_defaults(func=cmd_study)
 
     de = sub.add_parser("demo", help="the main job: train, then a test task on the MuJoCo table")
