@@ -100,3 +100,12 @@ def test_bad_option_is_one_line_and_exit_2(argv, says, tmp_path):
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert says in lines[0]
     assert not list(tmp_path.iterdir())
+
+
+def test_sweep_initial_and_rbdist_source_reach_their_configs():
+    s = from_args(SweepConfig, _parse("sweep-comm", "--initial", "per_task"))
+    assert s.initial == "per_task"
+    c = from_args(CompareConfig, _parse("compare", "--rbdist-source", "trajectories"))
+    assert c.rbdist_source == "trajectories"
+    with pytest.raises(Exception, match="initial='first'"):
+        SweepConfig(initial="first")

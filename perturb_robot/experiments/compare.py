@@ -80,6 +80,7 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
             rbms[h] = train_source_rbms(
                 library.tasks, cfg.rbdist_samples, h, rbm=cfg.rbm,
                 horizon=cfg.params.horizon, seed=seeds[1 + i],
+                source_samples=cfg.rbdist_source, library=library.Q, params=cfg.params,
             )  # fmt: skip
             rbm_time[h] = time.perf_counter() - t0
     common: dict[str, Any] = {"start": cfg.start, "params": cfg.params}

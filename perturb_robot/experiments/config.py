@@ -11,6 +11,7 @@ from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.params import (
     RBDIST_HIDDEN,
     RBDIST_SAMPLES,
+    SOURCE_SAMPLES,
     TEST_EPISODES,
     TRAIN_EPISODES,
     QParams,
@@ -94,6 +95,11 @@ class CompareConfig:
         None, parse=int, default_text="5000 fire, 10000 grid",
         help="PRQL-RBDist: ⟨s, a, s'⟩ samples per task",
     )  # fmt: skip
+    rbdist_source: str = option(
+        "random", choices=SOURCE_SAMPLES,
+        help="PRQL-RBDist: each source's samples from random starts, or from its own learning "
+        "trajectories (§5: \"N samples from each training task\"; docs/readings.md)",
+    )  # fmt: skip
     algorithms: tuple[str, ...] = option(ALGORITHMS, many=True, choices=ALGORITHMS,
                                          help="the algorithms compared")  # fmt: skip
     seed: int = option(0, parse=parse_seed, help="random seed, an integer >= 0")
@@ -139,6 +145,7 @@ class CompareConfig:
         )
         _one_of("start", self.start, START_MODES)
         _one_of("eval_mode", self.eval_mode, EVAL_MODES)
+        _one_of("rbdist_source", self.rbdist_source, SOURCE_SAMPLES)
         for a in self.algorithms:
             if a not in ALGORITHMS:
                 raise InvalidParameterError(
@@ -181,6 +188,10 @@ class SweepConfig:
         help="AdaPT's episodes communicate with the partner, or the robot learns alone",
     )  # fmt: skip
     start: str = option("random", choices=START_MODES, help="where AdaPT's episodes start")
+    initial: str = option(
+        "single", choices=INITIAL_MODES,
+        help="the test tasks' initial states: one for all, or each task its own (§5.1)",
+    )  # fmt: skip
     seed: int = option(0, parse=parse_seed, help="random seed, an integer >= 0")
     protocol: ProtocolOptions = option(
         default_factory=ProtocolOptions, help="communication protocol (Fig. 9, §4)"
@@ -204,6 +215,7 @@ class SweepConfig:
         self.episodes = check_positive_int("episodes", self.episodes)
         self.thresholds = tuple(check_threshold("threshold", x) for x in self.thresholds)
         _one_of("learning", self.learning, LEARNING_MODES)
+        _one_of("initial", self.initial, INITIAL_MODES)
 
     def conditions(self) -> list[tuple[float, float]]:
         return [(a, b) for a in self.thresholds for b in self.thresholds]

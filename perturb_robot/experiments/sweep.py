@@ -75,7 +75,7 @@ def _sweep_run(shared: tuple, item: tuple[int, int]) -> tuple[list[float], float
     rule's). Its seeds come from (cfg.seed, ti, r) alone, so runs are independent items."""
     cfg, library = shared
     ti, r = item
-    task = FireTask(*cfg.tasks[ti])
+    task = FireTask(*cfg.tasks[ti], initial=cfg.initial)
     n, n_states = task.n_actions, task.n_states
     learn_seed = round_seed(cfg.seed, ti, r)
     play_seed = round_seed(cfg.seed, 1000 + ti, r)
@@ -139,7 +139,9 @@ def sweep_comm(
         mine = runs[ti * cfg.runs : (ti + 1) * cfg.runs]
         vals = np.array([v for v, _ in mine], dtype=float).reshape(cfg.runs, len(conds))
         adaptive = np.array([a if a is not None else 0.0 for _, a in mine], dtype=float)
-        out_tasks.append(_task_entry(FireTask(*key), key, vals, adaptive, conds, cfg, ti))
+        out_tasks.append(
+            _task_entry(FireTask(*key, initial=cfg.initial), key, vals, adaptive, conds, cfg, ti)
+        )
     cvs = [t["cv"] for t in out_tasks if t["cv"] is not None]
     cv_ses = [t["cv_se"] for t in out_tasks if t.get("cv_se") is not None]
     doc: dict[str, Any] = {
@@ -152,6 +154,7 @@ def sweep_comm(
             "episodes": cfg.episodes,
             "thresholds": list(cfg.thresholds),
             "start": cfg.start,
+            "initial": cfg.initial,
             "seed": cfg.seed,
             "sources": library.labels(),
             "learning": cfg.learning,

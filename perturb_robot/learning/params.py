@@ -66,6 +66,9 @@ TEST_EPISODES = {"fire": 2_000, "grid": 5_000}
 #: PRQL-RBDist: ⟨s, a, s'⟩ samples per task, and the hidden-unit counts compared.
 RBDIST_SAMPLES = {"fire": 5_000, "grid": 10_000}
 RBDIST_HIDDEN = (1, 5, 100, 500)
+#: Where a source RBM's samples come from: random starts under random joint actions, or the
+#: source's own ε-greedy learning trajectories (learning/rbdist.py).
+SOURCE_SAMPLES = ("random", "trajectories")
 
 
 @dataclass(frozen=True)

@@ -37,13 +37,12 @@ from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
 from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, epsilon_greedy, q_update
+from perturb_robot.learning.params import SOURCE_SAMPLES as SOURCE_SAMPLES
 from perturb_robot.learning.params import QParams, RBMParams, TransferParams
 from perturb_robot.learning.prql import PRQLResult, prql
 from perturb_robot.learning.q_learning import check_q
 
 METHODS = ("batched", "reference")
-#: Where a source RBM's samples come from (module docstring).
-SOURCE_SAMPLES = ("random", "trajectories")
 #: BLAS threads for RBDist: its products are small (a 50-row minibatch), so a second thread only
 #: adds contention — measured 5–10× slower than one thread on the shared 2-core machine.
 BLAS_THREADS = 1
