@@ -4,7 +4,9 @@ joint action the team takes (Fig. 9 run against a :class:`~perturb_robot.team.pa
 :func:`communicate` returns an :class:`Exchange`: the initiator, the typed messages in order, the
 final joint action, who decided it (``partner``; ``robot`` when Fig. 9 line 4 returns the robot's
 suggestion; ``robot-timeout`` when the partner gave no answer in time) and the Q-values the robot
-compared — everything a log record needs.
+compared — everything a log record needs, with the robot's joint values ``Q(s, ·, ·)`` the
+partner was shown (``q_values["joint"]``, row-major a_h · n + a_r: what a fitted partner is fitted
+on, :mod:`~perturb_robot.team.fitted`).
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ def communicate(
             if opts.suggestion_returned(isinstance(partner, SimulatedPartner)):  # line 4
                 ex = Exchange("robot", msgs, op.human_action, op.robot_action, "robot", False,
                               qv, th_used)  # fmt: skip
-                return ex
+                return _with_joint(ex, q)
             reply = partner.respond(turn, sugg)
             if reply is None:
                 ex = Exchange("robot", msgs, op.human_action, op.robot_action, "robot-timeout",
@@ -146,6 +148,12 @@ def communicate(
             ex = Exchange("human", msgs, a_h, rep.robot_action, "partner", False, qv, th_used)
     if not ex.timed_out:  # grade the partner's own choices, by the robot's values
         th.observe(q, ex.human_action, ex.robot_action)
+    return _with_joint(ex, q)
+
+
+def _with_joint(ex: Exchange, q: np.ndarray) -> Exchange:
+    """The joint values the partner saw, for the log (finite: Q-tables hold no infinities)."""
+    ex.q_values["joint"] = [float(x) for x in np.ravel(q)]
     return ex
 
 

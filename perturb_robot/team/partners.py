@@ -258,10 +258,24 @@ _CLASSES = {
 }
 
 
+#: A partner fitted to logs: ``fitted:PATH`` names its model file (:mod:`.fitted`).
+FITTED_PREFIX = "fitted:"
+
+
 def make_partner(kind: str, **kw) -> SimulatedPartner:
-    """A simulated partner by name (one of :data:`PARTNER_TYPES`)."""
+    """A simulated partner by name (one of :data:`PARTNER_TYPES`), or ``fitted:PATH``: the
+    partner fitted to logs by ``perturb-robot fit-partner`` (:mod:`perturb_robot.team.fitted`)."""
+    if isinstance(kind, str) and kind.startswith(FITTED_PREFIX):
+        from perturb_robot.team.fitted import load_partner
+
+        if kw:
+            raise InvalidParameterError(
+                f"partner {kind!r} takes no options ({', '.join(kw)}): its file holds the model"
+            )
+        return load_partner(kind[len(FITTED_PREFIX) :])
     if kind not in _CLASSES:
         raise InvalidParameterError(
-            f"unknown partner {kind!r}: expected one of {', '.join(PARTNER_TYPES)}"
+            f"unknown partner {kind!r}: expected one of {', '.join(PARTNER_TYPES)}, or "
+            f"{FITTED_PREFIX}PATH (a model from perturb-robot fit-partner)"
         )
     return _CLASSES[kind](**kw)
