@@ -20,11 +20,11 @@ from pathlib import Path
 
 from perturb_robot import __version__
 from perturb_robot.errors import PerturbRobotError
-from perturb_robot.experiments.config import CompareConfig, SweepConfig
+from perturb_robot.experiments.config import CompareConfig, FitConfig, SweepConfig
 from perturb_robot.options import add_options, from_args
 from perturb_robot.options import parse_seed as _seed
 from perturb_robot.team.config import CoLearningConfig
-from perturb_robot.vocabulary import DOMAINS, INITIAL_MODES
+from perturb_robot.vocabulary import DOMAINS, FITTED_PREFIX, INITIAL_MODES
 from perturb_robot.vocabulary import PARTNER_TYPES as PARTNER_CHOICES
 
 EXIT_USAGE = 2
@@ -33,6 +33,36 @@ EXIT_INTERRUPTED = 130
 
 #: --quick for session and study: fewer simulated episodes (a rehearsal, not a study).
 QUICK = {"offline_episodes": 100_000, "round_episodes": 50_000}
+
+
+PARTNER_METAVAR = "TYPE|fitted:P.json"
+
+
+def _partner(text: str) -> str:
+    """``--partner``: a simulated partner type, or ``fitted:P.json`` (the model checked now)."""
+    if text in PARTNER_CHOICES:
+        return text
+    if text.startswith(FITTED_PREFIX):
+        from perturb_robot.team.fitted import load_model
+
+        try:
+            load_model(text[len(FITTED_PREFIX) :])
+        except PerturbRobotError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+    raise argparse.ArgumentTypeError(
+        f"{text!r} is not a partner: expected one of {', '.join(PARTNER_CHOICES)}, or "
+        f"{FITTED_PREFIX}P.json (a model from perturb-robot fit-partner)"
+    )
+
+
+def _log_paths(logs: Sequence[str]) -> list[Path]:
+    """Log files, and the ``*.jsonl`` in each folder given."""
+    paths: list[Path] = []
+    for p in logs:
+        q = Path(p)
+        paths += sorted(q.glob("*.jsonl")) if q.is_dir() else [q]
+    return paths
 
 
 def _bar(desc: str, total: int, unit: str = "run"):
@@ -560,10 +590,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 def cmd_analyze(args: argparse.Namespace) -> int:
     from perturb_robot.experiments.analysis import analyze, format_analysis, plot_analysis
 
-    paths = []
-    for p in args.logs:
-        q = Path(p)
-        paths += sorted(q.glob("*.jsonl")) if q.is_dir() else [q]
+    paths = _log_paths(args.logs)
     _check_outputs(
         args,
         inputs=[*args.logs, *paths],
@@ -572,6 +599,25 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     result = analyze(paths)
     print(format_analysis(result))
     return _finish(args, result, plot_analysis)
+
+
+def cmd_fit_partner(args: argparse.Namespace) -> int:
+    from perturb_robot.experiments.partner_fit import fit_partner, fit_summary, format_fit
+
+    paths = _log_paths(args.logs)
+    _check_outputs(
+        args,
+        inputs=[*args.logs, *paths],
+        extra=[("--out", args.out, "json")],
+        hint=" (an option takes the word after it: put --out/--json PATH after the logs)",
+    )
+    cfg = from_args(FitConfig, args)
+    doc = fit_partner(paths, prior=cfg.prior)
+    print(format_fit(doc))
+    _write_json(args.out, doc)
+    print(f"use it as --partner {FITTED_PREFIX}{args.out}")
+    _write_json(args.json, fit_summary(doc, args.out))
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -801,8 +847,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument(
         "--partner",
-        choices=PARTNER_CHOICES,
-        help="replace the person with a simulated partner (a synthetic participant)",
+        type=_partner,
+        metavar=PARTNER_METAVAR,
+        help="replace the person with a simulated partner (a synthetic participant): "
+        f"{', '.join(PARTNER_CHOICES)}, or fitted:P.json from fit-partner",
     )
     se.add_argument("--log-dir", default="logs", metavar="DIR", help="where ID.jsonl is written")
     se.add_argument("--resume", action="store_true", help="continue an interrupted session")
@@ -854,8 +902,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--partner",
         nargs="+",
         default=["random"],
-        choices=PARTNER_CHOICES,
-        help="simulated partners, one sweep each (default: random)",
+        type=_partner,
+        metavar=PARTNER_METAVAR,
+        help="simulated partners, one sweep each: "
+        f"{', '.join(PARTNER_CHOICES)}, or fitted:P.json from fit-partner (default: random)",
     )
     add_options(sw, SweepConfig, skip={"partner"})
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
@@ -865,8 +915,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("study", help="§7–8 with synthetic participants, then the analysis")
     st.add_argument("--participants", type=int, default=12, help="per condition (paper: 12)")
-    st.add_argument("--partner", default="semi-rational", choices=PARTNER_CHOICES,
-                    help="the synthetic participants' decision rule")  # fmt: skip
+    st.add_argument("--partner", default="semi-rational", type=_partner, metavar=PARTNER_METAVAR,
+                    help="the synthetic participants' decision rule: "
+                    f"{', '.join(PARTNER_CHOICES)}, or fitted:P.json from fit-partner")  # fmt: skip
     st.add_argument("--out", default="out/study", metavar="DIR", help="where the logs go")
     st.add_argument("--quick", action="store_true", help="fewer simulated episodes")
     st.add_argument(
@@ -881,8 +932,9 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("demo", help="the main job: train, then a test task on the MuJoCo table")
     de.add_argument("--out", default="out/demo", metavar="DIR", help="where the video goes")
     de.add_argument("--task", default="9,2", metavar="W,D", help="the test task (default 9,2)")
-    de.add_argument("--partner", default="rational", choices=PARTNER_CHOICES,
-                    help="the simulated partner at the table")  # fmt: skip
+    de.add_argument("--partner", default="rational", type=_partner, metavar=PARTNER_METAVAR,
+                    help="the simulated partner at the table: "
+                    f"{', '.join(PARTNER_CHOICES)}, or fitted:P.json")  # fmt: skip
     de.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
@@ -932,6 +984,16 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
     an.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
     an.set_defaults(func=cmd_analyze)
+
+    fp = sub.add_parser(
+        "fit-partner", help="beyond the paper: a partner model fitted to session logs"
+    )
+    fp.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")
+    fp.add_argument("--out", required=True, metavar="P.json",
+                    help="the model; use it as --partner fitted:P.json")  # fmt: skip
+    fp.add_argument("--json", metavar="PATH", help="also write the fit's summary here, as JSON")
+    add_options(fp, FitConfig)
+    fp.set_defaults(func=cmd_fit_partner)
     return p
 
 

@@ -26,6 +26,8 @@ LIGHTS_PER_FIRE = 3
 CONDITIONS: tuple[str, ...] = ("perturbation-adapt", "perturbation-q", "procedural-q")
 #: §6.2.1's simulated partners, plus the softmax (Boltzmann) partner.
 PARTNER_TYPES: tuple[str, ...] = ("rational", "semi-rational", "random", "noisy-rational")
+#: ``fitted:PATH``: a partner fitted to logs (``perturb-robot fit-partner``), where a type may go.
+FITTED_PREFIX = "fitted:"
 
 #: The fire task (§5.1) and the collaborative GridWorld (§5.2).
 DOMAINS: tuple[str, ...] = ("fire", "grid")

@@ -207,3 +207,17 @@ class SweepConfig:
 
     def conditions(self) -> list[tuple[float, float]]:
         return [(a, b) for a in self.thresholds for b in self.thresholds]
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """``fit-partner``: the smoothing of a fitted partner's counts (perturb_robot.team.fitted)."""
+
+    prior: float = option(
+        1.0, help="pseudo-counts κ: each row's counts toward the pooled ranks, those toward uniform"
+    )
+
+    def __post_init__(self) -> None:
+        p = self.prior
+        if isinstance(p, bool) or not isinstance(p, int | float) or not p > 0 or p == float("inf"):
+            raise InvalidParameterError(f"prior={p!r}: expected a finite number > 0")

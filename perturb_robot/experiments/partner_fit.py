@@ -191,3 +191,20 @@ def format_fit(doc: dict) -> str:
             su = model.probs("open_suggest", m - 1)[1]
             lines.append(f"  m={m}: {p}  (n={n:g}; P(suggest | opens)={su:.2f})")
     return "\n".join(lines)
+
+
+def fit_summary(doc: dict, out: str | os.PathLike | None = None) -> dict:
+    """The fit's account for ``--json``: what it was fitted on and the smoothed probabilities of
+    each decision (rows with data), keyed by the number of feasible actions m (accept: rank k)."""
+    from perturb_robot.team.fitted import model_from_dict
+
+    model = model_from_dict(doc)
+    probs: dict[str, dict[str, list[float]]] = {}
+    for name, rows in model.counts.items():
+        probs[name] = {
+            str(i + 1 if name != "accept" else i): [float(x) for x in model.probs(name, i)]
+            for i, r in enumerate(rows)
+            if sum(r)
+        }
+    return {"model": None if out is None else os.fspath(out), "prior": model.prior,
+            **doc.get("fit", {}), "probabilities": probs}  # fmt: skip

@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
-from perturb_robot.team.partners import FITTED_PREFIX as FITTED_PREFIX
 from perturb_robot.team.partners import SimulatedPartner, Turn
 from perturb_robot.team.protocol import Message
+from perturb_robot.vocabulary import FITTED_PREFIX as FITTED_PREFIX
 
 #: The model file's ``schema`` and ``version``.
 FITTED_SCHEMA = "perturb-robot/fitted-partner"

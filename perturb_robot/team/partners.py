@@ -37,7 +37,7 @@ import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.team.protocol import Message
-from perturb_robot.vocabulary import PARTNER_TYPES
+from perturb_robot.vocabulary import FITTED_PREFIX, PARTNER_TYPES
 
 
 @dataclass
@@ -256,10 +256,6 @@ _CLASSES = {
     "random": RandomPartner,
     "noisy-rational": NoisyRationalPartner,
 }
-
-
-#: A partner fitted to logs: ``fitted:PATH`` names its model file (:mod:`.fitted`).
-FITTED_PREFIX = "fitted:"
 
 
 def make_partner(kind: str, **kw) -> SimulatedPartner:
