@@ -31,6 +31,7 @@ from perturb_robot.learning.kernels import (
 )
 from perturb_robot.learning.params import QParams, TransferParams
 from perturb_robot.resources import episode_buffer
+from perturb_robot.team.fitted import FittedPartner
 from perturb_robot.team.partners import (
     NoisyRationalPartner,
     RandomPartner,
@@ -45,10 +46,14 @@ from perturb_robot.team.protocol import (
     max_local,
 )
 
-PARTNER_CODES = {"rational": 0, "semi-rational": 1, "random": 2, "noisy-rational": 3}
+PARTNER_CODES = {"rational": 0, "semi-rational": 1, "random": 2, "noisy-rational": 3, "fitted": 4}
+FITTED = 4
+#: Where a fitted partner's tables start in its vector (FittedPartner.tables, after the five).
+F_OFF = 5
 #: No partner: the robot picks the joint action itself (Update-QValues line 6).
 SELF = -1
-# Partner parameter vector: [code, p_suggest, top, p_accept (-1: from the choice rule), beta]
+# Partner parameter vector: [code, p_suggest, top, p_accept (-1: from the choice rule), beta],
+# then for a fitted partner its tables (:func:`_f_suggest` ... read them)
 # Threshold vector: [adaptive?, eps_sugg, eps_acc, eps_max, scale, rate]
 # Options vector: [local value (index in LOCAL_VALUES), prior κ, line 4 returned?, keep on reject?]
 LOCAL_MAX, LOCAL_EXPECTED, LOCAL_STORED = range(3)
@@ -64,6 +69,8 @@ def partner_vector(partner: SimulatedPartner) -> np.ndarray:
         v[3] = partner.p_accept
     if isinstance(partner, NoisyRationalPartner):
         v[4] = partner.beta
+    if isinstance(partner, FittedPartner):
+        v = np.concatenate([v, partner.tables()])
     return v
 
 
@@ -162,6 +169,51 @@ def _softmax_pick(vals, beta):
     return p.shape[0] - 1
 
 
+# -- a fitted partner's tables (layout: FittedPartner.tables) ----------------------------------
+@njit
+def _f_suggest(pv, n, nf):
+    return pv[F_OFF + nf - 1]
+
+
+@njit
+def _f_choose(pv, n, nf, k):
+    return pv[F_OFF + n + (nf - 1) * n + k]
+
+
+@njit
+def _f_pair(pv, n, nf, k):
+    return pv[F_OFF + n + n * n + (nf - 1) * n * n + k]
+
+
+@njit
+def _f_accept(pv, n, k):
+    return pv[F_OFF + n + n * n + n * n * n + k]
+
+
+@njit
+def _draw_rank(p, m):
+    """A rank 0..m−1 drawn with the probabilities ``p[:m]``."""
+    u = np.random.random()
+    acc = 0.0
+    for k in range(m):
+        acc += p[k]
+        if u < acc:
+            return k
+    return m - 1
+
+
+@njit
+def _fitted_pick(pv, vals, n, nf, exclude):
+    """Index into ``vals`` drawn by the fitted choose probabilities of its ranks (never
+    ``exclude``, renormalized, when ``exclude`` >= 0)."""
+    order = np.argsort(-vals, kind="mergesort")
+    p = np.empty(nf)
+    for k in range(nf):
+        p[k] = 0.0 if order[k] == exclude else _f_choose(pv, n, nf, k)
+    p /= p.sum()
+    return order[_draw_rank(p, nf)]
+
+
 @njit
 def partner_pick(pv, Q, s, n, a_r, feas, nf):
     """The partner's a_h given the robot's a_r (its choice rule)."""
@@ -175,6 +227,8 @@ def partner_pick(pv, Q, s, n, a_r, feas, nf):
         vals[k] = Q[s, feas[k] * n + a_r]
     if code == 1:
         return feas[_rank_pick(vals, int(pv[2]))]
+    if code == FITTED:
+        return feas[_fitted_pick(pv, vals, n, nf, -1)]
     return feas[_softmax_pick(vals, pv[4])]
 
 
@@ -203,6 +257,12 @@ def partner_pair(pv, Q, s, n, feas, nf):
                 pick -= 1
     if code == 1:
         i = _rank_pick(vals, int(pv[2]))
+    elif code == FITTED:
+        order = np.argsort(-vals, kind="mergesort")
+        p = np.empty(m)
+        for k in range(m):
+            p[k] = _f_pair(pv, n, nf, k)
+        i = order[_draw_rank(p, m)]
     else:
         i = _softmax_pick(vals, pv[4])
     return feas[i // nf], feas[i % nf]
@@ -243,6 +303,16 @@ def partner_respond(pv, Q, s, n, a_h, a_r, feas, nf):
         vals[k] = Q[s, feas[k] * n + a_r]
         if feas[k] == a_h:
             pos = k
+    if code == FITTED:  # accept by the rank of a*_h, else name a pick other than a*_h
+        if pos < 0:
+            return feas[_fitted_pick(pv, vals, n, nf, -1)]
+        order = np.argsort(-vals, kind="mergesort")
+        rank = 0
+        while order[rank] != pos:
+            rank += 1
+        if nf <= 1 or np.random.random() < _f_accept(pv, n, rank):
+            return -1
+        return feas[_fitted_pick(pv, vals, n, nf, pos)]
     if pos >= 0 and _in_top(vals, int(pv[2]), pos):
         return -1
     return partner_pick(pv, Q, s, n, a_r, feas, nf)
@@ -317,7 +387,8 @@ def communicate_k(robot_opens, Q, Qr, C, s, n, pv, eps_sugg, eps_acc, ov, feas, 
         return h * n + a_local, True
     a_h, a_r = partner_pair(pv, Q, s, n, feas, nf)
     br = best_response_k(Q, s, n, a_h, feas, nf)  # line 8
-    if np.random.random() >= pv[1]:  # an update: line 10
+    p_suggest = _f_suggest(pv, n, nf) if int(pv[0]) == FITTED else pv[1]
+    if np.random.random() >= p_suggest:  # an update: line 10
         return a_h * n + br, True
     if Q[s, a_h * n + br] - Q[s, a_h * n + a_r] > eps_acc:  # line 12
         return a_h * n + br, True
@@ -476,6 +547,11 @@ def adapt_with_partner(
     """
     th = thresholds if thresholds is not None else FixedThresholds()
     ov = options_vector(options if options is not None else ProtocolOptions())
+    if isinstance(partner, FittedPartner) and partner.model.n_actions != mdp.n_actions:
+        raise InvalidParameterError(
+            f"the fitted partner was fitted on {partner.model.n_actions} actions; this task has "
+            f"{mdp.n_actions}"
+        )
     return _run(mdp, library, library_local, partner_vector(partner), th, ov, counts, episodes,
                 start, params, transfer, seed)  # fmt: skip
 

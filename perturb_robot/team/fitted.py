@@ -245,6 +245,20 @@ class FittedPartner(SimulatedPartner):
         q = p[others] / p[others].sum()
         return Message("human", "reject", hs[others[int(turn.rng.choice(len(others), p=q))]])
 
+    def tables(self) -> np.ndarray:
+        """The smoothed probabilities as one flat vector for the compiled exchange
+        (:func:`~perturb_robot.team.compiled.partner_vector`): P(suggest | m) for m = 1..n, then
+        the choose and the open-pair rank probabilities, row m − 1 padded to n and n² entries,
+        then P(accept | k) for k = 0..n − 1."""
+        n, mo = self.model.n_actions, self.model
+        choose, pair = np.zeros((n, n)), np.zeros((n, n * n))
+        for i in range(n):
+            choose[i, : i + 1] = mo.probs("choose", i)
+            pair[i, : (i + 1) ** 2] = mo.probs("open_pair", i)
+        sugg = [mo.probs("open_suggest", i)[1] for i in range(n)]
+        acc = [mo.probs("accept", k)[1] for k in range(n)]
+        return np.concatenate([sugg, choose.ravel(), pair.ravel(), acc])
+
     def describe(self) -> dict:
         return {"type": self.kind, "model": self.source, "sha256": self.digest,
                 "decisions": self.model.totals(), "prior": self.model.prior}  # fmt: skip
