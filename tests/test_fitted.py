@@ -67,7 +67,7 @@ class RecordingSemiRational(SemiRationalPartner):
 @pytest.fixture(scope="module")
 def study_logs(tmp_path_factory):
     out = tmp_path_factory.mktemp("fit-study")
-    return run_study(out, participants=3, cfg_kw=CFG_KW, seed=3, jobs=1)
+    return run_study(out, participants=4, cfg_kw=CFG_KW, seed=3, jobs=1)
 
 
 @pytest.fixture(scope="module")
