@@ -260,6 +260,7 @@ def test_human_update_gets_the_robots_best_response():
         "a_best_response": E,
         "value_best": 8.0,
         "value_suggested": None,
+        "joint": np.ravel(FIRE_Q).tolist(),  # the values the partner saw, for the log
     }
 
 
@@ -297,7 +298,8 @@ def test_human_opening_timeout_robot_takes_the_joint_argmax():
     assert (ex.human_action, ex.robot_action) == (B, D)
     assert ex.decided_by == "robot-timeout"
     assert ex.timed_out is True
-    assert ex.q_values == {"case": 2, "timeout": True, "best_joint": [B, D]}
+    joint = np.ravel(FIRE_Q).tolist()
+    assert ex.q_values == {"case": 2, "timeout": True, "best_joint": [B, D], "joint": joint}
     assert ex.suggestion_outcome is None
 
 
