@@ -22,6 +22,7 @@ from perturb_robot.domains.fire import FireTask, encode_fire
 from perturb_robot.errors import InvalidParameterError, LogFileError, PerturbRobotError
 from perturb_robot.team.fitted import FittedModel, ranks, shapes, smoothed
 from perturb_robot.team.log import read_logs
+from perturb_robot.vocabulary import N_FIRES
 
 #: EM over the a_r an update leaves unsaid: at most this many iterations, to this tolerance.
 EM_ITERATIONS = 200
@@ -57,7 +58,11 @@ class _Counter:
         if not isinstance(joint, list) or len(joint) != n * n:
             self.skipped["no_values"] += 1
             return
+        if not all(isinstance(x, int | float) for x in joint):
+            raise LogFileError(f"{where}: q_values['joint'] must be {n * n} numbers")
         q = np.asarray(joint, dtype=float).reshape(n, n)
+        if len(rec["state"]) != N_FIRES:
+            raise LogFileError(f"{where}: state {rec['state']!r} is not {N_FIRES} intensities")
         try:
             feas = self.task.feasible_actions(encode_fire(rec["state"]))
         except PerturbRobotError as exc:
@@ -77,7 +82,7 @@ class _Counter:
             pr = _pair_ranks(q, feas)
             row = feas.index(a_h) * m
             if suggest:
-                self.c["open_pair"][m - 1][pr[row + feas.index(a_r)]] += 1
+                self.c["open_pair"][m - 1][pr[row + feas.index(first["robot_action"])]] += 1
             else:
                 self.updates.append((m, pr[row : row + m]))
             return
