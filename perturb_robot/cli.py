@@ -33,6 +33,8 @@ EXIT_INTERRUPTED = 130
 
 #: --quick for session and study: fewer simulated episodes (a rehearsal, not a study).
 QUICK = {"offline_episodes": 100_000, "round_episodes": 50_000}
+#: serve --quick: a rehearsal of the station in minutes.
+SERVE_QUICK = {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
 
 
 PARTNER_METAVAR = "TYPE|fitted:P.json"
@@ -352,7 +354,13 @@ def cmd_session(args: argparse.Namespace) -> int:
     """A participant session. Exit 0 when it ran to its end, 2 on bad input (nothing written),
     3 (``EXIT_ABORTED``) when it stopped early (input closed): the log is valid, --resume."""
     from perturb_robot.team.colearning import CONDITIONS, check_condition
-    from perturb_robot.team.log import check_participant_id, set_aside, unfinished_header
+    from perturb_robot.team.log import (
+        case_twin,
+        case_twin_message,
+        check_participant_id,
+        set_aside,
+        unfinished_header,
+    )
     from perturb_robot.team.session import (
         SessionAborted,
         SimulatedIO,
@@ -379,6 +387,9 @@ def cmd_session(args: argparse.Namespace) -> int:
             "for byte; now start the session again (the same command without --repair)"
         )
         return 0
+    twin = None if path.exists() else case_twin(path)
+    if twin is not None:  # 'p01' beside 'P01': one participant (and one file on macOS/Windows)
+        raise PerturbRobotError(case_twin_message(path, twin))
     if path.exists() and not args.resume:
         advice = unfinished_header(path)
         print(
@@ -715,17 +726,13 @@ def cmd_hardware(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from perturb_robot.web.app import serve
 
-    quick = (
-        {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_episodes": 200}
-        if args.quick
-        else None
-    )
+    cfg = from_args(CoLearningConfig, args, base=SERVE_QUICK if args.quick else None)
     serve(
         host=args.host,
         port=args.port,
         log_dir=args.log_dir,
         token=args.token,
-        cfg=quick,
+        cfg={k: v for k, v in vars(cfg).items() if k != "condition"},
         embodiment=args.embodiment,
         board=args.board,
         voice=args.voice,
@@ -959,6 +966,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument(
         "--quick", action="store_true", help="fewer simulated episodes (rehearsals, not studies)"
     )
+    add_options(sv, CoLearningConfig)
     sv.set_defaults(func=cmd_serve)
 
     he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")
