@@ -143,6 +143,7 @@ def test_the_fit_reads_every_partner_decision_of_the_logs(fitted, study_logs):
     assert d["accept"] == 0  # Fig. 9 line 4 returns the robot's suggestions to a simulation
     summary = fit_summary(doc, "P.json")
     assert summary["model"] == "P.json" and "choose" in summary["probabilities"]
+    assert sum(fit["decisions_per_participant"].values()) == d["open_suggest"] + d["choose"]
 
 
 def test_answers_to_robot_suggestions_are_fitted(tmp_path):

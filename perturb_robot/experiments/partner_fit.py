@@ -149,7 +149,7 @@ def fit_partner(paths: Iterable[str | os.PathLike], *, prior: float = 1.0) -> di
         for rec in records:
             if rec["kind"] == "step":
                 one.step(rec, f"participant {pid!r}, line {rec['seq'] + 1}")
-        per[pid] = int(sum(c.sum() for rows in one.c.values() for c in rows)) + len(one.updates)
+        per[pid] = int(sum(c.sum() for k in ("open_suggest", "choose", "accept") for c in one.c[k]))
         total.add(one)
     pairs = _em_pairs(total.c["open_pair"], total.updates, prior)
     counts = {k: [[float(x) for x in r] for r in v] for k, v in total.c.items()}
