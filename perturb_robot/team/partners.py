@@ -37,7 +37,7 @@ import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.team.protocol import Message
-from perturb_robot.vocabulary import PARTNER_TYPES
+from perturb_robot.vocabulary import FITTED_PREFIX, PARTNER_TYPES
 
 
 @dataclass
@@ -259,9 +259,19 @@ _CLASSES = {
 
 
 def make_partner(kind: str, **kw) -> SimulatedPartner:
-    """A simulated partner by name (one of :data:`PARTNER_TYPES`)."""
+    """A simulated partner by name (one of :data:`PARTNER_TYPES`), or ``fitted:PATH``: the
+    partner fitted to logs by ``perturb-robot fit-partner`` (:mod:`perturb_robot.team.fitted`)."""
+    if isinstance(kind, str) and kind.startswith(FITTED_PREFIX):
+        from perturb_robot.team.fitted import load_partner
+
+        if kw:
+            raise InvalidParameterError(
+                f"partner {kind!r} takes no options ({', '.join(kw)}): its file holds the model"
+            )
+        return load_partner(kind[len(FITTED_PREFIX) :])
     if kind not in _CLASSES:
         raise InvalidParameterError(
-            f"unknown partner {kind!r}: expected one of {', '.join(PARTNER_TYPES)}"
+            f"unknown partner {kind!r}: expected one of {', '.join(PARTNER_TYPES)}, or "
+            f"{FITTED_PREFIX}PATH (a model from perturb-robot fit-partner)"
         )
     return _CLASSES[kind](**kw)
