@@ -75,7 +75,8 @@ def _sweep_run(shared: tuple, item: tuple[int, int]) -> tuple[list[float], float
     rule's). Its seeds come from (cfg.seed, ti, r) alone, so runs are independent items."""
     cfg, library = shared
     ti, r = item
-    task = FireTask(*cfg.tasks[ti], initial=cfg.initial)
+    wind, dryness = cfg.tasks[ti]
+    task = FireTask(wind, dryness, initial=cfg.initial)
     n, n_states = task.n_actions, task.n_states
     learn_seed = round_seed(cfg.seed, ti, r)
     play_seed = round_seed(cfg.seed, 1000 + ti, r)
@@ -140,7 +141,9 @@ def sweep_comm(
         vals = np.array([v for v, _ in mine], dtype=float).reshape(cfg.runs, len(conds))
         adaptive = np.array([a if a is not None else 0.0 for _, a in mine], dtype=float)
         out_tasks.append(
-            _task_entry(FireTask(*key, initial=cfg.initial), key, vals, adaptive, conds, cfg, ti)
+            _task_entry(
+                FireTask(key[0], key[1], initial=cfg.initial), key, vals, adaptive, conds, cfg, ti
+            )
         )
     cvs = [t["cv"] for t in out_tasks if t["cv"] is not None]
     cv_ses = [t["cv_se"] for t in out_tasks if t.get("cv_se") is not None]
