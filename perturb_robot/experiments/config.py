@@ -24,7 +24,6 @@ from perturb_robot.vocabulary import (
     DOMAINS,
     EVAL_MODES,
     INITIAL_MODES,
-    PARTNER_TYPES,
     START_MODES,
 )
 
@@ -173,7 +172,7 @@ class SweepConfig:
     is executed once under every threshold condition (ε_sugg, ε_acc) ∈ ``thresholds``², and
     under the adaptive thresholds when ``adaptive``."""
 
-    partner: str = option("random", choices=PARTNER_TYPES, help="the simulated partner")
+    partner: str = option("random", help="the simulated partner: a type or fitted:P.json")
     tasks: list[tuple] = option(
         default_factory=list, many=True, parse=parse_pair, metavar="W,D",
         default_text="the ten test tasks", help="test tasks",
