@@ -74,7 +74,38 @@ def render_reproduce(doc: dict) -> str:
     return "\n".join(lines)
 
 
-RENDER: dict[str, Callable[[dict], str]] = {"bench": render_bench, "reproduce": render_reproduce}
+#: §6.2.1's robot-vs-human counts (Tables 1 and 2).
+SWEEP_PAPER = {"random": "8/10", "rational": "4/10"}
+
+
+def render_sweep(doc: dict) -> str:
+    """§6.2.1 per partner: robot vs human control with its SE and 2-SE split, and the CV."""
+    lines = []
+    for d in doc.get("partners", [doc]):
+        cfg, rh = d["config"], d.get("robot_vs_human")
+        head = (f"- **{d['partner']} partner** ({cfg['runs']} runs × {len(d['tasks'])} tasks, "
+                f"initial states {cfg.get('initial', 'single')}, seed {cfg['seed']}):")  # fmt: skip
+        lines.append(head)
+        if rh:
+            lines.append(
+                f"  - robot control (0, 0) ≥ human control (10, 10) on {rh['k']}/{rh['n']} tasks "
+                f"(SE {rh['k_se']:.1f}; at {rh['margin_se']:g} SE: {rh['wins']} wins, "
+                f"{rh['ties']} ties, {rh['losses']} losses)"
+                + (f"; paper {SWEEP_PAPER[d['partner']]}" if d["partner"] in SWEEP_PAPER else "")
+            )
+        if d.get("cv") is not None:
+            lines.append(
+                f"  - coefficient of variation across the 16 conditions: {100 * d['cv']:.1f} % "
+                f"(SE {100 * d['cv_se']:.1f} %; paper 7.4 %)"
+            )
+    return "\n".join(lines)
+
+
+RENDER: dict[str, Callable[[dict], str]] = {
+    "bench": render_bench,
+    "reproduce": render_reproduce,
+    "sweep": render_sweep,
+}
 
 
 def regenerate(text: str, root: Path = ROOT) -> tuple[str, list[str]]:
