@@ -31,6 +31,7 @@ MESSAGES = {
         {"sender": "robot", "type": "update", "text": "then I take 3"},
     ],
     "r-none": [ROBOT_SUGGEST],  # the human did not answer in time
+    "r-ret": [ROBOT_SUGGEST],  # Fig. 9 line 4: the suggestion carried out, nobody asked
     "h-acc": [HUMAN_SUGGEST, {"sender": "robot", "type": "accept", "text": "OK, I accept."}],
     "h-rej": [HUMAN_SUGGEST, {"sender": "robot", "type": "reject", "text": "I take 1"}],
     "update": [{"sender": "robot", "type": "update", "text": "I take fire 2"}],
@@ -107,7 +108,7 @@ def test_summary_counts_rewards_and_likert(tmp_path):
         steps={
             "test-1": ("r-acc", "r-acc", "r-rej", "h-acc", "update"),
             "test-2": ("r-none", "r-acc", "h-rej", "h-rej"),
-            "test-3": ("r-rej", "r-none"),
+            "test-3": ("r-rej", "r-none", "r-ret"),
         },
         likert=[{SATISFIED: 4, USEFUL: 2}, {SATISFIED: 5}, {SATISFIED: 3, USEFUL: 5}],
     )
@@ -118,14 +119,15 @@ def test_summary_counts_rewards_and_likert(tmp_path):
     assert [s["tests"][k]["team_reward"] for k in s["tests"]] == [-120.0, -250.5, -300.0]
     assert s["complete"] and all(t["complete"] for t in s["tests"].values())
     # the training round's suggestions are not part of the test measure
-    assert s["robot_suggestions"] == {"accepted": 3, "rejected": 2, "unanswered": 2}
+    assert s["robot_suggestions"] == {"accepted": 3, "rejected": 2, "unanswered": 2, "returned": 1}
     assert s["suggestions_unanswered"] == 2
-    assert s["human_suggestions"] == {"accepted": 1, "rejected": 2, "unanswered": 0}
+    assert s["human_suggestions"] == {"accepted": 1, "rejected": 2, "unanswered": 0, "returned": 0}
     assert s["timeouts"] == 2
     t1 = s["tests"]["test-1"]
-    assert t1["robot_suggestions"] == {"accepted": 2, "rejected": 1, "unanswered": 0}
+    assert t1["robot_suggestions"] == {"accepted": 2, "rejected": 1, "unanswered": 0, "returned": 0}
     assert t1["steps"] == 5 and t1["timeouts"] == 0
     assert s["tests"]["test-3"]["robot_suggestions"]["unanswered"] == 1
+    assert s["tests"]["test-3"]["robot_suggestions"]["returned"] == 1
     assert s["likert"] == {SATISFIED: 4.0, USEFUL: 3.5}
     assert s["questionnaires"] == 3
 
@@ -156,7 +158,7 @@ def test_summary_counts_a_restarted_round_once_and_refuses_end_without_reward(tm
         participant_summary(records)
     s = participant_summary(records[:-2])
     assert s["tests"]["test-1"]["team_reward"] == -55.0
-    assert s["robot_suggestions"] == {"accepted": 0, "rejected": 1, "unanswered": 0}
+    assert s["robot_suggestions"] == {"accepted": 0, "rejected": 1, "unanswered": 0, "returned": 0}
     assert s["human_suggestions"]["accepted"] == 0  # step 1 of the first attempt is dropped
     assert s["tests"]["test-1"]["steps"] == 1
 

@@ -102,23 +102,25 @@ def _checked(records: Records) -> list[Record]:
 
 
 def _counts() -> dict[str, int]:
-    return {"accepted": 0, "rejected": 0, "unanswered": 0}
+    return {"accepted": 0, "rejected": 0, "unanswered": 0, "returned": 0}
 
 
-def _classify(messages: Sequence[MessageRecord]) -> tuple[str, str] | None:
+def _classify(messages: Sequence[MessageRecord], timed_out: bool) -> tuple[str, str] | None:
     """``(who suggested, outcome)`` of a step whose messages open with a suggestion, else None.
 
     The outcome is "accepted"/"rejected" when the other teammate's next message accepts or
-    rejects, and "unanswered" when it gave no answer (a timeout).
+    rejects; without an answer it is "unanswered" when the step timed out, and "returned" when
+    the suggestion was carried out as the joint action (Fig. 9 line 4 as printed, ``line4``
+    returned: nobody was asked).
     """
     if not messages or messages[0]["type"] != "suggest":
         return None
     sender = messages[0]["sender"]
-    if len(messages) > 1 and messages[1]["sender"] != sender:
+    if len(messages) > 1:
         answer = messages[1]["type"]
         if answer in ("accept", "reject"):
             return sender, "accepted" if answer == "accept" else "rejected"
-    return sender, "unanswered"
+    return sender, "unanswered" if timed_out else "returned"
 
 
 def participant_summary(records: Records) -> dict:
@@ -206,7 +208,7 @@ def participant_summary(records: Records) -> dict:
         if step["timed_out"]:
             t["timeouts"] += 1
             timeouts += 1
-        got = _classify(step["messages"])
+        got = _classify(step["messages"], bool(step["timed_out"]))
         if got is not None:
             sender, outcome = got
             t[f"{sender}_suggestions"][outcome] += 1
@@ -594,11 +596,11 @@ def format_analysis(result: Mapping[str, Any]) -> str:
                 lines.append(f"    {t['a']} vs {t['b']}: U={_num(t['U'], '.1f')}  {_p(t)}")
     lines += ["", "Robot suggestions answered by the human (test sessions)"]
     lines.append(f"{'condition':<{width}}{'accepted':>10}{'rejected':>10}{'unanswered':>12}"
-                 f"{'rate':>8}")  # fmt: skip
+                 f"{'returned':>10}{'rate':>8}")  # fmt: skip
     for c in conds:
         s = result["conditions"][c]["suggestions"]
         lines.append(f"{c:<{width}}{s['accepted']:>10}{s['rejected']:>10}{s['unanswered']:>12}"
-                     f"{_num(s['acceptance_rate']):>8}")  # fmt: skip
+                     f"{s['returned']:>10}{_num(s['acceptance_rate']):>8}")  # fmt: skip
     lines += ["", f"Suggestion tests ({FISHER_TEST}, accepted vs rejected)"]
     for t in result["suggestion_tests"]:
         lines.append(f"  {t['session']}  {t['a']} vs {t['b']}: table={t['table']}  "
