@@ -4,6 +4,9 @@ fallback; ``hear``; the accuracy benchmark."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -14,7 +17,7 @@ from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import accuracy, hear, tts
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, ArraySource, write_wav
 from perturb_robot.hardware.speech.commands import WAIT, Command, SayAgain, parse
-from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning
+from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
 from perturb_robot.hardware.speech.recognizer import (
     VOSK_MODEL_ENV,
     Hypothesis,
@@ -166,21 +169,33 @@ def test_recognizer_rejects_wrong_audio(recognizer):
 # -- choosing an engine, vosk -----------------------------------------------------------------
 
 
-def test_vosk_with_a_missing_model_falls_back_to_pocketsphinx(tmp_path):
+def test_vosk_asked_for_with_a_missing_model_is_an_error(tmp_path):
     missing = tmp_path / "no-such-model"
-    with pytest.warns(
-        RecognizerFallbackWarning, match="does not exist; falling back to pocketsphinx"
-    ):
-        rec = make_recognizer("vosk", missing)
-    assert isinstance(rec, PocketsphinxRecognizer)
-    assert str(missing) in rec.fallback_reason
+    with pytest.raises(RecognizerError, match="does not exist; get an English model from https"):
+        make_recognizer("vosk", missing)
 
 
-def test_vosk_with_no_model_configured_falls_back(monkeypatch):
+def test_vosk_asked_for_with_no_model_configured_is_an_error(monkeypatch):
     monkeypatch.delenv(VOSK_MODEL_ENV, raising=False)
-    with pytest.warns(RecognizerFallbackWarning, match="--vosk-model DIR or set VOSK_MODEL_PATH"):
-        rec = make_recognizer("vosk")
-    assert isinstance(rec, PocketsphinxRecognizer)
+    with pytest.raises(RecognizerError, match="none given: get an English model from"):
+        make_recognizer("vosk")
+
+
+def test_hear_with_vosk_and_no_model_fails_in_one_line(monkeypatch, tmp_path):
+    """Through the CLI: no silent fallback, one line naming what is missing, exit 2."""
+    env = {k: v for k, v in os.environ.items() if k != VOSK_MODEL_ENV}
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    wav = tmp_path / "a.wav"
+    write_wav(wav, silence(0.5))
+    done = subprocess.run(
+        [sys.executable, "-m", "perturb_robot", "hear", str(wav), "--engine", "vosk"],
+        capture_output=True, text=True, env=env, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and done.stdout == "", done.stderr
+    assert "vosk model" in lines[0] and "https://alphacephei.com/vosk/models" in lines[0]
+    assert VOSK_MODEL_ENV in lines[0]
 
 
 def test_vosk_model_from_the_environment(monkeypatch, tmp_path):
@@ -198,12 +213,14 @@ def test_auto_without_a_model_is_pocketsphinx(monkeypatch):
     assert isinstance(rec, PocketsphinxRecognizer) and rec.fallback_reason is None
 
 
-def test_vosk_with_a_broken_model_falls_back(tmp_path):
+def test_vosk_with_a_broken_model_is_an_error_or_a_warned_fallback(tmp_path):
     pytest.importorskip("vosk", reason="vosk is not installed (pip install vosk)")
     (tmp_path / "am").mkdir()
     (tmp_path / "am" / "final.mdl").write_bytes(b"not a model")
+    with pytest.raises(RecognizerError, match="vosk cannot load a model from"):
+        make_recognizer("vosk", tmp_path)
     with pytest.warns(RecognizerFallbackWarning, match="vosk cannot load a model from"):
-        rec = make_recognizer("vosk", tmp_path)
+        rec = make_recognizer("auto", tmp_path)  # auto: a warned fallback
     assert isinstance(rec, PocketsphinxRecognizer)
 
 
@@ -228,8 +245,8 @@ def test_vosk_code_path_with_a_non_english_model():
     """No English vosk model can be obtained offline; the Korean one exercises the code path:
     refused by make_recognizer (it knows no command word), decoding without crashing when
     forced."""
-    with pytest.warns(RecognizerFallbackWarning, match="knows none of the command words"):
-        assert isinstance(make_recognizer("vosk", korean_model()), PocketsphinxRecognizer)
+    with pytest.raises(RecognizerError, match="knows none of the command words"):
+        make_recognizer("vosk", korean_model())
     with pytest.warns(UserWarning, match="lacks"):
         rec = VoskRecognizer(korean_model(), require_vocabulary=False)
     assert rec.phrase_list == ["[unk]"]
@@ -271,11 +288,13 @@ def test_hear_main_reports_a_missing_file(tmp_path, capsys):
     assert "nope.wav" in capsys.readouterr().err
 
 
-def test_hear_main_reports_the_vosk_fallback(tmp_path, capsys):
+def test_hear_main_refuses_a_missing_vosk_model_or_reports_the_fallback(tmp_path, capsys):
     wav = write_wav(tmp_path / "s.wav", silence(0.5))
-    assert hear.main([str(wav), "--engine", "vosk", "--vosk-model", str(tmp_path / "m")]) == 0
-    err = capsys.readouterr().err
-    assert "does not exist; falling back to pocketsphinx" in err
+    assert hear.main([str(wav), "--engine", "vosk", "--vosk-model", str(tmp_path / "m")]) == 2
+    assert "does not exist; get an English model" in capsys.readouterr().err
+    # no --engine: vosk only because a model is configured, so pocketsphinx takes over, warned
+    assert hear.main([str(wav), "--vosk-model", str(tmp_path / "m")]) == 0
+    assert "does not exist; falling back to pocketsphinx" in capsys.readouterr().err
 
 
 def test_hear_files_wants_a_list(tmp_path):

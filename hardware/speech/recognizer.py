@@ -24,9 +24,9 @@ under ``min_confidence`` (chosen on the benchmark's tuning half) is a say-again.
 
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
 list; its confidence is the mean of its word confidences. :func:`make_recognizer` picks the
-engine; a missing or broken vosk model gives a
-:class:`~perturb_robot.hardware.speech.errors.RecognizerFallbackWarning` naming the problem and the
-pocketsphinx recognizer instead.
+engine: vosk asked for by name without a usable model is an error naming what is missing and
+where to get a model; "auto" falls back to pocketsphinx with a
+:class:`~perturb_robot.hardware.speech.errors.RecognizerFallbackWarning`.
 """
 
 from __future__ import annotations
@@ -451,6 +451,13 @@ class VoskRecognizer(Recognizer):
 # -- choosing ---------------------------------------------------------------------------------
 
 
+VOSK_MODELS_URL = "https://alphacephei.com/vosk/models"
+VOSK_MODEL_HINT = (
+    f"get an English model from {VOSK_MODELS_URL} (e.g. vosk-model-small-en-us-0.15.zip), "
+    f"unzip it and pass its directory with --vosk-model DIR or ${VOSK_MODEL_ENV}"
+)
+
+
 def make_recognizer(
     engine: str = "pocketsphinx",
     vosk_model: str | os.PathLike | None = None,
@@ -460,22 +467,25 @@ def make_recognizer(
     """The recognizer for ``engine``: "pocketsphinx", "vosk" (model from ``vosk_model`` or
     ``$VOSK_MODEL_PATH``) or "auto" (vosk when a model is configured, else pocketsphinx).
 
-    When vosk cannot be used the warning says why, and the pocketsphinx recognizer returned
-    carries the same text in ``fallback_reason``."""
+    vosk asked for by name and not usable (no model configured, a missing or broken directory,
+    not an English model, vosk not installed) raises
+    :class:`~perturb_robot.hardware.speech.errors.RecognizerError` naming what is missing and
+    where to get a model: asked for, it is never silently replaced. With "auto", a configured
+    model that cannot be used gives a warning saying why, and the pocketsphinx recognizer
+    returned carries the same text in ``fallback_reason``."""
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r}: expected one of {ENGINES}")
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
-    if engine == "auto":
-        engine = "vosk" if model else "pocketsphinx"
-    if engine == "pocketsphinx":
+    if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(letters=letters)
     if model is None:
-        reason = f"no vosk model directory given (use --vosk-model DIR or set {VOSK_MODEL_ENV})"
-    else:
-        try:
-            return VoskRecognizer(model)
-        except RecognizerError as e:
-            reason = str(e)
+        raise RecognizerError(f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}")
+    try:
+        return VoskRecognizer(model)
+    except RecognizerError as e:
+        if engine == "vosk":
+            raise RecognizerError(f"{e}; {VOSK_MODEL_HINT}") from e
+        reason = str(e)
     message = f"{reason}; falling back to pocketsphinx"
     warnings.warn(message, RecognizerFallbackWarning, stacklevel=2)
     recognizer = PocketsphinxRecognizer(letters=letters)
