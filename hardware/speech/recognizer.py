@@ -479,7 +479,9 @@ def make_recognizer(
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(letters=letters)
     if model is None:
-        raise RecognizerError(f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}")
+        raise RecognizerError(
+            f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}"
+        )
     try:
         return VoskRecognizer(model)
     except RecognizerError as e:
