@@ -312,3 +312,19 @@ def test_to_mono16k_refuses_rates_outside_8_to_192_khz(rate):
         InvalidParameterError, match=f"sample rate {rate}: expected .*8000 to 192000"
     ):
         to_mono16k(np.zeros(10, np.int16), rate)
+
+
+def test_noise_floor_is_fixed_per_utterance_and_sits_below_its_active_power():
+    t = np.arange(16000) / SAMPLE_RATE
+    voiced = (8000 * np.sin(2 * np.pi * 220 * t) * (np.sin(2 * np.pi * 3 * t) > 0)).astype(np.int16)
+    x = np.concatenate([np.zeros(4000, np.int16), voiced, np.zeros(4000, np.int16)])
+    y = A.with_noise_floor(x)
+    assert y.dtype == np.int16 and len(y) == len(x)
+    assert np.array_equal(y, A.with_noise_floor(x))  # the same audio hears the same floor
+    other = x.copy()
+    other[0] = 1
+    assert not np.array_equal(y[1:] - x[1:], A.with_noise_floor(other)[1:] - x[1:])
+    noise = (y.astype(float) - x)[:4000]  # where the input was digital silence
+    below = 10 * np.log10(A.active_power(x) / np.mean(noise**2))
+    assert abs(below - A.FLOOR_DB) < 1.0
+    assert len(A.with_noise_floor(np.zeros(0, np.int16))) == 0

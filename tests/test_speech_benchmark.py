@@ -12,6 +12,7 @@ import pytest
 
 from perturb_robot.hardware.speech import benchmark as bench
 from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import active_power
 from perturb_robot.hardware.speech.commands import FORMS, parse
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
@@ -76,7 +77,7 @@ def test_noise_is_mixed_at_the_snr_asked(noise, snr):
     pad = int(bench.PAD_S * 16000)
     n = noisy.copy()
     n[pad : pad + len(speech)] -= speech
-    measured = 10 * np.log10(bench._active_power(speech) / np.mean(n**2))
+    measured = 10 * np.log10(active_power(speech) / np.mean(n**2))
     assert measured == pytest.approx(snr, abs=0.5)
     clean = bench.mix(speech, None, noise, rng, bank)
     assert np.array_equal(clean[pad : pad + len(speech)], speech)

@@ -12,6 +12,7 @@ import os
 import queue
 import struct
 import warnings
+import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -63,6 +64,48 @@ def to_mono16k(data: np.ndarray, rate: int) -> np.ndarray:
         g = math.gcd(SAMPLE_RATE, int(rate))
         x = scipy.signal.resample_poly(x, SAMPLE_RATE // g, int(rate) // g)
     return np.clip(np.round(x * 32768.0), -32768, 32767).astype(np.int16)
+
+
+def active_power(samples: np.ndarray) -> float:
+    """Mean power of the 25 ms frames within 30 dB of the loudest (the speech, not pauses)."""
+    x = np.asarray(samples, dtype=np.float64)
+    if len(x) < 400:
+        return float(np.mean(x**2) + 1e-9) if len(x) else 1e-9
+    frames = np.lib.stride_tricks.sliding_window_view(x, 400)[::160]
+    p = (frames**2).mean(axis=1)
+    return float(p[p >= p.max() / 1000].mean() + 1e-9)
+
+
+# The floor a recognizer's front end hears under every utterance (see with_noise_floor).
+FLOOR_DB = 25.0  # below the utterance's active power (chosen on the benchmark's tuning half)
+FLOOR_CUTOFF_HZ = 1000.0  # falling off above this (first order), as room noise does
+
+
+def _floor_noise(samples: np.ndarray) -> np.ndarray:
+    """The floor's noise at unit power for ``samples``: drawn from a generator seeded by their
+    bytes, so the same audio always hears the same floor while different utterances hear
+    independent ones (one shared noise draw would bias every result the same way)."""
+    seed = zlib.crc32(np.ascontiguousarray(samples).tobytes())
+    white = np.random.default_rng(seed).normal(0, 1, len(samples))
+    b, a = scipy.signal.butter(1, FLOOR_CUTOFF_HZ / (SAMPLE_RATE / 2))
+    x = scipy.signal.lfilter(b, a, white)
+    return x / (x.std() + 1e-12)
+
+
+def with_noise_floor(samples: np.ndarray, below_db: float = FLOOR_DB) -> np.ndarray:
+    """``samples`` with a steady noise ``below_db`` under their active power added.
+
+    The acoustic model was trained on recordings, which always have a noise floor. Digital
+    silence and empty frequency bands (synthetic speech; 8 kHz audio resampled) put log mel
+    energies at the front end's floor, and the cepstra and their deltas far outside what the
+    model knows: the first word after silence is heard as silence ("I take C" as "take c."). A
+    floor 25 dB down changes nothing a real microphone does not already add."""
+    a = np.asarray(samples)
+    if not len(a):
+        return a
+    noise = _floor_noise(a)
+    level = np.sqrt(active_power(a) / 10 ** (below_db / 10))
+    return np.clip(np.round(a + level * noise), -32768, 32767).astype(np.int16)
 
 
 def check_chunk(chunk_samples: int) -> int:

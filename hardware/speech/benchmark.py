@@ -37,7 +37,7 @@ import scipy.signal
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import tts
-from perturb_robot.hardware.speech.audio import SAMPLE_RATE
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import (
     FIRES,
     LETTER_STYLES,
@@ -207,16 +207,6 @@ def _lettered(p: Phrasing) -> bool:
 # -- noise ------------------------------------------------------------------------------------
 
 
-def _active_power(x: np.ndarray) -> float:
-    """Mean power of the 25 ms frames within 30 dB of the loudest (the speech, not pauses)."""
-    x = x.astype(np.float64)
-    if len(x) < 400:
-        return float(np.mean(x**2) + 1e-9)
-    frames = np.lib.stride_tricks.sliding_window_view(x, 400)[::160]
-    p = (frames**2).mean(axis=1)
-    return float(p[p > p.max() / 1000].mean())
-
-
 def fan_noise(n: int, rng: np.random.Generator) -> np.ndarray:
     """A fan: broadband rumble falling off above ~1 kHz, a blade-pass hum and its harmonics,
     slowly wavering."""
@@ -236,7 +226,7 @@ def babble(n: int, bank: Sequence[np.ndarray], rng: np.random.Generator, talkers
     x = np.zeros(n)
     for i in rng.choice(len(bank), size=min(talkers, len(bank)), replace=False):
         u = bank[i].astype(np.float64)
-        u = u / (np.sqrt(_active_power(u)) + 1e-9)
+        u = u / (np.sqrt(active_power(u)) + 1e-9)
         reps = np.tile(np.concatenate([u, np.zeros(SAMPLE_RATE // 5)]), n // len(u) + 2)
         start = int(rng.integers(len(reps) - n))
         x += reps[start : start + n]
@@ -292,7 +282,7 @@ def mix(
     x = np.concatenate([pad, speech.astype(np.float64), pad])
     if snr_db is not None:
         n = fan_noise(len(x), rng) if noise == "fan" else babble(len(x), bank, rng)
-        x = x + n * np.sqrt(_active_power(speech) / 10 ** (snr_db / 10))
+        x = x + n * np.sqrt(active_power(speech) / 10 ** (snr_db / 10))
     return np.clip(np.round(x), -32768, 32767).astype(np.int16)
 
 

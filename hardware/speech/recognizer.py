@@ -17,8 +17,10 @@ end returns a shorter, valid-looking command such as "you take b." for "you take
 A"). Otherwise the result is a say-again naming why.
 
 :class:`PocketsphinxRecognizer` decodes against the JSGF grammar of the command language
-(``bestpath=False``), each utterance normalized by its own cepstral mean, so that no
-utterance's result depends on the ones before it. Its confidence compares the command's path
+(``bestpath=False``), each utterance with a steady noise floor added
+(:func:`~perturb_robot.hardware.speech.audio.with_noise_floor`: digital silence and empty bands
+make the front end hear the first word as silence) and normalized by its own cepstral mean, so
+that no utterance's result depends on the ones before it. Its confidence compares the command's path
 score with pocketsphinx's phone loop over the same audio (any phone sequence); a command
 under ``min_confidence`` (chosen on the benchmark's tuning half) is a say-again.
 
@@ -46,12 +48,14 @@ import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech.audio import (
+    FLOOR_DB,
     SAMPLE_RATE,
     AudioSource,
     UtteranceSplitter,
     check_chunk,
     check_speech,
     uncovered_speech,
+    with_noise_floor,
 )
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
@@ -250,7 +254,13 @@ CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used 
 # confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
 CONFIDENCE_SCALE = 2e-4
 DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
-PS_MIN_CONFIDENCE = 0.15  # the lowest that refuses >= 90 % of non-commands on the tuning half
+PS_MIN_CONFIDENCE = 0.3  # the lowest that refuses >= 90 % of non-commands on the tuning half
+
+
+def _log_score(hyp) -> float:
+    """The path score of a pocketsphinx hypothesis as a log (its ``best_score`` is the
+    exponentiated score)."""
+    return math.log(max(hyp.best_score, 1e-300))
 
 
 def _restart_stream(decoder) -> None:
@@ -270,12 +280,13 @@ class PocketsphinxRecognizer(Recognizer):
     No state crosses utterances. pocketsphinx normalizes features by a running cepstral mean
     (CMN) that it updates after every utterance, so one decoder kept across utterances hears the
     same audio differently depending on what came before (issue 8 §6). Here each utterance is
-    normalized by its own mean instead (and the noise estimate of its front end restarts):
-    while it streams in, a second decoder with a one-word
-    grammar (cheap) runs over it from :data:`CMN_PRIOR` and measures its mean; at its end the
-    command decoder is set to that mean (blended with the prior for utterances under 1 s) and
-    searches the utterance. Nothing adapts across utterances, in ``hear`` or in a live session;
-    the latency after an utterance's end is that one search (``Hypothesis.latency``)."""
+    normalized by its own mean instead (and the noise estimate of its front end restarts).
+    At the utterance's end its noise floor is added (``floor_db`` under its active power; None:
+    none), a second decoder runs pocketsphinx's phone loop over it from :data:`CMN_PRIOR` and
+    measures its mean, and the command decoder, set to that mean (blended with the prior for
+    utterances under 1 s), searches it. Both passes need the whole utterance (the floor's level
+    is the utterance's), so the latency after its end (``Hypothesis.latency``) is both.
+    Nothing adapts across utterances, in ``hear`` or in a live session."""
 
     engine = "pocketsphinx"
 
@@ -286,11 +297,13 @@ class PocketsphinxRecognizer(Recognizer):
         noise_gate: bool = True,
         min_confidence: float | None = None,
         options: dict | None = None,
+        floor_db: float | None = FLOOR_DB,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
         )
         self._phone_score: float | None = None
+        self.floor_db = floor_db
         try:
             from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
@@ -308,8 +321,8 @@ class PocketsphinxRecognizer(Recognizer):
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
-        # the pass that streams with the utterance: any phone sequence (pocketsphinx's phone
-        # loop), for the utterance's cepstral mean and the score the grammar is compared with
+        # the first pass: any phone sequence (pocketsphinx's phone loop), for the utterance's
+        # cepstral mean and the score the grammar is compared with
         model = Path(get_model_path()) / "en-us"
         self._phones = Decoder(
             lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
@@ -320,22 +333,25 @@ class PocketsphinxRecognizer(Recognizer):
         return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        _restart_stream(self._phones)
-        self._phones.set_cmn(self._cmn_text(CMN_PRIOR))
-        self._phones.start_utt()
+        pass
 
     def _feed(self, chunk: np.ndarray) -> None:
-        self._phones.process_raw(chunk.tobytes())
+        pass  # both passes run at the utterance's end, over it with its noise floor
 
-    def _utterance_cmn(self) -> np.ndarray:
-        """The cepstral mean of the utterance: pocketsphinx's live estimate weighs the prior it
-        started from as :data:`CMN_WINDOW` frames, which is taken out again."""
+    def _utterance_cmn(self, audio: np.ndarray) -> np.ndarray:
+        """The cepstral mean of ``audio``, from the phone loop pass over it: pocketsphinx's
+        live estimate weighs the prior it started from as :data:`CMN_WINDOW` frames, which is
+        taken out again. Also keeps that pass's score per frame."""
         f = self._phones
+        _restart_stream(f)
+        f.set_cmn(self._cmn_text(CMN_PRIOR))
+        f.start_utt()
+        f.process_raw(audio.tobytes())
         seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
         n = f.n_frames()
         f.end_utt()
         hyp = f.hyp()
-        self._phone_score = hyp.best_score / n if hyp is not None and n else None
+        self._phone_score = _log_score(hyp) / n if hyp is not None and n else None
         prior = np.array(CMN_PRIOR)
         if n == 0:
             return prior
@@ -343,18 +359,22 @@ class PocketsphinxRecognizer(Recognizer):
         return prior + min(1.0, n / CMN_FULL_FRAMES) * (own - prior)
 
     def _end(self) -> tuple[str, float | None]:
+        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
+        if not len(audio):
+            return "", None
+        audio = with_noise_floor(audio, self.floor_db) if self.floor_db is not None else audio
         d = self._decoder
+        cmn = self._utterance_cmn(audio)
         _restart_stream(d)
-        d.set_cmn(self._cmn_text(self._utterance_cmn()))
+        d.set_cmn(self._cmn_text(cmn))
         d.start_utt()
-        for chunk in self._chunks:
-            d.process_raw(chunk.tobytes())
+        d.process_raw(audio.tobytes())
         d.end_utt()
         hyp = d.hyp()
         n = d.n_frames()
         if hyp is None or not n or self._phone_score is None:
             return (hyp.hypstr if hyp is not None else ""), None
-        margin = (hyp.best_score / n - self._phone_score) / CONFIDENCE_SCALE
+        margin = (_log_score(hyp) / n - self._phone_score) / CONFIDENCE_SCALE
         return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
