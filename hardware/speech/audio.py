@@ -81,19 +81,26 @@ FLOOR_DB = 25.0  # below the utterance's active power (chosen on the benchmark's
 FLOOR_CUTOFF_HZ = 1000.0  # falling off above this (first order), as room noise does
 
 
-def _floor_noise(samples: np.ndarray) -> np.ndarray:
-    """The floor's noise at unit power for ``samples``: drawn from a generator seeded by their
-    bytes, so the same audio always hears the same floor while different utterances hear
-    independent ones (one shared noise draw would bias every result the same way)."""
-    seed = zlib.crc32(np.ascontiguousarray(samples).tobytes())
+def _floor_noise(samples: np.ndarray, index: int = 0) -> np.ndarray:
+    """The floor's noise at unit power for ``samples`` (block ``index`` of an utterance): drawn
+    from a generator seeded by their bytes and the index, so the same audio always hears the
+    same floor while different utterances (and the silent blocks of one) hear independent ones
+    (one shared noise draw would bias every result the same way)."""
+    seed = (zlib.crc32(np.ascontiguousarray(samples).tobytes()), index)
     white = np.random.default_rng(seed).normal(0, 1, len(samples))
     b, a = scipy.signal.butter(1, FLOOR_CUTOFF_HZ / (SAMPLE_RATE / 2))
     x = scipy.signal.lfilter(b, a, white)
     return x / (x.std() + 1e-12)
 
 
-def with_noise_floor(samples: np.ndarray, below_db: float = FLOOR_DB) -> np.ndarray:
-    """``samples`` with a steady noise ``below_db`` under their active power added.
+def with_noise_floor(
+    samples: np.ndarray,
+    below_db: float = FLOOR_DB,
+    level_from: np.ndarray | None = None,
+    index: int = 0,
+) -> np.ndarray:
+    """``samples`` with a steady noise ``below_db`` under the active power of ``level_from``
+    (default: ``samples`` themselves) added; ``index``: which block of an utterance they are.
 
     The acoustic model was trained on recordings, which always have a noise floor. Digital
     silence and empty frequency bands (synthetic speech; 8 kHz audio resampled) put log mel
@@ -103,8 +110,9 @@ def with_noise_floor(samples: np.ndarray, below_db: float = FLOOR_DB) -> np.ndar
     a = np.asarray(samples)
     if not len(a):
         return a
-    noise = _floor_noise(a)
-    level = np.sqrt(active_power(a) / 10 ** (below_db / 10))
+    noise = _floor_noise(a, index)
+    ref = a if level_from is None else level_from
+    level = np.sqrt(active_power(ref) / 10 ** (below_db / 10))
     return np.clip(np.round(a + level * noise), -32768, 32767).astype(np.int16)
 
 

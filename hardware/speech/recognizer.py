@@ -254,6 +254,8 @@ CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used 
 # confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
 CONFIDENCE_SCALE = 2e-4
 DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
+FLOOR_BLOCK = 1600  # samples (0.1 s) the noise floor is added to at a time
+FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also measures
 PS_MIN_CONFIDENCE = 0.3  # the lowest that refuses >= 90 % of non-commands on the tuning half
 
 
@@ -281,12 +283,13 @@ class PocketsphinxRecognizer(Recognizer):
     (CMN) that it updates after every utterance, so one decoder kept across utterances hears the
     same audio differently depending on what came before (issue 8 §6). Here each utterance is
     normalized by its own mean instead (and the noise estimate of its front end restarts).
-    At the utterance's end its noise floor is added (``floor_db`` under its active power; None:
-    none), a second decoder runs pocketsphinx's phone loop over it from :data:`CMN_PRIOR` and
-    measures its mean, and the command decoder, set to that mean (blended with the prior for
-    utterances under 1 s), searches it. Both passes need the whole utterance (the floor's level
-    is the utterance's), so the latency after its end (``Hypothesis.latency``) is both.
-    Nothing adapts across utterances, in ``hear`` or in a live session."""
+    While the utterance streams in, a noise floor is added to it (``floor_db`` under its
+    active power so far, looking 0.5 s ahead; None: none) and a second decoder runs
+    pocketsphinx's phone loop over it from :data:`CMN_PRIOR`, measuring its mean; at its end
+    the command decoder, set to that mean (blended with the prior for utterances under 1 s),
+    searches the same floored audio. The latency after its end (``Hypothesis.latency``) is
+    that search and the phone loop over the last 0.5 s. Nothing adapts across utterances, in
+    ``hear`` or in a live session."""
 
     engine = "pocketsphinx"
 
@@ -333,20 +336,39 @@ class PocketsphinxRecognizer(Recognizer):
         return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        pass
-
-    def _feed(self, chunk: np.ndarray) -> None:
-        pass  # both passes run at the utterance's end, over it with its noise floor
-
-    def _utterance_cmn(self, audio: np.ndarray) -> np.ndarray:
-        """The cepstral mean of ``audio``, from the phone loop pass over it: pocketsphinx's
-        live estimate weighs the prior it started from as :data:`CMN_WINDOW` frames, which is
-        taken out again. Also keeps that pass's score per frame."""
+        self._raw = np.zeros(0, np.int16)
+        self._floored: list[np.ndarray] = []
+        self._fed = 0
         f = self._phones
         _restart_stream(f)
         f.set_cmn(self._cmn_text(CMN_PRIOR))
         f.start_utt()
-        f.process_raw(audio.tobytes())
+
+    def _feed(self, chunk: np.ndarray) -> None:
+        self._raw = np.concatenate([self._raw, chunk])
+        self._advance(final=False)
+
+    def _advance(self, final: bool) -> None:
+        """Add the noise floor to the next blocks of :data:`FLOOR_BLOCK` samples and stream
+        them to the phone loop pass. A block's floor level is the active power of the audio up
+        to :data:`FLOOR_LOOKAHEAD` blocks after it (at the end: of the whole utterance), so the
+        blocks, their floor and both passes are the same however the audio was chunked."""
+        raw, ahead = self._raw, FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+        while self._fed < len(raw) and (final or len(raw) - self._fed >= ahead):
+            block = raw[self._fed : self._fed + FLOOR_BLOCK]
+            if self.floor_db is not None:
+                block = with_noise_floor(
+                    block, self.floor_db, raw[: self._fed + ahead], self._fed // FLOOR_BLOCK
+                )
+            self._phones.process_raw(block.tobytes())
+            self._floored.append(block)
+            self._fed += len(block)
+
+    def _utterance_cmn(self) -> np.ndarray:
+        """The cepstral mean of the utterance, from the phone loop pass over it: pocketsphinx's
+        live estimate weighs the prior it started from as :data:`CMN_WINDOW` frames, which is
+        taken out again. Also keeps that pass's score per frame."""
+        f = self._phones
         seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
         n = f.n_frames()
         f.end_utt()
@@ -359,16 +381,15 @@ class PocketsphinxRecognizer(Recognizer):
         return prior + min(1.0, n / CMN_FULL_FRAMES) * (own - prior)
 
     def _end(self) -> tuple[str, float | None]:
-        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
-        if not len(audio):
+        self._advance(final=True)
+        cmn = self._utterance_cmn()
+        if not self._floored:
             return "", None
-        audio = with_noise_floor(audio, self.floor_db) if self.floor_db is not None else audio
         d = self._decoder
-        cmn = self._utterance_cmn(audio)
         _restart_stream(d)
         d.set_cmn(self._cmn_text(cmn))
         d.start_utt()
-        d.process_raw(audio.tobytes())
+        d.process_raw(np.concatenate(self._floored).tobytes())
         d.end_utt()
         hyp = d.hyp()
         n = d.n_frames()
