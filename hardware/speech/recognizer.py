@@ -17,16 +17,18 @@ end returns a shorter, valid-looking command such as "you take b." for "you take
 A"). Otherwise the result is a say-again naming why.
 
 :class:`PocketsphinxRecognizer` decodes against the JSGF grammar of the command language
-(``bestpath=False``), each utterance normalized by its own cepstral mean, so that no
-utterance's result depends on the ones before it. Its confidence compares the command's path
+(``bestpath=False``), each utterance with a steady noise floor added
+(:func:`~perturb_robot.hardware.speech.audio.with_noise_floor`: digital silence and empty bands
+make the front end hear the first word as silence) and normalized by its own cepstral mean, so
+that no utterance's result depends on the ones before it. Its confidence compares the command's path
 score with pocketsphinx's phone loop over the same audio (any phone sequence); a command
 under ``min_confidence`` (chosen on the benchmark's tuning half) is a say-again.
 
 :class:`VoskRecognizer` loads a Kaldi model directory and restricts it to the language's phrase
 list; its confidence is the mean of its word confidences. :func:`make_recognizer` picks the
-engine; a missing or broken vosk model gives a
-:class:`~perturb_robot.hardware.speech.errors.RecognizerFallbackWarning` naming the problem and the
-pocketsphinx recognizer instead.
+engine: vosk asked for by name without a usable model is an error naming what is missing and
+where to get a model; "auto" falls back to pocketsphinx with a
+:class:`~perturb_robot.hardware.speech.errors.RecognizerFallbackWarning`.
 """
 
 from __future__ import annotations
@@ -46,12 +48,14 @@ import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech.audio import (
+    FLOOR_DB,
     SAMPLE_RATE,
     AudioSource,
     UtteranceSplitter,
     check_chunk,
     check_speech,
     uncovered_speech,
+    with_noise_floor,
 )
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
@@ -250,7 +254,15 @@ CMN_FULL_FRAMES = 100  # from 1 s of audio on, the utterance's own mean is used 
 # confidence = logistic((grammar path score - phone loop score) per frame / CONFIDENCE_SCALE)
 CONFIDENCE_SCALE = 2e-4
 DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
-PS_MIN_CONFIDENCE = 0.15  # the lowest that refuses >= 90 % of non-commands on the tuning half
+FLOOR_BLOCK = 1600  # samples (0.1 s) the noise floor is added to at a time
+FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also measures
+PS_MIN_CONFIDENCE = 0.3  # the lowest that refuses >= 90 % of non-commands on the tuning half
+
+
+def _log_score(hyp) -> float:
+    """The path score of a pocketsphinx hypothesis as a log (its ``best_score`` is the
+    exponentiated score)."""
+    return math.log(max(hyp.best_score, 1e-300))
 
 
 def _restart_stream(decoder) -> None:
@@ -270,12 +282,14 @@ class PocketsphinxRecognizer(Recognizer):
     No state crosses utterances. pocketsphinx normalizes features by a running cepstral mean
     (CMN) that it updates after every utterance, so one decoder kept across utterances hears the
     same audio differently depending on what came before (issue 8 §6). Here each utterance is
-    normalized by its own mean instead (and the noise estimate of its front end restarts):
-    while it streams in, a second decoder with a one-word
-    grammar (cheap) runs over it from :data:`CMN_PRIOR` and measures its mean; at its end the
-    command decoder is set to that mean (blended with the prior for utterances under 1 s) and
-    searches the utterance. Nothing adapts across utterances, in ``hear`` or in a live session;
-    the latency after an utterance's end is that one search (``Hypothesis.latency``)."""
+    normalized by its own mean instead (and the noise estimate of its front end restarts).
+    While the utterance streams in, a noise floor is added to it (``floor_db`` under its
+    active power so far, looking 0.5 s ahead; None: none) and a second decoder runs
+    pocketsphinx's phone loop over it from :data:`CMN_PRIOR`, measuring its mean; at its end
+    the command decoder, set to that mean (blended with the prior for utterances under 1 s),
+    searches the same floored audio. The latency after its end (``Hypothesis.latency``) is
+    that search and the phone loop over the last 0.5 s. Nothing adapts across utterances, in
+    ``hear`` or in a live session."""
 
     engine = "pocketsphinx"
 
@@ -286,11 +300,13 @@ class PocketsphinxRecognizer(Recognizer):
         noise_gate: bool = True,
         min_confidence: float | None = None,
         options: dict | None = None,
+        floor_db: float | None = FLOOR_DB,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
         )
         self._phone_score: float | None = None
+        self.floor_db = floor_db
         try:
             from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
@@ -308,8 +324,8 @@ class PocketsphinxRecognizer(Recognizer):
         self._decoder.add_jsgf_string("command", self.grammar)
         self._decoder.activate_search("command")
         self._fps = float(self._decoder.get_config()["frate"])  # frames per second (100)
-        # the pass that streams with the utterance: any phone sequence (pocketsphinx's phone
-        # loop), for the utterance's cepstral mean and the score the grammar is compared with
+        # the first pass: any phone sequence (pocketsphinx's phone loop), for the utterance's
+        # cepstral mean and the score the grammar is compared with
         model = Path(get_model_path()) / "en-us"
         self._phones = Decoder(
             lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
@@ -320,22 +336,44 @@ class PocketsphinxRecognizer(Recognizer):
         return ",".join(f"{x:.4f}" for x in mean)
 
     def _start(self) -> None:
-        _restart_stream(self._phones)
-        self._phones.set_cmn(self._cmn_text(CMN_PRIOR))
-        self._phones.start_utt()
+        self._raw = np.zeros(0, np.int16)
+        self._floored: list[np.ndarray] = []
+        self._fed = 0
+        f = self._phones
+        _restart_stream(f)
+        f.set_cmn(self._cmn_text(CMN_PRIOR))
+        f.start_utt()
 
     def _feed(self, chunk: np.ndarray) -> None:
-        self._phones.process_raw(chunk.tobytes())
+        self._raw = np.concatenate([self._raw, chunk])
+        self._advance(final=False)
+
+    def _advance(self, final: bool) -> None:
+        """Add the noise floor to the next blocks of :data:`FLOOR_BLOCK` samples and stream
+        them to the phone loop pass. A block's floor level is the active power of the audio up
+        to :data:`FLOOR_LOOKAHEAD` blocks after it (at the end: of the whole utterance), so the
+        blocks, their floor and both passes are the same however the audio was chunked."""
+        raw, ahead = self._raw, FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+        while self._fed < len(raw) and (final or len(raw) - self._fed >= ahead):
+            block = raw[self._fed : self._fed + FLOOR_BLOCK]
+            if self.floor_db is not None:
+                block = with_noise_floor(
+                    block, self.floor_db, raw[: self._fed + ahead], self._fed // FLOOR_BLOCK
+                )
+            self._phones.process_raw(block.tobytes())
+            self._floored.append(block)
+            self._fed += len(block)
 
     def _utterance_cmn(self) -> np.ndarray:
-        """The cepstral mean of the utterance: pocketsphinx's live estimate weighs the prior it
-        started from as :data:`CMN_WINDOW` frames, which is taken out again."""
+        """The cepstral mean of the utterance, from the phone loop pass over it: pocketsphinx's
+        live estimate weighs the prior it started from as :data:`CMN_WINDOW` frames, which is
+        taken out again. Also keeps that pass's score per frame."""
         f = self._phones
         seen = np.array([float(x) for x in f.get_cmn(True).split(",")])
         n = f.n_frames()
         f.end_utt()
         hyp = f.hyp()
-        self._phone_score = hyp.best_score / n if hyp is not None and n else None
+        self._phone_score = _log_score(hyp) / n if hyp is not None and n else None
         prior = np.array(CMN_PRIOR)
         if n == 0:
             return prior
@@ -343,18 +381,21 @@ class PocketsphinxRecognizer(Recognizer):
         return prior + min(1.0, n / CMN_FULL_FRAMES) * (own - prior)
 
     def _end(self) -> tuple[str, float | None]:
+        self._advance(final=True)
+        cmn = self._utterance_cmn()
+        if not self._floored:
+            return "", None
         d = self._decoder
         _restart_stream(d)
-        d.set_cmn(self._cmn_text(self._utterance_cmn()))
+        d.set_cmn(self._cmn_text(cmn))
         d.start_utt()
-        for chunk in self._chunks:
-            d.process_raw(chunk.tobytes())
+        d.process_raw(np.concatenate(self._floored).tobytes())
         d.end_utt()
         hyp = d.hyp()
         n = d.n_frames()
         if hyp is None or not n or self._phone_score is None:
             return (hyp.hypstr if hyp is not None else ""), None
-        margin = (hyp.best_score / n - self._phone_score) / CONFIDENCE_SCALE
+        margin = (_log_score(hyp) / n - self._phone_score) / CONFIDENCE_SCALE
         return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
@@ -451,6 +492,13 @@ class VoskRecognizer(Recognizer):
 # -- choosing ---------------------------------------------------------------------------------
 
 
+VOSK_MODELS_URL = "https://alphacephei.com/vosk/models"
+VOSK_MODEL_HINT = (
+    f"get an English model from {VOSK_MODELS_URL} (e.g. vosk-model-small-en-us-0.15.zip), "
+    f"unzip it and pass its directory with --vosk-model DIR or ${VOSK_MODEL_ENV}"
+)
+
+
 def make_recognizer(
     engine: str = "pocketsphinx",
     vosk_model: str | os.PathLike | None = None,
@@ -460,22 +508,27 @@ def make_recognizer(
     """The recognizer for ``engine``: "pocketsphinx", "vosk" (model from ``vosk_model`` or
     ``$VOSK_MODEL_PATH``) or "auto" (vosk when a model is configured, else pocketsphinx).
 
-    When vosk cannot be used the warning says why, and the pocketsphinx recognizer returned
-    carries the same text in ``fallback_reason``."""
+    vosk asked for by name and not usable (no model configured, a missing or broken directory,
+    not an English model, vosk not installed) raises
+    :class:`~perturb_robot.hardware.speech.errors.RecognizerError` naming what is missing and
+    where to get a model: asked for, it is never silently replaced. With "auto", a configured
+    model that cannot be used gives a warning saying why, and the pocketsphinx recognizer
+    returned carries the same text in ``fallback_reason``."""
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r}: expected one of {ENGINES}")
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
-    if engine == "auto":
-        engine = "vosk" if model else "pocketsphinx"
-    if engine == "pocketsphinx":
+    if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(letters=letters)
     if model is None:
-        reason = f"no vosk model directory given (use --vosk-model DIR or set {VOSK_MODEL_ENV})"
-    else:
-        try:
-            return VoskRecognizer(model)
-        except RecognizerError as e:
-            reason = str(e)
+        raise RecognizerError(
+            f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}"
+        )
+    try:
+        return VoskRecognizer(model)
+    except RecognizerError as e:
+        if engine == "vosk":
+            raise RecognizerError(f"{e}; {VOSK_MODEL_HINT}") from e
+        reason = str(e)
     message = f"{reason}; falling back to pocketsphinx"
     warnings.warn(message, RecognizerFallbackWarning, stacklevel=2)
     recognizer = PocketsphinxRecognizer(letters=letters)
