@@ -188,8 +188,8 @@ class SweepConfig:
     )  # fmt: skip
     start: str = option("random", choices=START_MODES, help="where AdaPT's episodes start")
     initial: str = option(
-        "single", choices=INITIAL_MODES,
-        help="the test tasks' initial states: one for all, or each task its own (§5.1)",
+        DEFAULT_FIRE_INITIAL, choices=INITIAL_MODES,
+        help="the test tasks' initial states: each task its own (§5.1), or one for all",
     )  # fmt: skip
     seed: int = option(0, parse=parse_seed, help="random seed, an integer >= 0")
     protocol: ProtocolOptions = option(
