@@ -70,6 +70,14 @@ def render_reproduce(doc: dict) -> str:
         )
         for claim, got, ok in _claims(domain, res, doc["domains"]):
             lines.append(f"  - {claim}: {got} — {'holds' if ok else '**does not hold**'}")
+        matches = res.get("summary", {}).get("rbdist_matches_prql_best")
+        if matches:  # what RBDist's choice is, beside PRQL's best source prior
+            per = ", ".join(f"{m['matches']}/{m['choices']} at {h} hidden"
+                            for h, m in matches.items())  # fmt: skip
+            n = len(res.get("sources", [])) or None
+            chance = f" (chance: 1/{n})" if n else ""
+            lines.append(f"  - PRQL-RBDist's source is the one PRQL does best with, runs × tasks: "
+                         f"{per}{chance}")  # fmt: skip
     lines.append(f"\nWhole run: {doc['seconds']:.0f} s on this machine.")
     return "\n".join(lines)
 
