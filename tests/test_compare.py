@@ -100,6 +100,23 @@ def test_summary_counts_wins(fire_small_result):
     assert s["n_tasks"] == 2 and s["adapt_at_least_q_learning"] == n
 
 
+def test_counts_carry_paired_standard_errors_and_a_two_se_split(fire_small_result):
+    s, tasks = fire_small_result["summary"], fire_small_result["tasks"]
+    for other in ("q_learning", "prql", "prql_rbdist"):
+        c = s[f"adapt_vs_{other}"]
+        assert c["k"] == s[f"adapt_at_least_{other}"] and c["n"] == 2
+        assert c["wins"] + c["ties"] + c["losses"] == 2 and c["k_se"] >= 0
+    for t in tasks:  # the paired difference is the difference of the per-run values
+        a = np.array(t["algorithms"]["adapt"]["runs"])
+        q = np.array(t["algorithms"]["q_learning"]["runs"])
+        d = t["adapt_minus"]["q_learning"]
+        assert d["mean"] == pytest.approx((a - q).mean())
+        assert d["se"] == pytest.approx((a - q).std(ddof=1) / np.sqrt(len(a)))
+        assert t["adapt_minus"]["prql"]["mean"] == pytest.approx(
+            a.mean() - t["algorithms"]["prql"]["mean"]
+        )
+
+
 def test_table_lists_every_task_and_algorithm(fire_small_result):
     table = format_table(fire_small_result)
     for label in ("[1,9]", "[9,2]", "AdaPT", "PRQL-RBDist", "Q-learning"):

@@ -69,7 +69,11 @@ def test_report_sets_results_beside_the_papers_claims(tiny):
         assert text in md
     n = doc["domains"]["fire"]["summary"]["n_tasks"]
     k = doc["domains"]["fire"]["summary"]["adapt_at_least_q_learning"]
-    assert f"| AdaPT at or above Q-learning on most tasks | {k}/{n} tasks |" in md
+    c = doc["domains"]["fire"]["summary"]["adapt_vs_q_learning"]
+    assert (
+        f"| AdaPT at or above Q-learning on most tasks | {k}/{n} tasks (SE {c['k_se']:.1f}; " in md
+    )
+    assert f"{c['wins']} wins, {c['ties']} ties, {c['losses']} losses) |" in md
 
 
 def test_fire_starts_per_task_unless_told(tiny, tmp_path):

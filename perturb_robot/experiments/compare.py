@@ -31,6 +31,7 @@ from perturb_robot.executor import single_threaded_blas_env as single_threaded_b
 from perturb_robot.experiments.config import ALGORITHMS as ALGORITHMS
 from perturb_robot.experiments.config import DEFAULT_FIRE_INITIAL as DEFAULT_FIRE_INITIAL
 from perturb_robot.experiments.config import CompareConfig as CompareConfig
+from perturb_robot.experiments.stats import count_tasks, standard_error
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.evaluation import evaluate
 from perturb_robot.learning.library import QLibrary, train_library
@@ -228,6 +229,8 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
             algos["prql"]["best_prior_overall"] = max(priors, key=priors.__getitem__)
         task = cfg.make(key)
         row = {"task": list(key), "label": task.task_label(), "algorithms": algos}
+        if "adapt" in cfg.algorithms:  # paired per run: the runs share their seeds
+            row["adapt_minus"] = _paired_differences(vals, cfg.algorithms)
         if cfg.domain == "fire":
             row["initial"] = [list(st) for st in task.describe()["initial"]]
         tasks_out.append(row)
@@ -250,6 +253,20 @@ def aggregate(cfg: CompareConfig, library: QLibrary, runs: Sequence[dict]) -> di
     }
 
 
+def _paired_differences(vals: Sequence[dict], algorithms: Sequence[str]) -> dict:
+    """AdaPT minus each other algorithm per run (PRQL: its mean over priors; PRQL-RBDist: over
+    hidden units), as the mean difference and its standard error over runs."""
+    adapt = np.array([v["adapt"] for v in vals], dtype=float)
+    out = {}
+    for other in algorithms:
+        if other == "adapt":
+            continue
+        x = np.array([np.mean(v[other]) for v in vals], dtype=float)
+        d = adapt - x
+        out[other] = {"mean": float(d.mean()), "se": standard_error(d)}
+    return out
+
+
 def summarize(tasks_out: list[dict], algorithms: Sequence[str]) -> dict:
     """Counts behind the paper's claims: on how many tasks AdaPT ≥ each other algorithm."""
     out: dict = {"n_tasks": len(tasks_out)}
@@ -262,6 +279,11 @@ def summarize(tasks_out: list[dict], algorithms: Sequence[str]) -> dict:
             t["algorithms"]["adapt"]["mean"] >= t["algorithms"][other]["mean"] for t in tasks_out
         )
         out[f"adapt_at_least_{other}"] = int(wins)
+        if all("adapt_minus" in t for t in tasks_out):
+            diffs = [t["adapt_minus"][other] for t in tasks_out]
+            out[f"adapt_vs_{other}"] = count_tasks(
+                [d["mean"] for d in diffs], [d["se"] for d in diffs]
+            )
     for name in ("prql", "prql_rbdist"):
         if name in algorithms:
             ranges = [

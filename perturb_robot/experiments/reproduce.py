@@ -171,6 +171,9 @@ def _claims(domain: str, res: dict, domains: dict | None = None) -> list[tuple[s
     for other in ("q_learning", "prql", "prql_rbdist"):
         if other in algos:
             k = s[f"adapt_at_least_{other}"]
+            c = s.get(f"adapt_vs_{other}")
+            split = (f" (SE {c['k_se']:.1f}; at {c['margin_se']:g} SE: {c['wins']} wins, "
+                     f"{c['ties']} ties, {c['losses']} losses)") if c else ""  # fmt: skip
             rows.append(
                 (
                     f"AdaPT at or above {LABELS[other]}"
@@ -179,7 +182,7 @@ def _claims(domain: str, res: dict, domains: dict | None = None) -> list[tuple[s
                         "prql_rbdist": " (its mean over hidden units)",
                     }.get(other, "")
                     + " on most tasks",
-                    f"{k}/{n} tasks",
+                    f"{k}/{n} tasks{split}",
                     k > n / 2,
                 )
             )

@@ -31,6 +31,9 @@ from perturb_robot.executor import run_map
 from perturb_robot.experiments.config import LEARNING_MODES as LEARNING_MODES
 from perturb_robot.experiments.config import THRESHOLDS as THRESHOLDS
 from perturb_robot.experiments.config import SweepConfig as SweepConfig
+from perturb_robot.experiments.stats import SE_MARGIN as SE_MARGIN
+from perturb_robot.experiments.stats import count_tasks, outcome
+from perturb_robot.experiments.stats import standard_error as _se
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.library import QLibrary
 from perturb_robot.team.colearning import CoLearningConfig, Robot, Round, play_round, round_seed
@@ -44,8 +47,6 @@ from perturb_robot.team.protocol import (
 
 ROBOT_CONTROL = (0.0, 0.0)
 HUMAN_CONTROL = (10.0, 10.0)
-#: A difference counts as a win or a loss beyond this many standard errors.
-SE_MARGIN = 2.0
 BOOTSTRAP = 500
 
 
@@ -171,11 +172,6 @@ def sweep_comm(
     return doc
 
 
-def _se(x: np.ndarray) -> float:
-    """Standard error of the mean of ``x`` (0 for a single value)."""
-    return float(x.std(ddof=1) / math.sqrt(len(x))) if len(x) > 1 else 0.0
-
-
 def _cv(means: np.ndarray) -> float | None:
     m = float(means.mean())
     return float(means.std(ddof=1)) / abs(m) if m and len(means) > 1 else None
@@ -219,35 +215,6 @@ def _task_entry(task, key, vals, adaptive, conds, cfg: SweepConfig, ti: int) -> 
         entry["robot_minus_human"] = {"mean": float(d.mean()), "se": _se(d),
                                       "outcome": outcome(float(d.mean()), _se(d))}  # fmt: skip
     return entry
-
-
-def outcome(diff: float, se: float, margin: float = SE_MARGIN) -> str:
-    """'win' if ``diff`` > margin·SE, 'loss' if < −margin·SE, else 'tie'."""
-    if diff > margin * se:
-        return "win"
-    if diff < -margin * se:
-        return "loss"
-    return "tie"
-
-
-def count_tasks(diffs: Sequence[float], ses: Sequence[float], margin: float = SE_MARGIN) -> dict:
-    """ "A ≥ B on k of n tasks" from per-task differences A − B and their standard errors: k, its
-    standard error (task t counts with probability Φ(d_t / SE_t)), and wins / ties / losses."""
-    d, se = np.asarray(diffs, dtype=float), np.asarray(ses, dtype=float)
-    p = np.array([
-        (1.0 if x >= 0 else 0.0) if e == 0 else 0.5 * (1 + math.erf(x / (e * math.sqrt(2))))
-        for x, e in zip(d, se, strict=True)
-    ])  # fmt: skip
-    outs = [outcome(float(x), float(e), margin) for x, e in zip(d, se, strict=True)]
-    return {
-        "k": int((d >= 0).sum()),
-        "n": len(d),
-        "k_se": float(np.sqrt((p * (1 - p)).sum())),
-        "wins": outs.count("win"),
-        "ties": outs.count("tie"),
-        "losses": outs.count("loss"),
-        "margin_se": margin,
-    }
 
 
 def _pair_count(a: dict, b: dict, ctrl: str) -> dict:
