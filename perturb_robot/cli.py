@@ -201,6 +201,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from perturb_robot.learning import QLibrary
 
     cfg = from_args(CompareConfig, args)
+    from perturb_robot.errors import check_positive_int
+
+    check_positive_int("--jobs", args.jobs)  # before the library is trained
     _check_outputs(args, inputs=[args.library] if args.library else [])
     _connect_cluster(args)
     library = QLibrary.load(args.library, domain=cfg.domain) if args.library else None

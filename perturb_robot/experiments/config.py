@@ -41,6 +41,14 @@ _PARAMS = "Q-learning (§5.1)"
 _TRANSFER = "the softmax over the library: AdaPT (Fig. 3) and PRQL (Fig. 4)"
 
 
+def _no_twice(tasks: list[tuple]) -> None:
+    seen = set()
+    for t in tasks:
+        if t in seen:
+            raise InvalidParameterError(f"task {list(t)} is listed twice: give each test task once")
+        seen.add(t)
+
+
 def _one_of(name: str, value, options: tuple[str, ...]) -> None:
     if value not in options:
         raise InvalidParameterError(f"{name}={value!r}: expected one of {', '.join(options)}")
@@ -64,7 +72,7 @@ class CompareConfig:
 
     domain: str = option("fire", choices=DOMAINS, help="the fire task or the GridWorld")
     tasks: list[tuple] = option(
-        default_factory=list, many=True, parse=parse_pair, metavar="T",
+        default_factory=list, many=True, parse=parse_pair, metavar="W,D|ROW,COL",
         default_text="the shipped set",
         help="test tasks, fire W,D or grid goal ROW,COL",
     )  # fmt: skip
@@ -129,6 +137,7 @@ class CompareConfig:
         self.tasks = [tuple(t) for t in self.tasks]
         for t in self.tasks:
             self.make(t)  # validates
+        _no_twice(self.tasks)
         self.runs = check_positive_int("runs", self.runs)
         self.episodes = check_positive_int(
             "episodes", TEST_EPISODES[self.domain] if self.episodes is None else self.episodes
@@ -208,6 +217,7 @@ class SweepConfig:
         if not isinstance(self.protocol, ProtocolOptions):
             raise InvalidParameterError(f"protocol={self.protocol!r}: expected ProtocolOptions")
         self.tasks = [tuple(t) for t in (self.tasks or TEST_TASKS)]
+        _no_twice(self.tasks)
         for t in self.tasks:
             FireTask(*t)
         self.runs = check_positive_int("runs", self.runs)

@@ -18,13 +18,15 @@ class QParams:
     epsilon: exploration ε (0.1). horizon: H, the most steps per episode (30).
     """
 
-    alpha: float = option(0.05, help="Q-learning rate α")
-    gamma: float = option(1.0, help="discount γ")
-    epsilon: float = option(0.1, help="exploration ε of ε-greedy")
+    alpha: float = option(0.05, help="Q-learning rate α, in (0, 1]")
+    gamma: float = option(1.0, help="discount γ, in [0, 1]")
+    epsilon: float = option(0.1, help="exploration ε of ε-greedy, in [0, 1]")
     horizon: int = option(30, help="H, the most steps per episode")
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
+        if self.alpha == 0:  # nothing would ever be learned
+            raise InvalidParameterError("alpha=0.0: expected a learning rate in (0, 1]")
         check_range("gamma", self.gamma, 0.0, 1.0)
         check_range("epsilon", self.epsilon, 0.0, 1.0)
         check_positive_int("horizon", self.horizon)
@@ -41,10 +43,10 @@ class TransferParams:
     (0.01). psi, upsilon: PRQL's π-reuse ψ (1) and its per-step decay υ (0.95), Fig. 4.
     """
 
-    tau: float = option(0.0, help="initial softmax temperature τ over the library")
-    delta_tau: float = option(0.01, help="Δτ added after each episode")
-    psi: float = option(1.0, help="PRQL's π-reuse probability ψ")
-    upsilon: float = option(0.95, help="PRQL's per-step decay υ of ψ")
+    tau: float = option(0.0, help="initial softmax temperature τ over the library, >= 0")
+    delta_tau: float = option(0.01, help="Δτ added after each episode, >= 0")
+    psi: float = option(1.0, help="PRQL's π-reuse probability ψ, in [0, 1]")
+    upsilon: float = option(0.95, help="PRQL's per-step decay υ of ψ, in [0, 1]")
 
     def __post_init__(self) -> None:
         if not (self.tau >= 0 and self.delta_tau >= 0) or not math.isfinite(
@@ -79,10 +81,10 @@ class RBMParams:
     cd_steps: int = option(1, help="k of CD-k: Gibbs steps per update")
     epochs: int = option(10, help="passes over the samples")
     batch_size: int = option(50, help="samples per minibatch")
-    learning_rate: float = option(0.1, help="learning rate")
-    momentum: float = option(0.5, help="momentum")
-    weight_decay: float = option(1e-4, help="L2 weight decay")
-    init_scale: float = option(0.01, help="standard deviation of the initial weights")
+    learning_rate: float = option(0.1, help="learning rate, > 0")
+    momentum: float = option(0.5, help="momentum, in [0, 0.99]")
+    weight_decay: float = option(1e-4, help="L2 weight decay, >= 0")
+    init_scale: float = option(0.01, help="standard deviation of the initial weights, > 0")
 
     def __post_init__(self) -> None:
         check_positive_int("cd_steps", self.cd_steps)
@@ -90,6 +92,11 @@ class RBMParams:
         check_positive_int("batch_size", self.batch_size)
         if self.learning_rate <= 0:
             raise InvalidParameterError(f"learning_rate={self.learning_rate!r} must be > 0")
+        check_range("momentum", self.momentum, 0.0, 0.99)
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise InvalidParameterError(f"weight_decay={self.weight_decay!r}: expected >= 0")
+        if not (math.isfinite(self.init_scale) and self.init_scale > 0):
+            raise InvalidParameterError(f"init_scale={self.init_scale!r}: expected > 0")
 
     def to_dict(self) -> dict:
         return asdict(self)
