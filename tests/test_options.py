@@ -92,7 +92,6 @@ def test_help_shows_the_dataclass_defaults():
         (["compare", "--rbm-epochs", "0", "--runs", "1"], "--rbm-epochs: epochs=0"),
         (["study", "--horizon-rounds", "0"], "--horizon-rounds: horizon_rounds=0"),
         (["compare", "--rbm-momentum", "2"], "--rbm-momentum: momentum=2.0 is out of range"),
-        (["compare", "--alpha", "0"], "--alpha: alpha=0.0: expected a learning rate in (0, 1]"),
         (["compare", "--tasks", "1,1", "1,1"], "task [1, 1] is listed twice"),
         (["sweep-comm", "--tasks", "5,5", "5,5"], "task [5, 5] is listed twice"),
         (["compare", "--jobs", "0"], "--jobs=0 must be >= 1"),  # before any training line

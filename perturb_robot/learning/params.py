@@ -18,15 +18,13 @@ class QParams:
     epsilon: exploration ε (0.1). horizon: H, the most steps per episode (30).
     """
 
-    alpha: float = option(0.05, help="Q-learning rate α, in (0, 1]")
+    alpha: float = option(0.05, help="Q-learning rate α, in [0, 1] (0: Q stays as it starts)")
     gamma: float = option(1.0, help="discount γ, in [0, 1]")
     epsilon: float = option(0.1, help="exploration ε of ε-greedy, in [0, 1]")
     horizon: int = option(30, help="H, the most steps per episode")
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
-        if self.alpha == 0:  # nothing would ever be learned
-            raise InvalidParameterError("alpha=0.0: expected a learning rate in (0, 1]")
         check_range("gamma", self.gamma, 0.0, 1.0)
         check_range("epsilon", self.epsilon, 0.0, 1.0)
         check_positive_int("horizon", self.horizon)
