@@ -19,7 +19,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from perturb_robot import __version__
-from perturb_robot.errors import PerturbRobotError
+from perturb_robot.errors import PerturbRobotError, check_positive_int
 from perturb_robot.experiments.config import CompareConfig, FitConfig, SweepConfig
 from perturb_robot.options import add_options, from_args
 from perturb_robot.options import parse_seed as _seed
@@ -201,8 +201,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from perturb_robot.learning import QLibrary
 
     cfg = from_args(CompareConfig, args)
-    from perturb_robot.errors import check_positive_int
-
     check_positive_int("--jobs", args.jobs)  # before the library is trained
     _check_outputs(args, inputs=[args.library] if args.library else [])
     _connect_cluster(args)
@@ -540,7 +538,6 @@ def _hardware_io(args: argparse.Namespace):
 
 
 def cmd_sweep_comm(args: argparse.Namespace) -> int:
-    from perturb_robot.errors import check_positive_int
     from perturb_robot.experiments.compare import default_sources
     from perturb_robot.experiments.sweep import (
         control_tables,
@@ -773,6 +770,18 @@ def _port(text: str) -> int:
     return value
 
 
+def _jobs_arg(sp: argparse.ArgumentParser, what: str) -> None:
+    sp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help=f"parallel {what} (results identical to --jobs 1)")  # fmt: skip
+
+
+def _result_args(sp: argparse.ArgumentParser, plot: bool = True) -> None:
+    """``--json`` (every command that produces results) and ``--plot`` (those with a figure)."""
+    sp.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    if plot:
+        sp.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .svg, ...)")
+
+
 def _cluster_arg(sp: argparse.ArgumentParser) -> None:
     sp.add_argument(
         "--cluster",
@@ -804,20 +813,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--episodes", type=int, help="episodes per source (paper: 400000 / 1000000)")
     t.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
     t.add_argument("--out", required=True, help="library file to write (.npz)")
-    t.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    _result_args(t, plot=False)
     t.set_defaults(func=cmd_train)
 
     c = sub.add_parser("compare", help="Figs. 6/8: AdaPT vs PRQL vs PRQL-RBDist vs Q-learning")
     add_options(c, CompareConfig, defaults={"runs": 5})
     c.add_argument("--library", metavar="LIB", help="a library from `train` (default: train one)")
-    c.add_argument(
-        "--jobs",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="parallel runs (results identical to --jobs 1)",
-    )
-    c.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
-    c.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    _jobs_arg(c, "runs")
+    _result_args(c)
     _cluster_arg(c)
     c.set_defaults(func=cmd_compare)
 
@@ -825,7 +828,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the report goes")
     r.add_argument("--quick", action="store_true", help="a few minutes instead of the paper's runs")
     r.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (default 0)")
-    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    _jobs_arg(r, "runs")
     r.add_argument(
         "--no-alternatives",
         action="store_true",
@@ -847,7 +850,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--scaling", action="store_true", help="cost growth: AdaPT vs N, K; RBDist "
                    "vs samples, hidden units; fitted log-log exponents")  # fmt: skip
     b.add_argument("--plot", metavar="PNG", help="with --scaling: the log-log plot")
-    b.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    _result_args(b, plot=False)
     b.set_defaults(func=cmd_bench)
 
     se = sub.add_parser(
@@ -911,7 +914,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="tabletop: every step pressed on the MuJoCo table (lights mirror it)",
     )
     se.add_argument("--video", metavar="MP4", help="with --embodiment tabletop: record it")
-    se.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    _result_args(se, plot=False)
     add_options(se, CoLearningConfig)
     se.set_defaults(func=cmd_session)
 
@@ -927,14 +930,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_options(sw, SweepConfig, skip={"partner"})
     sw.add_argument("--library", metavar="LIB", help="a fire library from `train`")
-    sw.add_argument(
-        "--jobs",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="parallel runs (results identical to --jobs 1)",
-    )
-    sw.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
-    sw.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    _jobs_arg(sw, "runs")
+    _result_args(sw)
     _cluster_arg(sw)
     sw.set_defaults(func=cmd_sweep_comm)
 
@@ -948,14 +945,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--seed", type=_seed, default=0, help="random seed, an integer >= 0 (default 0)"
     )
-    st.add_argument(
-        "--jobs",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="parallel participants (results identical to --jobs 1)",
-    )
-    st.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
-    st.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    _jobs_arg(st, "participants")
+    _result_args(st)
     add_options(st, CoLearningConfig)
     _cluster_arg(st)
     st.set_defaults(func=cmd_study)
@@ -998,7 +989,7 @@ def build_parser() -> argparse.ArgumentParser:
     he.add_argument("--engine", choices=("pocketsphinx", "vosk"), help="the recognizer (default: "
                     "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
-    he.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    _result_args(he, plot=False)
     he.set_defaults(func=cmd_hear)
 
     hw = sub.add_parser("hardware", help="the real table: selftest")
@@ -1008,13 +999,12 @@ def build_parser() -> argparse.ArgumentParser:
     st_.add_argument("--no-buttons", action="store_true", help="skip the button prompts")
     st_.add_argument("--button-timeout", type=float, default=10.0, metavar="S",
                      help="seconds to wait for each button")  # fmt: skip
-    st_.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
+    _result_args(st_, plot=False)
     st_.set_defaults(func=cmd_hardware)
 
     an = sub.add_parser("analyze", help="reward, Likert and suggestion statistics from logs")
     an.add_argument("logs", nargs="+", metavar="LOG", help="log files or directories of them")
-    an.add_argument("--json", metavar="PATH", help="also write the results here, as JSON")
-    an.add_argument("--plot", metavar="PNG", help="draw the figure here (.png, .pdf, .svg, ...)")
+    _result_args(an)
     an.set_defaults(func=cmd_analyze)
 
     fp = sub.add_parser(
