@@ -40,3 +40,6 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 #: ``@njit`` for the package's kernels: cached, nogil, and no fastmath (the paper's arithmetic).
 njit = numba.njit(cache=True, nogil=True)
+#: ``@njit`` with numpy's error model (a float division by zero gives inf, not an exception): for
+#: kernels whose divisions never see a zero, as it lets the compiler vectorise their loops.
+njit_vector = numba.njit(cache=True, nogil=True, error_model="numpy")

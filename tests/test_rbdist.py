@@ -15,6 +15,8 @@ from perturb_robot.learning.rbdist import (
     RBM,
     RBMParams,
     _sigmoid,
+    _sfc64_fill,
+    _tanh32,
     fit_batched,
     rbdist_errors,
     train_source_rbms,
@@ -175,22 +177,55 @@ def test_batched_and_reference_choose_the_same_source(sources, n, hidden, params
         assert int(np.argmin(e_bat)) == int(np.argmin(e_ref)), (e_ref, e_bat)
 
 
-def test_batched_consumes_each_generator_as_the_reference_does(sources):
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.SFC64])
+def test_batched_consumes_each_generator_as_the_reference_does(sources, bit_generator):
     """Same initial weights, orders and uniforms: the generators end in the same state, and
-    with no flipped sample (CD-2, few steps) the weights agree to float32 rounding."""
+    with no flipped sample (CD-2, few steps) the weights agree to float32 rounding. SFC64 is
+    advanced inside the compiled loop; other generators give their words up front."""
     params = RBMParams(cd_steps=2, epochs=2, batch_size=40)
     data = np.stack([transition_data(m, 130, start="random", horizon=30, seed=i)
                      for i, m in enumerate(sources)])  # fmt: skip
-    ref_rngs = [np.random.default_rng(10 + i) for i in range(3)]
+    ref_rngs = [np.random.Generator(bit_generator(10 + i)) for i in range(3)]
     ref = [RBM(data.shape[2], 9, r, params.init_scale).fit(d, params, r)
            for d, r in zip(data, ref_rngs, strict=True)]  # fmt: skip
-    bat_rngs = [np.random.default_rng(10 + i) for i in range(3)]
+    bat_rngs = [np.random.Generator(bit_generator(10 + i)) for i in range(3)]
     bat = fit_batched(data, 9, params, bat_rngs)
     for a, b, ra, rb in zip(ref, bat, ref_rngs, bat_rngs, strict=True):
-        assert ra.bit_generator.state == rb.bit_generator.state
+        sa, sb = ra.bit_generator.state, rb.bit_generator.state
+        assert repr(sa) == repr(sb)  # SFC64's state holds an array
         np.testing.assert_allclose(b.W, a.W, atol=1e-5)
         np.testing.assert_allclose(b.b, a.b, atol=1e-5)
         np.testing.assert_allclose(b.c, a.c, atol=1e-5)
+
+
+def test_compiled_sfc64_is_numpys_stream():
+    bg = np.random.SFC64(7)
+    bg.random_raw(3)
+    state = bg.state["state"]["state"].copy()
+    out = np.empty(10, dtype=np.uint32)
+    _sfc64_fill(state, out, 9)  # 9 words: five 64-bit draws, the last one's high half unused
+    np.testing.assert_array_equal(out, bg.random_raw(5).view(np.uint32))
+    np.testing.assert_array_equal(state, bg.state["state"]["state"])
+
+
+def test_compiled_tanh_is_within_a_few_float32_steps():
+    x = np.linspace(-12, 12, 200_001, dtype=np.float32).reshape(1, -1)
+    t = x.copy()
+    _tanh32(t, 1)
+    err = np.abs(t.astype(np.float64) - np.tanh(x.astype(np.float64)))
+    assert err.max() < 4e-7, err.max()  # a few float32 steps (6e-8 near ±1)
+    assert np.all(np.abs(t) <= 1.0)
+
+
+def test_reconstruction_error_of_binary_data_is_the_dense_one(sources):
+    data = transition_data(sources[0], 400, start="random", horizon=30, seed=2)
+    rbm = RBM(data.shape[1], 6, np.random.default_rng(3), 0.5)
+    rbm.c += 0.3
+    dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(data)) - data) ** 2, axis=1))
+    assert rbm.reconstruction_error(data) == pytest.approx(dense, rel=1e-12)
+    soft = data * 0.9  # not binary: the dense path
+    dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(soft)) - soft) ** 2, axis=1))
+    assert rbm.reconstruction_error(soft) == pytest.approx(dense, rel=1e-12)
 
 
 def test_unknown_method_is_refused(sources):

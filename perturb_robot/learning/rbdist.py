@@ -16,9 +16,10 @@ samples from each training task"; docs/readings.md).
 
 Two implementations of the same CD-k training (``method``): ``"reference"``, the plain float64
 one-RBM-at-a-time numpy loop kept as the specification (:meth:`RBM.fit`), and ``"batched"``
-(default), all source RBMs at once in float32 — the dense hidden-to-visible product on one BLAS
-thread, the sigmoids as numpy's vectorised tanh, the products with the binary visible units (the
-data, the reconstructions, the gradient's) as compiled row sums. Both read each RBM's generator
+(default), in float32, one compiled call per RBM and epoch — the dense hidden-to-visible product
+on one BLAS thread, the sigmoids as tanh(x/2) by a vectorised rational approximation, the
+products with the binary visible units (the data, the reconstructions, the gradient's) as row
+sums, an SFC64 generator's stream advanced inside the compiled loop. Both read each RBM's generator
 the same way: a permutation per epoch, and per minibatch one block of 24-bit uniforms taken two
 per 64-bit draw of the bit generator (:func:`uniforms`). They differ only by float32 rounding (a
 sampled unit flips where a uniform falls within rounding of its probability);
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from perturb_robot._jit import njit
+from perturb_robot._jit import njit, njit_vector
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
@@ -118,12 +119,33 @@ class RBM:
 
     def reconstruction_error(self, data: np.ndarray) -> float:
         """Mean squared error between v and its mean-field reconstruction p(v | p(h | v)),
-        computed in the RBM's dtype and summed in float64."""
+        computed in the RBM's dtype and summed in float64. Binary data's hidden inputs are sums
+        of the rows of W its active units select (:func:`_hidden_half`)."""
         data = np.asarray(data, dtype=self.W.dtype)
-        recon = self.visible_probs(self.hidden_probs(data))
+        n = data.shape[0]
+        if np.all((data == 0) | (data == 1)):
+            act = np.empty((n, data.shape[1] + 1), dtype=np.int32)
+            cnt = np.empty(n, dtype=np.int64)
+            _actives(data, act, cnt)
+            ph = np.empty((n, self.W.shape[1]), dtype=self.W.dtype)
+            _half_sigmoid(_hidden_half(act, cnt, np.arange(n), 0, n, self.W, self.c, ph))
+        else:
+            ph = self.hidden_probs(data)
+        recon = ph @ self.W.T
+        recon += self.b
+        recon *= 0.5
+        _half_sigmoid(recon)
         recon -= data
         recon *= recon
         return float(np.mean(np.sum(recon, axis=1, dtype=np.float64)))
+
+
+def _half_sigmoid(t: np.ndarray) -> np.ndarray:
+    """t ← σ(2t) = (1 + tanh t) / 2, in place."""
+    np.tanh(t, out=t)
+    t *= 0.5
+    t += 0.5
+    return t
 
 
 def _visible_bias(data: np.ndarray) -> np.ndarray:
@@ -150,129 +172,206 @@ def uniforms(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @njit
-def _add_rows(A, s, idx, n, out, o, sign):
-    """out[s, o] += sign · Σ_{t < n} A[s, idx[t]], four rows per pass over the output row."""
-    nh = out.shape[2]
+def _add_rows(A, idx, n, out, o, sign):
+    """out[o] += sign · Σ_{t < n} A[idx[t]], four rows per pass over the output row."""
+    nh = out.shape[1]
     g = 0
     while g + 4 <= n:
         a, b, c, d = idx[g], idx[g + 1], idx[g + 2], idx[g + 3]
         for q in range(nh):
-            out[s, o, q] += sign * ((A[s, a, q] + A[s, b, q]) + (A[s, c, q] + A[s, d, q]))
+            out[o, q] += sign * ((A[a, q] + A[b, q]) + (A[c, q] + A[d, q]))
         g += 4
     while g < n:
         a = idx[g]
         for q in range(nh):
-            out[s, o, q] += sign * A[s, a, q]
+            out[o, q] += sign * A[a, q]
         g += 1
 
 
 @njit
 def _actives(V, act, cnt):
-    """act[s, i, :cnt[s, i]]: the units on in the binary (0/1) row V[s, i], in order (``act``
-    has a spare last column: the lists are written without a branch to mispredict)."""
-    S, N, nv = V.shape
-    for s in range(S):
-        for i in range(N):
-            n = 0
-            for j in range(nv):
-                act[s, i, n] = j
-                n += V[s, i, j] != 0.0
-            cnt[s, i] = n
+    """act[i, :cnt[i]]: the units on in the binary (0/1) row V[i], in order (``act`` has a
+    spare last column: the lists are written without a branch to mispredict)."""
+    N, nv = V.shape
+    for i in range(N):
+        n = 0
+        for j in range(nv):
+            act[i, n] = j
+            n += V[i, j] != 0.0
+        cnt[i] = n
 
 
 @njit
-def _sample_actives(t, raw, pos, act, cnt):
-    """The visible sample (a unit is on where 2u − 1 < t, as :func:`_sample`), kept only as its
-    active-unit lists."""
-    S, m, nv = t.shape
-    for s in range(S):
-        for r in range(m):
-            base, n = pos + r * nv, 0
-            for j in range(nv):
-                u = np.float32(raw[s, base + j] >> np.uint32(8))
-                act[s, r, n] = j
-                n += u * np.float32(2.0**-23) - np.float32(1.0) < t[s, r, j]
-            cnt[s, r] = n
+def _sample_actives(t, m, raw, pos, act, cnt):
+    """The visible sample of rows r < m (a unit is on where 2u − 1 < t, as :func:`_sample`),
+    kept only as its active-unit lists."""
+    nv = t.shape[1]
+    for r in range(m):
+        base, n = pos + r * nv, 0
+        for j in range(nv):
+            u = np.float32(raw[base + j] >> np.uint32(8))
+            act[r, n] = j
+            n += u * np.float32(2.0**-23) - np.float32(1.0) < t[r, j]
+        cnt[r] = n
 
 
 @njit
-def _hidden_half(act, cnt, rows, W, c, out):
-    """out[s, r] = (c[s] + v @ W[s]) / 2 for the binary v whose active units are
-    act[s, i, :cnt[s, i]], i = rows[s, r]: the sum of the rows of W they select (one-hot data:
+def _hidden_half(act, cnt, rows, r0, m, W, c, out):
+    """out[r] = (c + v @ W) / 2 (r < m) for the binary v whose active units are
+    act[i, :cnt[i]], i = rows[r0 + r]: the sum of the rows of W they select (one-hot data:
     ~1/8 of a dense product)."""
-    S, m = rows.shape
-    nh = W.shape[2]
+    nh = W.shape[1]
     one = out.dtype.type(1.0)
-    for s in range(S):
-        for r in range(m):
-            i = rows[s, r]
-            for q in range(nh):
-                out[s, r, q] = c[s, q]
-            _add_rows(W, s, act[s, i], cnt[s, i], out, r, one)
-            for q in range(nh):
-                out[s, r, q] *= 0.5
+    for r in range(m):
+        i = rows[r0 + r]
+        for q in range(nh):
+            out[r, q] = c[q]
+        _add_rows(W, act[i], cnt[i], out, r, one)
+        for q in range(nh):
+            out[r, q] *= 0.5
     return out
 
 
 @njit
-def _sample(t, raw, pos, value, out):
-    """out = value where u < p else 0, for p = (1 + t) / 2 given as t = tanh(x / 2) and the
-    24-bit uniforms u of raw[s, pos:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
-    S, m, n = t.shape
-    for s in range(S):
-        for r in range(m):
-            base = pos + r * n
-            for q in range(n):
-                u = np.float32(raw[s, base + q] >> np.uint32(8))  # 24 bits: exact
-                w = u * np.float32(2.0**-23) - np.float32(1.0)
-                out[s, r, q] = value if w < t[s, r, q] else 0.0
+def _sample(t, m, raw, pos, value, out):
+    """out = value where u < p else 0 (rows r < m), for p = (1 + t) / 2 given as t = tanh(x / 2)
+    and the 24-bit uniforms u of raw[pos:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
+    n = t.shape[1]
+    for r in range(m):
+        base = pos + r * n
+        for q in range(n):
+            u = np.float32(raw[base + q] >> np.uint32(8))  # 24 bits: exact
+            w = u * np.float32(2.0**-23) - np.float32(1.0)
+            out[r, q] = value if w < t[r, q] else 0.0
     return out
 
 
 @njit
-def _update(act0, cnt0, rows, act, cnt, p0, p, W, vW, b, vb, c, vc, mom, scale, decay):
+def _update(act0, cnt0, rows, r0, m, act, cnt, p0, p, W, vW, b, vb, c, vc, mom, scale, decay,
+            pos, neg, n_pos, n_neg):  # fmt: skip
     """Momentum CD step: vW ← mom·vW − decay·W + scale·(v₀ᵀp₀ − vᵀp), vb, vc alike (no decay);
-    then W, b, c += their velocities. v₀ (the data rows ``rows``) and v (the minibatch's own
-    rows) come as active-unit lists; ``p0``, ``p`` arrive as tanh(x / 2) and are turned into
-    probabilities (times ``scale``) in place; each row of the gradient sums the rows of p₀ and
-    p where its unit is on."""
-    S, m = rows.shape
-    nv, nh = W.shape[1], W.shape[2]
-    pos, neg = np.empty((nv, m), dtype=np.int64), np.empty((nv, m), dtype=np.int64)
-    n_pos, n_neg = np.empty(nv, dtype=np.int64), np.empty(nv, dtype=np.int64)
+    then W, b, c += their velocities. v₀ (the data rows rows[r0 : r0 + m]) and v (the
+    minibatch's own rows) come as active-unit lists; ``p0``, ``p`` arrive as tanh(x / 2) and are
+    turned into probabilities (times ``scale``) in place; each row of the gradient sums the rows
+    of p₀ and p where its unit is on (``pos``, ``neg``, ``n_pos``, ``n_neg``: work space)."""
+    nv, nh = W.shape
     one = W.dtype.type(1.0)
     half = W.dtype.type(0.5) * scale
-    for s in range(S):
+    for q in range(nh):
+        vc[q] *= mom
+    for r in range(m):
         for q in range(nh):
-            vc[s, q] *= mom
-        for r in range(m):
-            for q in range(nh):
-                p0[s, r, q] = half + half * p0[s, r, q]
-                p[s, r, q] = half + half * p[s, r, q]
-                vc[s, q] += p0[s, r, q] - p[s, r, q]
-        n_pos[:] = 0
-        n_neg[:] = 0
-        for r in range(m):  # per unit, the rows where it is on
-            i = rows[s, r]
-            for t in range(cnt0[s, i]):
-                j = act0[s, i, t]
-                pos[j, n_pos[j]] = r
-                n_pos[j] += 1
-            for t in range(cnt[s, r]):
-                j = act[s, r, t]
-                neg[j, n_neg[j]] = r
-                n_neg[j] += 1
-        for j in range(nv):
-            for q in range(nh):
-                vW[s, j, q] = mom * vW[s, j, q] - decay * W[s, j, q]
-            _add_rows(p0, s, pos[j], n_pos[j], vW, j, one)
-            _add_rows(p, s, neg[j], n_neg[j], vW, j, -one)
-            for q in range(nh):
-                W[s, j, q] += vW[s, j, q]
-            vb[s, j] = mom * vb[s, j] + scale * (n_pos[j] - n_neg[j])
-            b[s, j] += vb[s, j]
+            p0[r, q] = half + half * p0[r, q]
+            p[r, q] = half + half * p[r, q]
+            vc[q] += p0[r, q] - p[r, q]
+    n_pos[:] = 0
+    n_neg[:] = 0
+    for r in range(m):  # per unit, the rows where it is on
+        i = rows[r0 + r]
+        for t in range(cnt0[i]):
+            j = act0[i, t]
+            pos[j, n_pos[j]] = r
+            n_pos[j] += 1
+        for t in range(cnt[r]):
+            j = act[r, t]
+            neg[j, n_neg[j]] = r
+            n_neg[j] += 1
+    for j in range(nv):
         for q in range(nh):
-            c[s, q] += vc[s, q]
+            vW[j, q] = mom * vW[j, q] - decay * W[j, q]
+        _add_rows(p0, pos[j], n_pos[j], vW, j, one)
+        _add_rows(p, neg[j], n_neg[j], vW, j, -one)
+        for q in range(nh):
+            W[j, q] += vW[j, q]
+        vb[j] = mom * vb[j] + scale * (n_pos[j] - n_neg[j])
+        b[j] += vb[j]
+    for q in range(nh):
+        c[q] += vc[q]
+
+
+#: tanh(x) ≈ x·P(x²)/Q(x²) on |x| ≤ TANH_CLAMP (beyond it tanh is 1 in float32): a rational
+#: approximation (the one Eigen uses for float32): within 2.6e-8 of tanh in exact arithmetic,
+#: 3.3e-7 in float32 (a few float32 steps near ±1), and, unlike tanhf, vectorised.
+TANH_P = (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
+          -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16)  # fmt: skip
+TANH_Q = (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)
+TANH_CLAMP = 7.90531110763549805
+
+
+@njit_vector
+def _tanh32(a, m):
+    """a[r] ← tanh(a[r]) for r < m, in place, in float32 (:data:`TANH_P`)."""
+    f = np.float32
+    p0, p1, p2, p3, p4, p5, p6 = (f(TANH_P[0]), f(TANH_P[1]), f(TANH_P[2]), f(TANH_P[3]),
+                                  f(TANH_P[4]), f(TANH_P[5]), f(TANH_P[6]))  # fmt: skip
+    q0, q1, q2, q3 = f(TANH_Q[0]), f(TANH_Q[1]), f(TANH_Q[2]), f(TANH_Q[3])
+    hi = f(TANH_CLAMP)
+    n = a.shape[1]
+    for r in range(m):
+        for j in range(n):
+            x = min(max(a[r, j], -hi), hi)
+            x2 = x * x
+            p = x2 * (x2 * (x2 * (x2 * (x2 * (x2 * p6 + p5) + p4) + p3) + p2) + p1) + p0
+            q = x2 * (x2 * (x2 * q3 + q2) + q1) + q0
+            a[r, j] = x * p / q
+
+
+@njit
+def _sfc64_fill(st, out, n):
+    """out[:n] ← the next ⌈n/2⌉ 64-bit outputs of the SFC64 state ``st`` (numpy's algorithm,
+    advancing ``st``), as 32-bit words low half first — what ``random_raw`` gives, viewed as
+    uint32 (``out`` holds an even count)."""
+    a, b, c, d = st[0], st[1], st[2], st[3]
+    lo = np.uint64(0xFFFFFFFF)
+    for w in range((n + 1) // 2):
+        tmp = a + b + d
+        d += np.uint64(1)
+        a = b ^ (b >> np.uint64(11))
+        b = c + (c << np.uint64(3))
+        c = ((c << np.uint64(24)) | (c >> np.uint64(40))) + tmp
+        out[2 * w] = np.uint32(tmp & lo)
+        out[2 * w + 1] = np.uint32(tmp >> np.uint64(32))
+    st[0], st[1], st[2], st[3] = a, b, c, d
+
+
+@njit
+def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, decay, work):
+    """One epoch of CD-k for one RBM (rows ``order``): per minibatch its uniforms (from the
+    SFC64 state ``st``, or else the words ``pre`` drawn for the epoch), h₀, the chain, the
+    momentum update. Hidden units as t = tanh(x / 2) and h / 2, so that (h / 2) @ Wᵀ is x / 2
+    of the visible units (:func:`_sample`); that product on BLAS."""
+    raw, T0, T, H, PV, act, cnt, own_rows, pos, neg, n_pos, n_neg = work
+    n = order.shape[0]
+    nv, nh = W.shape
+    half = np.float32(0.5)
+    off = 0
+    for start in range(0, n, bs):
+        m = min(bs, n - start)
+        draws = m * nh + k * m * nv + (k - 1) * m * nh  # minibatch_draws
+        if pre.shape[0] > 0:
+            raw[:draws] = pre[off : off + draws]
+        else:
+            _sfc64_fill(st, raw, draws)
+        off += 2 * ((draws + 1) // 2)
+        _hidden_half(act0, cnt0, order, start, m, W, c, T0)
+        _tanh32(T0, m)
+        _sample(T0, m, raw, 0, half, H)
+        p = m * nh
+        for step in range(k):
+            np.dot(H[:m], W.T, PV[:m])
+            for r in range(m):
+                for j in range(nv):
+                    PV[r, j] += half * b[j]
+            _tanh32(PV, m)
+            _sample_actives(PV, m, raw, p, act, cnt)  # v, as its active units
+            p += m * nv
+            _hidden_half(act, cnt, own_rows, 0, m, W, c, T)
+            _tanh32(T, m)
+            if step < k - 1:
+                _sample(T, m, raw, p, half, H)
+                p += m * nh
+        _update(act0, cnt0, order, start, m, act, cnt, T0, T, W, vW, b, vb, c, vc, mom,
+                np.float32(lr / m), decay, pos, neg, n_pos, n_neg)  # fmt: skip
 
 
 def fit_batched(
@@ -280,60 +379,56 @@ def fit_batched(
     n_hidden: int,
     params: RBMParams,
     rngs: list[np.random.Generator],
-    dtype: type[np.floating] = np.float32,
 ) -> list[RBM]:
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
     with generator ``rngs[i]``: the same initial weights, minibatch orders, uniforms, CD-k chains
-    and momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, in float32. Sigmoids as
-    tanh(x/2) (numpy's vectorised tanh); the binary visible vectors (the data, the
-    reconstructions) are kept as lists of their active units, and their products add up the rows
-    those select; the product with the dense hidden sample is BLAS."""
+    and momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, in float32, one compiled
+    call per epoch (:func:`_fit_epoch`). Sigmoids as tanh(x/2) (:func:`_tanh32`); the binary
+    visible vectors (the data, the reconstructions) are kept as lists of their active units, and
+    their products add up the rows those select; the product with the dense hidden sample is
+    BLAS. SFC64 generators are advanced inside the compiled loop; others give each epoch's
+    words up front (the same stream)."""
     S, n, nv = data.shape
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
-    dt = np.dtype(dtype).type
-    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(dt)
-    b = _visible_bias(data).astype(dt)  # (S, nv)
-    c = np.zeros((S, nh), dtype=dt)
+    f32 = np.float32
+    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(f32)
+    b = _visible_bias(data).astype(f32)  # (S, nv)
+    c = np.zeros((S, nh), dtype=f32)
     vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
-    X = np.ascontiguousarray(data, dtype=dt)
+    X = np.ascontiguousarray(data, dtype=f32)
     if not np.all((X == 0) | (X == 1)):
         raise InvalidParameterError("RBDist samples must be binary (0/1) codes")
     kmax = int((X != 0).sum(axis=2).max(initial=0))
     act0 = np.empty((S, n, kmax + 1), dtype=np.int32)  # the data rows' active units
     cnt0 = np.empty((S, n), dtype=np.int64)
-    _actives(X, act0, cnt0)
-    act, cnt = np.empty((S, bs, nv + 1), dtype=np.int32), np.empty((S, bs), dtype=np.int64)
-    raw = np.empty((S, minibatch_draws(bs, nv, nh, k)), dtype=np.uint32)
-    T0, T, H = (np.empty((S, bs, nh), dt) for _ in range(3))
-    PV = np.empty((S, bs, nv), dt)
-    own_rows = np.tile(np.arange(bs), (S, 1))  # a minibatch's own rows, for v
-    Wt = W.transpose(0, 2, 1)  # a transposed view: BLAS reads it as is
-    mom, decay = dt(params.momentum), dt(params.learning_rate * params.weight_decay)
-    half = dt(0.5)
+    for i in range(S):
+        _actives(X[i], act0[i], cnt0[i])
+    raw = np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32)
+    work = (
+        raw, *(np.empty((bs, nh), f32) for _ in range(3)), np.empty((bs, nv), f32),
+        np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64), np.arange(bs),
+        *(np.empty((nv, bs), dtype=np.int64) for _ in range(2)),
+        *(np.empty(nv, dtype=np.int64) for _ in range(2)),
+    )  # fmt: skip
+    mom, decay = f32(params.momentum), f32(params.learning_rate * params.weight_decay)
+    sfc = all(isinstance(r.bit_generator, np.random.SFC64) for r in rngs)
+    words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
+    no_words = np.empty(0, dtype=np.uint32)
+    state = np.empty(4, dtype=np.uint64)
     for _ in range(params.epochs):
-        orders = np.stack([r.permutation(n) for r in rngs])
-        for start in range(0, n, bs):
-            m = min(bs, n - start)
-            t0, t, h, pv = T0[:, :m], T[:, :m], H[:, :m], PV[:, :m]
-            draws = minibatch_draws(m, nv, nh, k)
-            for i, r in enumerate(rngs):
-                raw[i, :draws] = _raw(r, draws)
-            rows = orders[:, start : start + m]
-            np.tanh(_hidden_half(act0, cnt0, rows, W, c, t0), out=t0)  # t = tanh(x/2)
-            _sample(t0, raw, 0, half, h)  # h/2, so that h/2 @ Wᵀ is x/2
-            pos = m * nh
-            for step in range(k):
-                np.matmul(h, Wt, out=pv)
-                pv += half * b[:, None, :]
-                np.tanh(pv, out=pv)
-                _sample_actives(pv, raw, pos, act, cnt)  # v, as its active units
-                pos += m * nv
-                np.tanh(_hidden_half(act, cnt, own_rows[:, :m], W, c, t), out=t)
-                if step < k - 1:
-                    _sample(t, raw, pos, half, h)
-                    pos += m * nh
-            _update(act0, cnt0, rows, act, cnt, t0, t, W, vW, b, vb, c, vc, mom,
-                    dt(params.learning_rate / m), decay)  # fmt: skip
+        for i, r in enumerate(rngs):
+            order = r.permutation(n)
+            if sfc:
+                full = r.bit_generator.state
+                state[:] = full["state"]["state"]
+                pre = no_words
+            else:
+                pre = r.bit_generator.random_raw(words).view(np.uint32)
+            _fit_epoch(order, state, pre, act0[i], cnt0[i], W[i], b[i], c[i], vW[i], vb[i],
+                       vc[i], k, bs, mom, params.learning_rate, decay, work)  # fmt: skip
+            if sfc:
+                full["state"]["state"] = state.copy()
+                r.bit_generator.state = full
     return [RBM.from_arrays(W[i], b[i], c[i]) for i in range(S)]
 
 
