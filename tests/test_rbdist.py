@@ -14,8 +14,8 @@ from perturb_robot.learning import prql_rbdist
 from perturb_robot.learning.rbdist import (
     RBM,
     RBMParams,
-    _sigmoid,
     _sfc64_fill,
+    _sigmoid,
     _tanh32,
     fit_batched,
     rbdist_errors,
