@@ -14,9 +14,9 @@ from perturb_robot.learning import prql_rbdist
 from perturb_robot.learning.rbdist import (
     RBM,
     RBMParams,
+    _hidden_row,
     _sfc64_fill,
     _sigmoid,
-    _tanh32,
     fit_batched,
     rbdist_errors,
     train_source_rbms,
@@ -209,9 +209,9 @@ def test_compiled_sfc64_is_numpys_stream():
 
 
 def test_compiled_tanh_is_within_a_few_float32_steps():
-    x = np.linspace(-12, 12, 200_001, dtype=np.float32).reshape(1, -1)
-    t = x.copy()
-    _tanh32(t, 1)
+    x = np.linspace(-12, 12, 200_001, dtype=np.float32)
+    t = np.empty_like(x)  # tanh((c + nothing) / 2) with c = 2x: tanh(x)
+    _hidden_row(np.zeros(1, np.int32), 0, np.zeros((1, x.size), np.float32), 2 * x, t)
     err = np.abs(t.astype(np.float64) - np.tanh(x.astype(np.float64)))
     assert err.max() < 4e-7, err.max()  # a few float32 steps (6e-8 near ±1)
     assert np.all(np.abs(t) <= 1.0)
@@ -226,6 +226,17 @@ def test_reconstruction_error_of_binary_data_is_the_dense_one(sources):
     soft = data * 0.9  # not binary: the dense path
     dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(soft)) - soft) ** 2, axis=1))
     assert rbm.reconstruction_error(soft) == pytest.approx(dense, rel=1e-12)
+
+
+def test_threads_train_the_same_rbms(sources):
+    one = train_source_rbms(sources, 300, 8, seed=2, threads=1)
+    two = train_source_rbms(sources, 300, 8, seed=2, threads=2)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a.W, b.W)
+        np.testing.assert_array_equal(a.b, b.b)
+        np.testing.assert_array_equal(a.c, b.c)
+    with pytest.raises(InvalidParameterError, match="threads"):
+        train_source_rbms(sources, 300, 8, threads=0)
 
 
 def test_unknown_method_is_refused(sources):

@@ -122,10 +122,16 @@ def _rbdist(domain: str, hidden: int):
         task = _fire_task() if domain == "fire" else _grid_task()
         n, k, it = RBDIST_SAMPLES[domain], TEST_EPISODES[domain], iter(range(10**9))
         return lambda: prql_rbdist(
-            task, lib.tasks, lib.Q, k, n_hidden=hidden, n_samples=n, seed=next(it)
-        )
+            task, lib.tasks, lib.Q, k, n_hidden=hidden, n_samples=n, seed=next(it),
+            threads=RBDIST_THREADS,
+        )  # fmt: skip
 
     return setup
+
+
+#: PRQL-RBDist's source RBMs are independent: the bench trains as many at a time as this
+#: process has cores (the same RBMs as one at a time; compare's runs use one each).
+RBDIST_THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
 register(
@@ -183,45 +189,46 @@ register(
 register(
     BenchCase(
         "rbdist_fire_500",
-        "PRQL-RBDist, 500 hidden units (RBMs trained), 2,000 fire episodes",
+        f"PRQL-RBDist, 500 hidden units (RBMs trained, {RBDIST_THREADS} at a time), "
+        "2,000 fire episodes",
         _rbdist("fire", 500),
         77.79,
         "§5.1.2",
         3.9,
-        repeats=1,
+        repeats=3,
     )
 )
 register(
     BenchCase(
         "rbdist_fire_1",
-        "PRQL-RBDist, 1 hidden unit, 2,000 fire episodes",
+        f"PRQL-RBDist, 1 hidden unit ({RBDIST_THREADS} RBMs at a time), 2,000 fire episodes",
         _rbdist("fire", 1),
         1.573,
         "§5.1.2",
         1.573 / 20,
-        repeats=1,
+        repeats=3,
     )
 )
 register(
     BenchCase(
         "rbdist_grid_1",
-        "PRQL-RBDist, 1 hidden unit, 5,000 grid episodes",
+        f"PRQL-RBDist, 1 hidden unit ({RBDIST_THREADS} RBMs at a time), 5,000 grid episodes",
         _rbdist("grid", 1),
         4.214,
         "§5.2",
         4.214 / 20,
-        repeats=1,
+        repeats=3,
     )
 )
 register(
     BenchCase(
         "rbdist_grid_500",
-        "PRQL-RBDist, 500 hidden units, 5,000 grid episodes",
+        f"PRQL-RBDist, 500 hidden units ({RBDIST_THREADS} RBMs at a time), 5,000 grid episodes",
         _rbdist("grid", 500),
         17.112,
         "§5.2",
         0.85,
-        repeats=1,
+        repeats=3,
     )
 )
 

@@ -28,6 +28,7 @@ tests/test_rbdist.py checks that both choose the same source and agree on recons
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,25 +120,42 @@ class RBM:
 
     def reconstruction_error(self, data: np.ndarray) -> float:
         """Mean squared error between v and its mean-field reconstruction p(v | p(h | v)),
-        computed in the RBM's dtype and summed in float64. Binary data's hidden inputs are sums
-        of the rows of W its active units select (:func:`_hidden_half`)."""
-        data = np.asarray(data, dtype=self.W.dtype)
-        n = data.shape[0]
-        if np.all((data == 0) | (data == 1)):
-            act = np.empty((n, data.shape[1] + 1), dtype=np.int32)
-            cnt = np.empty(n, dtype=np.int64)
-            _actives(data, act, cnt)
-            ph = np.empty((n, self.W.shape[1]), dtype=self.W.dtype)
-            _half_sigmoid(_hidden_half(act, cnt, np.arange(n), 0, n, self.W, self.c, ph))
+        computed in the RBM's dtype and summed in float64 (:func:`reconstruction_errors`)."""
+        return float(reconstruction_errors([self], data)[0])
+
+
+def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
+    """:meth:`RBM.reconstruction_error` of ``data`` under each RBM. Binary data's hidden inputs
+    are sums of the rows of W its active units select (:func:`_hidden_half`), the active units
+    found once for all RBMs."""
+    out = np.empty(len(rbms))
+    cache: dict = {}  # per dtype: the data, and its active units if binary
+    for i, rbm in enumerate(rbms):
+        dt = rbm.W.dtype
+        if dt not in cache:
+            x = np.asarray(data, dtype=dt)
+            n, lists = x.shape[0], None
+            if np.all((x == 0) | (x == 1)):
+                act = np.empty((n, x.shape[1] + 1), dtype=np.int32)
+                cnt = np.empty(n, dtype=np.int64)
+                _actives(x, act, cnt)
+                lists = (act, cnt, np.arange(n))
+            cache[dt] = x, lists
+        x, lists = cache[dt]
+        if lists is None:
+            ph = rbm.hidden_probs(x)
         else:
-            ph = self.hidden_probs(data)
-        recon = ph @ self.W.T
-        recon += self.b
+            ph = np.empty((x.shape[0], rbm.W.shape[1]), dtype=dt)
+            act, cnt, rows = lists
+            _half_sigmoid(_hidden_half(act, cnt, rows, 0, x.shape[0], rbm.W, rbm.c, ph))
+        recon = ph @ rbm.W.T
+        recon += rbm.b
         recon *= 0.5
         _half_sigmoid(recon)
-        recon -= data
+        recon -= x
         recon *= recon
-        return float(np.mean(np.sum(recon, axis=1, dtype=np.float64)))
+        out[i] = np.mean(np.sum(recon, axis=1, dtype=np.float64))
+    return out
 
 
 def _half_sigmoid(t: np.ndarray) -> np.ndarray:
@@ -202,20 +220,6 @@ def _actives(V, act, cnt):
 
 
 @njit
-def _sample_actives(t, m, raw, pos, act, cnt):
-    """The visible sample of rows r < m (a unit is on where 2u − 1 < t, as :func:`_sample`),
-    kept only as its active-unit lists."""
-    nv = t.shape[1]
-    for r in range(m):
-        base, n = pos + r * nv, 0
-        for j in range(nv):
-            u = np.float32(raw[base + j] >> np.uint32(8))
-            act[r, n] = j
-            n += u * np.float32(2.0**-23) - np.float32(1.0) < t[r, j]
-        cnt[r] = n
-
-
-@njit
 def _hidden_half(act, cnt, rows, r0, m, W, c, out):
     """out[r] = (c + v @ W) / 2 (r < m) for the binary v whose active units are
     act[i, :cnt[i]], i = rows[r0 + r]: the sum of the rows of W they select (one-hot data:
@@ -229,20 +233,6 @@ def _hidden_half(act, cnt, rows, r0, m, W, c, out):
         _add_rows(W, act[i], cnt[i], out, r, one)
         for q in range(nh):
             out[r, q] *= 0.5
-    return out
-
-
-@njit
-def _sample(t, m, raw, pos, value, out):
-    """out = value where u < p else 0 (rows r < m), for p = (1 + t) / 2 given as t = tanh(x / 2)
-    and the 24-bit uniforms u of raw[pos:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
-    n = t.shape[1]
-    for r in range(m):
-        base = pos + r * n
-        for q in range(n):
-            u = np.float32(raw[base + q] >> np.uint32(8))  # 24 bits: exact
-            w = u * np.float32(2.0**-23) - np.float32(1.0)
-            out[r, q] = value if w < t[r, q] else 0.0
     return out
 
 
@@ -299,21 +289,62 @@ TANH_CLAMP = 7.90531110763549805
 
 
 @njit_vector
-def _tanh32(a, m):
-    """a[r] ← tanh(a[r]) for r < m, in place, in float32 (:data:`TANH_P`)."""
+def _tanh1(x):
+    """tanh of a float32 by the rational approximation :data:`TANH_P` / :data:`TANH_Q`."""
     f = np.float32
-    p0, p1, p2, p3, p4, p5, p6 = (f(TANH_P[0]), f(TANH_P[1]), f(TANH_P[2]), f(TANH_P[3]),
-                                  f(TANH_P[4]), f(TANH_P[5]), f(TANH_P[6]))  # fmt: skip
-    q0, q1, q2, q3 = f(TANH_Q[0]), f(TANH_Q[1]), f(TANH_Q[2]), f(TANH_Q[3])
     hi = f(TANH_CLAMP)
-    n = a.shape[1]
-    for r in range(m):
-        for j in range(n):
-            x = min(max(a[r, j], -hi), hi)
-            x2 = x * x
-            p = x2 * (x2 * (x2 * (x2 * (x2 * (x2 * p6 + p5) + p4) + p3) + p2) + p1) + p0
-            q = x2 * (x2 * (x2 * q3 + q2) + q1) + q0
-            a[r, j] = x * p / q
+    x = min(max(x, -hi), hi)
+    x2 = x * x
+    p = x2 * (x2 * (x2 * f(TANH_P[6]) + f(TANH_P[5])) + f(TANH_P[4])) + f(TANH_P[3])
+    p = x2 * (x2 * (x2 * p + f(TANH_P[2])) + f(TANH_P[1])) + f(TANH_P[0])
+    q = x2 * (x2 * (x2 * f(TANH_Q[3]) + f(TANH_Q[2])) + f(TANH_Q[1])) + f(TANH_Q[0])
+    return x * p / q
+
+
+@njit_vector
+def _hidden_row(act, n, W, c, out):
+    """out = tanh((c + v @ W) / 2) for the binary v whose active units are act[:n] (the sum of
+    the rows of W they select), in float32."""
+    nh = W.shape[1]
+    for q in range(nh):
+        out[q] = c[q]
+    g = 0
+    while g + 4 <= n:
+        a, b, d, e = act[g], act[g + 1], act[g + 2], act[g + 3]
+        for q in range(nh):
+            out[q] += (W[a, q] + W[b, q]) + (W[d, q] + W[e, q])
+        g += 4
+    while g < n:
+        a = act[g]
+        for q in range(nh):
+            out[q] += W[a, q]
+        g += 1
+    for q in range(nh):
+        out[q] = _tanh1(out[q] * np.float32(0.5))
+
+
+@njit_vector
+def _sample_row(t, raw, base, value, out):
+    """out = value where u < p else 0, for p = (1 + t) / 2 given as t and the 24-bit uniforms
+    u of raw[base:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
+    for q in range(t.shape[0]):
+        u = np.float32(raw[base + q] >> np.uint32(8))
+        out[q] = value if u * np.float32(2.0**-23) - np.float32(1.0) < t[q] else np.float32(0.0)
+
+
+@njit_vector
+def _visible_row(x, b, raw, base, act):
+    """The visible sample of one chain step from x = (h / 2) @ Wᵀ: t = tanh(x + b / 2) (in
+    place), a unit on where 2u − 1 < t; its active units into ``act``, their count returned."""
+    half = np.float32(0.5)
+    for j in range(x.shape[0]):
+        x[j] = _tanh1(x[j] + half * b[j])
+    n = 0
+    for j in range(x.shape[0]):
+        u = np.float32(raw[base + j] >> np.uint32(8))
+        act[n] = j
+        n += u * np.float32(2.0**-23) - np.float32(1.0) < x[j]
+    return n
 
 
 @njit
@@ -339,8 +370,8 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
     """One epoch of CD-k for one RBM (rows ``order``): per minibatch its uniforms (from the
     SFC64 state ``st``, or else the words ``pre`` drawn for the epoch), h₀, the chain, the
     momentum update. Hidden units as t = tanh(x / 2) and h / 2, so that (h / 2) @ Wᵀ is x / 2
-    of the visible units (:func:`_sample`); that product on BLAS."""
-    raw, T0, T, H, PV, act, cnt, own_rows, pos, neg, n_pos, n_neg = work
+    of the visible units (:func:`_sample_row`); that product on BLAS."""
+    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg = work
     n = order.shape[0]
     nv, nh = W.shape
     half = np.float32(0.5)
@@ -353,22 +384,21 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
         else:
             _sfc64_fill(st, raw, draws)
         off += 2 * ((draws + 1) // 2)
-        _hidden_half(act0, cnt0, order, start, m, W, c, T0)
-        _tanh32(T0, m)
-        _sample(T0, m, raw, 0, half, H)
+        for r in range(m):
+            i = order[start + r]
+            _hidden_row(act0[i], cnt0[i], W, c, T0[r])
+            _sample_row(T0[r], raw, r * nh, half, H[r])
         p = m * nh
         for step in range(k):
             np.dot(H[:m], W.T, PV[:m])
             for r in range(m):
-                for j in range(nv):
-                    PV[r, j] += half * b[j]
-            _tanh32(PV, m)
-            _sample_actives(PV, m, raw, p, act, cnt)  # v, as its active units
+                cnt[r] = _visible_row(PV[r], b, raw, p + r * nv, act[r])  # v, as active units
             p += m * nv
-            _hidden_half(act, cnt, own_rows, 0, m, W, c, T)
-            _tanh32(T, m)
+            for r in range(m):
+                _hidden_row(act[r], cnt[r], W, c, T[r])
+                if step < k - 1:
+                    _sample_row(T[r], raw, p + r * nh, half, H[r])
             if step < k - 1:
-                _sample(T, m, raw, p, half, H)
                 p += m * nh
         _update(act0, cnt0, order, start, m, act, cnt, T0, T, W, vW, b, vb, c, vc, mom,
                 np.float32(lr / m), decay, pos, neg, n_pos, n_neg)  # fmt: skip
@@ -379,16 +409,20 @@ def fit_batched(
     n_hidden: int,
     params: RBMParams,
     rngs: list[np.random.Generator],
+    *,
+    threads: int = 1,
 ) -> list[RBM]:
     """Train ``len(rngs)`` RBMs at once, RBM i on ``data[i]`` (shape sources × samples × visible)
     with generator ``rngs[i]``: the same initial weights, minibatch orders, uniforms, CD-k chains
     and momentum updates as ``RBM(...).fit(data[i], params, rngs[i])``, in float32, one compiled
-    call per epoch (:func:`_fit_epoch`). Sigmoids as tanh(x/2) (:func:`_tanh32`); the binary
+    call per epoch (:func:`_fit_epoch`). Sigmoids as tanh(x/2) (:func:`_tanh1`); the binary
     visible vectors (the data, the reconstructions) are kept as lists of their active units, and
     their products add up the rows those select; the product with the dense hidden sample is
     BLAS. SFC64 generators are advanced inside the compiled loop; others give each epoch's
-    words up front (the same stream)."""
+    words up front (the same stream). ``threads`` > 1 trains that many RBMs at a time (each
+    reads only its own generator: the same RBMs for any count)."""
     S, n, nv = data.shape
+    threads = min(check_positive_int("threads", threads), S)
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
     f32 = np.float32
     W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(f32)
@@ -403,25 +437,26 @@ def fit_batched(
     cnt0 = np.empty((S, n), dtype=np.int64)
     for i in range(S):
         _actives(X[i], act0[i], cnt0[i])
-    raw = np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32)
-    work = (
-        raw, *(np.empty((bs, nh), f32) for _ in range(3)), np.empty((bs, nv), f32),
-        np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64), np.arange(bs),
-        *(np.empty((nv, bs), dtype=np.int64) for _ in range(2)),
-        *(np.empty(nv, dtype=np.int64) for _ in range(2)),
-    )  # fmt: skip
     mom, decay = f32(params.momentum), f32(params.learning_rate * params.weight_decay)
-    sfc = all(isinstance(r.bit_generator, np.random.SFC64) for r in rngs)
     words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
-    no_words = np.empty(0, dtype=np.uint32)
-    state = np.empty(4, dtype=np.uint64)
-    for _ in range(params.epochs):
-        for i, r in enumerate(rngs):
+
+    def train(i: int) -> None:
+        """RBM i's epochs (its generator read only here: the same whichever thread runs it)."""
+        r = rngs[i]
+        work = (
+            np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32),
+            *(np.empty((bs, nh), f32) for _ in range(3)), np.empty((bs, nv), f32),
+            np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
+            *(np.empty((nv, bs), dtype=np.int64) for _ in range(2)),
+            *(np.empty(nv, dtype=np.int64) for _ in range(2)),
+        )  # fmt: skip
+        sfc = isinstance(r.bit_generator, np.random.SFC64)
+        state, pre = np.empty(4, dtype=np.uint64), np.empty(0, dtype=np.uint32)
+        for _ in range(params.epochs):
             order = r.permutation(n)
             if sfc:
                 full = r.bit_generator.state
                 state[:] = full["state"]["state"]
-                pre = no_words
             else:
                 pre = r.bit_generator.random_raw(words).view(np.uint32)
             _fit_epoch(order, state, pre, act0[i], cnt0[i], W[i], b[i], c[i], vW[i], vb[i],
@@ -429,6 +464,13 @@ def fit_batched(
             if sfc:
                 full["state"]["state"] = state.copy()
                 r.bit_generator.state = full
+
+    if threads == 1:
+        for i in range(S):
+            train(i)
+    else:
+        with ThreadPoolExecutor(threads) as pool:  # the kernels release the GIL
+            list(pool.map(train, range(S)))
     return [RBM.from_arrays(W[i], b[i], c[i]) for i in range(S)]
 
 
@@ -497,9 +539,11 @@ def train_source_rbms(
     source_samples: str = "random",
     library: np.ndarray | None = None,
     params: QParams | None = None,
+    threads: int = 1,
 ) -> list[RBM]:
     """One RBM per source task, each on ``n_samples`` samples of that source (``method``: see
-    the module docstring; both consume the same seeds the same way).
+    the module docstring; both consume the same seeds the same way; ``threads``: RBMs trained
+    at a time by ``"batched"``, the same RBMs for any count).
 
     ``source_samples``: ``"random"`` — random joint actions from random starts, episodes of at
     most ``horizon``; ``"trajectories"`` — the source's own learning trajectories, continuing
@@ -530,7 +574,7 @@ def train_source_rbms(
             X = np.empty((len(datas), *datas[0].shape), dtype=np.float32)
             for i, d in enumerate(datas):
                 X[i] = d  # binary: exact in float32
-            return fit_batched(X, n_hidden, rbm, rngs)
+            return fit_batched(X, n_hidden, rbm, rngs, threads=threads)
         return [
             RBM(d.shape[1], n_hidden, r, rbm.init_scale).fit(d, rbm, r)
             for d, r in zip(datas, rngs, strict=True)
@@ -563,7 +607,7 @@ def rbdist_errors(
     """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM."""
     data = transition_data(target, n_samples, start=start, horizon=horizon, seed=seed)
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
-        return np.array([r.reconstruction_error(data) for r in rbms])
+        return reconstruction_errors(rbms, data)
 
 
 def prql_rbdist(
@@ -582,11 +626,12 @@ def prql_rbdist(
     seed: int = 0,
     method: str = "batched",
     source_samples: str = "random",
+    threads: int = 1,
 ) -> RBDistResult:
     """The whole PRQL-RBDist pipeline: RBMs on the sources (unless ``rbms`` are given, trained
     with ``n_hidden`` units by ``method`` on ``source_samples``: random-action samples, or the
     sources' own learning trajectories continuing from ``library``), the target's samples
-    scored, PRQL seeded with the winner."""
+    scored, PRQL seeded with the winner (``threads``: see :func:`train_source_rbms`)."""
     check_source_samples(source_samples)
     if len(sources) != len(library):
         raise InvalidParameterError(
@@ -597,6 +642,7 @@ def prql_rbdist(
         rbms = train_source_rbms(
             sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
             method=method, source_samples=source_samples, library=library, params=params,
+            threads=threads,
         )  # fmt: skip
     errors = rbdist_errors(
         target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target
