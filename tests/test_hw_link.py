@@ -179,7 +179,12 @@ def needs_boot_id(board) -> None:
         pytest.skip("a version-1 board has no boot id: its limits are in PROTOCOL.md")
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
+#: How long a test waits for something the link does on its own (notice an unplug, retry, a
+#: light change): generous, as the whole suite loads both cores — waiting ends once it holds.
+EVENTUALLY = 10.0
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = EVENTUALLY) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if predicate():
@@ -289,7 +294,7 @@ def test_corrupted_byte_host_to_board(board, link, nth) -> None:
     board.corrupt("rx", nth)  # "N ALL 12340*XXXX\n" is 17 bytes: nth 17 hits the "\n"
     assert link.show((1, 2, 3, 4, 0)) == (1, 2, 3, 4, 0)
     assert_lights(board, (1, 2, 3, 4, 0))
-    assert wait_for(lambda: link.stats.retries > retries, 1.0)  # (or the heartbeat's PING)
+    assert wait_for(lambda: link.stats.retries > retries)  # (or the heartbeat's PING)
     assert link.connected and link.stats.link_downs == 0
     FIGURES.setdefault("corrupt_rx_retries", []).append(link.stats.retries - retries)
 
@@ -303,8 +308,8 @@ def test_corrupted_byte_board_to_host(board, link, nth) -> None:
     board.corrupt("tx", nth)  # the ACK ("N ACK 12340*XXXX\n"), or the heartbeat's PONG
     assert link.show((4, 3, 2, 1, 0)) == (4, 3, 2, 1, 0)
     assert_lights(board, (4, 3, 2, 1, 0))
-    assert wait_for(lambda: link.stats.crc_errors + link.stats.bad_frames > before, 1.0)
-    assert wait_for(lambda: link.stats.retries > retries, 1.0)
+    assert wait_for(lambda: link.stats.crc_errors + link.stats.bad_frames > before)
+    assert wait_for(lambda: link.stats.retries > retries)
     assert link.stats.link_downs == 0
 
 
@@ -353,7 +358,7 @@ def test_unplug_and_replug_mid_step(board, link) -> None:
     board.press("H", 1)
     assert take(link, 1) == [("H", 1)]
     board.unplug()
-    assert wait_for(lambda: not link.connected, 1.0)
+    assert wait_for(lambda: not link.connected)
     with pytest.raises(LinkDownError):  # the MDP moves on while the cable is out
         link.show((2, 3, 0, 0, 1))
     board.replug()
@@ -515,7 +520,7 @@ def test_garbage_from_the_board_is_dropped_and_counted(board, link) -> None:
     needs(board, "inject")
     board.inject(b"\x00\xff\x7f noise\n" + b"#" * 120 + b"\n1 ACK 12345*0000\n")
     assert link.show((0, 1, 0, 1, 0)) == (0, 1, 0, 1, 0)
-    assert wait_for(lambda: link.stats.bad_frames >= 2 and link.stats.crc_errors >= 1, 1.0)
+    assert wait_for(lambda: link.stats.bad_frames >= 2 and link.stats.crc_errors >= 1)
     assert link.connected
 
 
@@ -527,7 +532,7 @@ def test_a_reader_error_surfaces_on_the_next_call(board) -> None:
     link = _open_link(board, auto_reconnect=False)
     link.show((1, 0, 0, 0, 0))
     board.unplug()
-    assert wait_for(lambda: not link.connected, 1.0)
+    assert wait_for(lambda: not link.connected)
     for _ in range(2):  # and keeps surfacing while the link is down
         with pytest.raises(LinkDownError) as info:
             link.ping()
@@ -547,7 +552,7 @@ def test_a_failed_thread_surfaces_for_good(board, link, monkeypatch) -> None:
 
     monkeypatch.setattr(link, "_on_line", broken)
     board.inject(b"anything\n")
-    assert wait_for(lambda: link.errors and link.errors[-1].kind == "fatal", 1.0)
+    assert wait_for(lambda: link.errors and link.errors[-1].kind == "fatal")
     with pytest.raises(LinkError, match="for good") as info:
         link.show((0,) * 5)
     assert isinstance(info.value.__cause__, ZeroDivisionError)
@@ -591,7 +596,7 @@ def test_a_version_1_board_still_works_and_the_version_is_said(caplog) -> None:
             emu.press("H", 2)
             assert take(link, 1) == [("H", 2)]
             emu.reset()  # version 1: the BOOT hint tells
-            assert wait_for(lambda: emu.lights == lights_of((1, 2, 3, 0, 0)), 1.0)
+            assert wait_for(lambda: emu.lights == lights_of((1, 2, 3, 0, 0)))
             emu.press("R", 0)
             assert take(link, 1) == [("R", 0)]
             assert link.stats.board_resets == 1
@@ -635,7 +640,7 @@ def test_a_version_1_host_against_a_version_2_board() -> None:
             emu.reset(lose_hint=True)  # the board speaks 2 again: its ids show the restart
             emu.press("R", 4)
             assert take(link, 1) == [("R", 4)]
-            assert wait_for(lambda: emu.lights == lights_of((0, 1, 0, 1, 0)), 1.0)
+            assert wait_for(lambda: emu.lights == lights_of((0, 1, 0, 1, 0)))
             assert link.stats.board_resets >= 1
         finally:
             link.close()
