@@ -223,6 +223,8 @@ def test_reconstruction_error_of_binary_data_is_the_dense_one(sources):
     rbm.c += 0.3
     dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(data)) - data) ** 2, axis=1))
     assert rbm.reconstruction_error(data) == pytest.approx(dense, rel=1e-12)
+    f32 = RBM.from_arrays(*(a.astype(np.float32) for a in (rbm.W, rbm.b, rbm.c)))
+    assert f32.reconstruction_error(data) == pytest.approx(dense, rel=1e-5)  # compiled float32
     soft = data * 0.9  # not binary: the dense path
     dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(soft)) - soft) ** 2, axis=1))
     assert rbm.reconstruction_error(soft) == pytest.approx(dense, rel=1e-12)

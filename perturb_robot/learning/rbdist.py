@@ -126,8 +126,9 @@ class RBM:
 
 def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
     """:meth:`RBM.reconstruction_error` of ``data`` under each RBM. Binary data's hidden inputs
-    are sums of the rows of W its active units select (:func:`_hidden_half`), the active units
-    found once for all RBMs."""
+    are sums of the rows of W its active units select, the active units found once for all
+    RBMs; float32 RBMs (the batched training's) score in compiled passes with its tanh
+    (:func:`_tanh1`), the others in numpy."""
     out = np.empty(len(rbms))
     cache: dict = {}  # per dtype: the data, and its active units if binary
     for i, rbm in enumerate(rbms):
@@ -142,6 +143,11 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
                 lists = (act, cnt, np.arange(n))
             cache[dt] = x, lists
         x, lists = cache[dt]
+        if lists is not None and dt == np.float32:
+            act, cnt, _ = lists
+            ph = _hidden_probs32(act, cnt, rbm.W, rbm.c, np.empty((x.shape[0], rbm.W.shape[1]), dt))
+            out[i] = _squared_error32(ph @ rbm.W.T, rbm.b, x) / x.shape[0]
+            continue
         if lists is None:
             ph = rbm.hidden_probs(x)
         else:
@@ -345,6 +351,33 @@ def _visible_row(x, b, raw, base, act):
         act[n] = j
         n += u * np.float32(2.0**-23) - np.float32(1.0) < x[j]
     return n
+
+
+@njit_vector
+def _hidden_probs32(act, cnt, W, c, out):
+    """out[i] = p(h | v_i) for the binary rows v_i given as active-unit lists, in float32."""
+    half = np.float32(0.5)
+    for i in range(out.shape[0]):
+        _hidden_row(act[i], cnt[i], W, c, out[i])
+        for q in range(out.shape[1]):
+            out[i, q] = half + half * out[i, q]
+    return out
+
+
+@njit_vector
+def _squared_error32(x, b, v):
+    """Σ_i Σ_j (σ(x_ij + b_j) − v_ij)², the squares summed in float64 (``x`` overwritten)."""
+    half = np.float32(0.5)
+    total = 0.0
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            d = half + half * _tanh1(half * (x[i, j] + b[j])) - v[i, j]
+            x[i, j] = d * d
+        row = 0.0
+        for j in range(x.shape[1]):
+            row += np.float64(x[i, j])
+        total += row
+    return total
 
 
 @njit
