@@ -185,6 +185,14 @@ def test_greedy_policies_are_argmax():
     assert pol.tolist() == [[1, 0], [0, 2]]
 
 
+def test_given_policies_are_the_librarys_own(target, other_corners):
+    a = prql(target, other_corners, 100, seed=9)
+    b = prql(target, other_corners, 100, seed=9, policies=greedy_policies(other_corners))
+    np.testing.assert_array_equal(a.Q, b.Q)
+    with pytest.raises(InvalidParameterError, match="policies have shape"):
+        prql(target, other_corners, 5, policies=greedy_policies(other_corners)[:1])
+
+
 def test_same_seed_same_run(target, other_corners):
     a = prql(target, other_corners, 100, seed=9)
     b = prql(target, other_corners, 100, seed=9)

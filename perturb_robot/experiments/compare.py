@@ -35,7 +35,7 @@ from perturb_robot.experiments.stats import count_tasks, standard_error
 from perturb_robot.learning.adapt import adapt
 from perturb_robot.learning.evaluation import evaluate
 from perturb_robot.learning.library import QLibrary, train_library
-from perturb_robot.learning.prql import prql
+from perturb_robot.learning.prql import greedy_policies, prql
 from perturb_robot.learning.q_learning import q_learning
 from perturb_robot.learning.rbdist import prql_rbdist, train_source_rbms
 from perturb_robot.learning.warmup import warm_up
@@ -85,6 +85,9 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
             )  # fmt: skip
             rbm_time[h] = time.perf_counter() - t0
     common: dict[str, Any] = {"start": cfg.start, "params": cfg.params}
+    t0 = time.perf_counter()
+    policies = greedy_policies(library.Q)  # PRQL's past policies: computed once, timed per call
+    policy_time = time.perf_counter() - t0
 
     def score(task: TeamMDP, Q: np.ndarray) -> float:
         return evaluate(
@@ -115,14 +118,16 @@ def run_once(cfg: CompareConfig, library: QLibrary, run: int) -> dict:
             out["prql"] = []
             for pi, prior in enumerate([None, *library.Q]):
                 res = timed("prql", prql, task, library.Q, cfg.episodes, prior=prior,
-                            transfer=cfg.transfer, seed=s[4 + pi], **common)  # fmt: skip
+                            transfer=cfg.transfer, seed=s[4 + pi], policies=policies,
+                            extra=policy_time, **common)  # fmt: skip
                 out["prql"].append(score(task, res.Q))
         if "prql_rbdist" in cfg.algorithms:
             out["prql_rbdist"], out["rbdist_choice"] = [], []
             for hi, h in enumerate(cfg.hidden):
                 res = timed("prql_rbdist", prql_rbdist, task, library.tasks, library.Q,
                             cfg.episodes, rbms=rbms[h], n_samples=cfg.rbdist_samples,
-                            transfer=cfg.transfer, seed=s[4 + n_src + hi], extra=rbm_time[h],
+                            transfer=cfg.transfer, seed=s[4 + n_src + hi],
+                            extra=rbm_time[h] + policy_time, policies=policies,
                             **common)  # fmt: skip
                 out["prql_rbdist"].append(score(task, res.Q))
                 out["rbdist_choice"].append(res.chosen)

@@ -107,10 +107,13 @@ def prql(
     params: QParams = QParams(),
     transfer: TransferParams = TransferParams(),
     seed: int = 0,
+    policies: np.ndarray | None = None,
 ) -> PRQLResult:
     """Run PRQL for ``episodes`` with the past policies of ``library`` (N, n_states, n_joint).
 
     ``prior`` initialises Q_Ω (copied); ``None`` is the uninformative all-zero prior.
+    ``policies``: ``greedy_policies(library)`` when a caller running many PRQLs on one library
+    has it already.
     """
     episodes = check_positive_int("episodes", episodes, allow_zero=True)
     library = np.asarray(library)
@@ -121,9 +124,15 @@ def prql(
     if library.shape[0] == 0 and not include_omega:
         raise InvalidParameterError("PRQL needs at least one policy: an empty library and no Π_Ω")
     Q = new_q(mdp) if prior is None else check_q(mdp, prior, "prior").copy()
-    policies = (
-        greedy_policies(library) if library.shape[0] else np.zeros((1, mdp.n_states), np.int64)
-    )
+    if not library.shape[0]:
+        policies = np.zeros((1, mdp.n_states), np.int64)
+    elif policies is None:
+        policies = greedy_policies(library)
+    elif policies.shape != library.shape[:2] or policies.dtype != np.int64:
+        raise InvalidParameterError(
+            f"policies have shape {policies.shape} ({policies.dtype}): expected "
+            f"{library.shape[:2]} int64, greedy_policies(library)"
+        )
     n_choices = library.shape[0] + (1 if include_omega else 0)
     W, U = np.zeros(n_choices), np.zeros(n_choices, dtype=np.int64)
     returns, chosen = episode_buffer(episodes), episode_buffer(episodes, "int64")

@@ -660,11 +660,13 @@ def prql_rbdist(
     method: str = "batched",
     source_samples: str = "random",
     threads: int = 1,
+    policies: np.ndarray | None = None,
 ) -> RBDistResult:
     """The whole PRQL-RBDist pipeline: RBMs on the sources (unless ``rbms`` are given, trained
     with ``n_hidden`` units by ``method`` on ``source_samples``: random-action samples, or the
     sources' own learning trajectories continuing from ``library``), the target's samples
-    scored, PRQL seeded with the winner (``threads``: see :func:`train_source_rbms`)."""
+    scored, PRQL seeded with the winner (``threads``: see :func:`train_source_rbms`;
+    ``policies``: see :func:`prql`)."""
     check_source_samples(source_samples)
     if len(sources) != len(library):
         raise InvalidParameterError(
@@ -683,6 +685,6 @@ def prql_rbdist(
     chosen = int(np.argmin(errors))
     result = prql(
         target, library, episodes, prior=library[chosen], start=start, params=params,
-        transfer=transfer, seed=s_prql,
+        transfer=transfer, seed=s_prql, policies=policies,
     )  # fmt: skip
     return RBDistResult(errors, chosen, result)
