@@ -153,9 +153,9 @@ def test_cd_k_with_several_steps_trains(sources):
 # -- batched against reference ------------------------------------------------------------------
 #: Batched (float32) and reference (float64) reconstruction errors agree to this relative
 #: tolerance; a sampled unit can flip where a uniform lies within float32 rounding of its
-#: probability, after which the two trainings drift apart slightly (measured ≤ 2.2e-3 on these
-#: cases; ≤ 1.7e-2 with the paper's 5,000 fire samples and 100 or 500 hidden units, where the
-#: source chosen was the same on every task tried).
+#: probability, after which the two trainings drift apart slightly (≤ 1.1e-2 with the paper's
+#: 5,000 fire samples and 100 or 500 hidden units: the same source on 19 of the 20 fire test
+#: tasks, the other a near tie; docs/readings.md).
 BATCHED_RTOL = 1e-2
 
 
