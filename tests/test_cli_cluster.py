@@ -56,7 +56,7 @@ def _compare(tmp_path: Path, name: str, *extra: str) -> dict:
 
 
 @pytest.fixture
-def ray_head(tmp_path):
+def ray_head(tmp_path, one_ray_at_a_time):
     env = _env(tmp_path)
     start = [RAY, "start", "--head", "--num-cpus", "2", "--include-dashboard", "false",
              "--disable-usage-stats", "--node-ip-address", "127.0.0.1"]  # fmt: skip
@@ -75,7 +75,7 @@ def test_compare_on_a_local_ray_cluster_equals_the_serial_run(tmp_path, ray_head
     assert on_ray["summary"] == serial["summary"]
 
 
-def test_no_cluster_to_reach_is_one_line_before_any_work(tmp_path):
+def test_no_cluster_to_reach_is_one_line_before_any_work(tmp_path, one_ray_at_a_time):
     proc = subprocess.run(
         [sys.executable, "-m", "perturb_robot", *ARGS, "--cluster", "ray"],
         cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=120,
@@ -93,7 +93,9 @@ def test_no_cluster_to_reach_is_one_line_before_any_work(tmp_path):
         ["study", "--participants", "1", "--quick"],
     ],
 )
-def test_sweep_and_study_with_no_cluster_to_reach_exit_2_before_any_work(tmp_path, argv):
+def test_sweep_and_study_with_no_cluster_to_reach_exit_2_before_any_work(
+    tmp_path, argv, one_ray_at_a_time
+):
     if argv[0] == "study":
         argv = [*argv, "--out", str(tmp_path / "logs")]
     proc = subprocess.run(

@@ -7,6 +7,7 @@ import operator
 import os
 
 import pytest
+from _ray_lock import ray_exclusive
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.executor import check_cluster, run_map, single_threaded_blas_env
@@ -59,9 +60,11 @@ def test_blas_env_is_restored(monkeypatch):
 @pytest.fixture(scope="module")
 def ray_local():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
-    yield ray
-    ray.shutdown()
+    with ray_exclusive():
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                 _node_ip_address="127.0.0.1")  # fmt: skip
+        yield ray
+        ray.shutdown()
 
 
 def test_ray_map_in_order(ray_local):
