@@ -387,6 +387,7 @@ def run(
         "seed": seed,
         "engine": rec.engine,
         "min_confidence": rec.min_confidence,
+        "acoustic": dict(getattr(rec, "acoustic", {})),
         "split_seed": SPLIT_SEED,
         "python": platform.python_version(),
     }
@@ -550,6 +551,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="a pocketsphinx decoder setting to try (tuning), e.g. wip=20",
     )
+    p.add_argument("--mllr", metavar="PATH", default=None, help="an MLLR transform (adapt.py)")
+    p.add_argument("--hmm", metavar="DIR", default=None, help="another acoustic model")
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", default=None)
@@ -559,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.ps_option:
+        if args.ps_option or args.mllr or args.hmm:
             from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
 
             options = {}
@@ -568,7 +571,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not sep:
                     raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
                 options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
-            rec: Recognizer = PocketsphinxRecognizer(options=options)
+            rec: Recognizer = PocketsphinxRecognizer(options=options, mllr=args.mllr, hmm=args.hmm)
         else:
             rec = make_recognizer(args.engine, args.vosk_model)
         if args.tune:

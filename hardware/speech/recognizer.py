@@ -301,6 +301,8 @@ class PocketsphinxRecognizer(Recognizer):
         min_confidence: float | None = None,
         options: dict | None = None,
         floor_db: float | None = FLOOR_DB,
+        mllr: str | os.PathLike | None = None,
+        hmm: str | os.PathLike | None = None,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
@@ -314,6 +316,16 @@ class PocketsphinxRecognizer(Recognizer):
         self.letters = letters
         self.grammar = jsgf(letters)
         self.options = dict(DECODER_OPTIONS, **(options or {}))
+        # the acoustic model, shared by both passes: pocketsphinx's own (hmm None), with a
+        # speaker-adaptation transform (mllr; see adapt.py) or another model directory
+        acoustic: dict = {}
+        for key, path in (("mllr", mllr), ("hmm", hmm)):
+            if path is not None:
+                if not Path(path).exists():
+                    raise InvalidParameterError(f"{key} {str(path)!r} does not exist")
+                acoustic[key] = str(path)
+        self.acoustic = acoustic
+        self.options.update(acoustic)
         try:
             self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL", **self.options)
         except (KeyError, ValueError, TypeError, RuntimeError) as e:
@@ -328,7 +340,11 @@ class PocketsphinxRecognizer(Recognizer):
         # cepstral mean and the score the grammar is compared with
         model = Path(get_model_path()) / "en-us"
         self._phones = Decoder(
-            lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
+            lm=None,
+            allphone=str(model / "en-us-phone.lm.bin"),
+            bestpath=False,
+            loglevel="FATAL",
+            **acoustic,
         )
 
     @staticmethod
@@ -347,6 +363,19 @@ class PocketsphinxRecognizer(Recognizer):
     def _feed(self, chunk: np.ndarray) -> None:
         self._raw = np.concatenate([self._raw, chunk])
         self._advance(final=False)
+
+    @staticmethod
+    def floor_utterance(raw: np.ndarray, floor_db: float | None = FLOOR_DB) -> np.ndarray:
+        """A whole utterance with the noise floor added as :meth:`_advance` adds it while it
+        streams in (the same blocks and look-ahead)."""
+        if floor_db is None:
+            return raw
+        ahead = FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+        blocks = [
+            with_noise_floor(raw[i : i + FLOOR_BLOCK], floor_db, raw[: i + ahead], i // FLOOR_BLOCK)
+            for i in range(0, len(raw), FLOOR_BLOCK)
+        ]
+        return np.concatenate(blocks) if blocks else raw
 
     def _advance(self, final: bool) -> None:
         """Add the noise floor to the next blocks of :data:`FLOOR_BLOCK` samples and stream

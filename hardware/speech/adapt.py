@@ -1,0 +1,300 @@
+"""Adapting pocketsphinx's US English model to the benchmark's tuning speakers (issue 12).
+
+    python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--seed S] [--out PATH]
+        [--work DIR] [--map]
+
+The acoustic model was trained on recorded American speech; the speakers here are synthetic
+(espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
+the tuning half's speakers say the command language and some everyday sentences, the model is
+aligned to what they said (SphinxTrain's ``bw``: Baum-Welch counts against the known
+transcripts) and its Gaussian means moved toward their voices — by one global MLLR transform
+(``mllr_solve``, a 39×39 matrix and bias per feature stream; pocketsphinx applies it when it
+loads the model: ``Decoder(mllr=...)``) or, with ``--map``, by MAP re-estimation of every
+Gaussian. Only tuning speakers are used, so the held-out half stays unseen.
+
+Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
+PocketsphinxRecognizer` hears it (the same padding and noise as the benchmark, the same
+block-wise noise floor) and normalized by its own cepstral mean (``-cmn batch``), as the
+recognizer does.
+
+Needs Debian ``sphinxtrain`` (``bw``, ``mllr_solve``, ``map_adapt``), ``sphinxbase-utils``
+(``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``: SphinxTrain reads text
+model definitions, pocketsphinx 5 ships a binary one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import FLOOR_DB, write_wav
+from perturb_robot.hardware.speech.errors import SpeechError
+
+SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
+MLLR_PATH = Path(__file__).with_name("mllr_matrix")  # the committed transform
+ADAPT_SEED = 1  # the benchmark measures the tuning half with seed 0: other utterances here
+
+# everyday sentences said besides the commands, so that the transform is not only the commands'
+# words (none is one of the benchmark's out-of-grammar sentences)
+EVERYDAY = (
+    "the quick brown fox jumps over the lazy dog",
+    "please put the red cup on the table",
+    "we should meet again next week",
+    "it is getting dark outside",
+    "can you hear me now",
+    "my phone is on the kitchen counter",
+    "there are seven apples in the basket",
+    "the train leaves at nine thirty",
+    "open the window a little",
+    "she sells sea shells by the sea shore",
+    "how far is the station from here",
+    "thank you very much for your help",
+    "the water is too cold to swim",
+    "he bought a new bicycle yesterday",
+    "turn left at the second corner",
+    "this room needs more light",
+)
+
+
+def _tool(name: str) -> str:
+    for cand in (SPHINXTRAIN / name, shutil.which(name)):
+        if cand and Path(cand).is_file():
+            return str(cand)
+    raise SpeechError(
+        f"{name} is missing: apt-get install sphinxtrain sphinxbase-utils pocketsphinx"
+    )
+
+
+def _run(argv: list[str], log: Path) -> None:
+    with open(log, "a") as fh:
+        fh.write("$ " + " ".join(argv) + "\n")
+        fh.flush()
+        done = subprocess.run(argv, stdout=fh, stderr=subprocess.STDOUT, check=False)
+    if done.returncode != 0:
+        raise SpeechError(f"{Path(argv[0]).name} failed (exit {done.returncode}): see {log}")
+
+
+def model_dir() -> Path:
+    from pocketsphinx import get_model_path
+
+    return Path(get_model_path()) / "en-us"
+
+
+def read_sendump(path: str | Path) -> np.ndarray:
+    """The mixture weights (senones × streams × codewords, each row summing to 1) of a
+    pocketsphinx ``sendump`` file (8-bit quantized negated log weights, base 1.0001).
+    SphinxTrain needs them as a ``mixture_weights`` file; the pocketsphinx wheel ships only
+    the ``sendump``."""
+    data = Path(path).read_bytes()
+    pos = 0
+
+    def word() -> int:
+        nonlocal pos
+        (v,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        return v
+
+    header: dict[str, int] = {}
+    while True:
+        n = word()
+        if n == 0:
+            break
+        text = data[pos : pos + n - 1].decode("latin-1")
+        pos += n
+        parts = text.split()
+        if len(parts) == 2 and parts[1].isdigit():
+            header[parts[0]] = int(parts[1])
+    if header.get("cluster_count", 0) != 0:
+        raise SpeechError(f"{path}: clustered sendump files are not supported")
+    shift, n_feat = header.get("mixw_shift", 10), header["feature_count"]
+    n_codewords, n_senones = word(), word()
+    if len(data) - pos != n_feat * n_codewords * n_senones:
+        raise SpeechError(f"{path}: {len(data) - pos} bytes of weights, expected "
+                          f"{n_feat * n_codewords * n_senones}")  # fmt: skip
+    raw = np.frombuffer(data, np.uint8, offset=pos).reshape(n_feat, n_codewords, n_senones)
+    w = np.power(1.0001, -(raw.astype(np.float64) * (1 << shift)))
+    w = w.transpose(2, 0, 1)
+    return w / w.sum(axis=2, keepdims=True)
+
+
+def write_s3(path: str | Path, array: np.ndarray) -> None:
+    """A SphinxTrain binary parameter file (3-D float array, native byte order, no
+    checksum)."""
+    a = np.ascontiguousarray(array, np.float32)
+    if a.ndim != 3:
+        raise InvalidParameterError(f"array of shape {a.shape}: expected 3-D")
+    head = b"s3\nversion 1.0\n"  # a chksum0 line at all means a checksum follows
+    pad = (-(len(head) + len(b"endhdr\n"))) % 4
+    with open(path, "wb") as fh:
+        fh.write(head + b" " * pad + b"endhdr\n")
+        fh.write(struct.pack("=i", 0x11223344))
+        fh.write(struct.pack("=IIII", *a.shape, a.size))
+        fh.write(a.tobytes())
+
+
+def transcript(text: str) -> str:
+    """The words of ``text`` as the pocketsphinx dictionary spells them (letters A–E as
+    ``a.`` … ``e.``)."""
+    words = re.sub(r"[^a-z' ]+", " ", text.lower()).split()
+    return " ".join(f"{w}." if re.fullmatch(r"[a-e]", w) else w for w in words)
+
+
+def floored(audio: np.ndarray, floor_db: float | None = FLOOR_DB) -> np.ndarray:
+    """``audio`` with the noise floor the recognizer adds (the same blocks and look-ahead)."""
+    from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+
+    return PocketsphinxRecognizer.floor_utterance(audio, floor_db)
+
+
+def utterances(
+    per_speaker: int,
+    seed: int = ADAPT_SEED,
+    speaker_limit: int | None = None,
+    first_speaker: int = 0,
+):
+    """(speaker, text, audio) of the adaptation set: the tuning half (its speakers from
+    ``first_speaker``, at most ``speaker_limit``), each speaker
+    ``per_speaker`` commands from the benchmark's design (its speeds and noise) and two
+    everyday sentences."""
+    from perturb_robot.hardware.speech import benchmark as bm
+
+    tuning = bm.split(bm.speakers())["tuning"][first_speaker:]
+    group = tuning[:speaker_limit]
+    items = bm.design(group, per_speaker, seed, oog_per_speaker=0)
+    bank = bm.babble_bank()
+    nrng = np.random.default_rng(seed)
+    said = [(it.speaker, it.text, it.speed, it.snr, it.noise) for it in items]
+    for sp in group:
+        rng = random.Random(f"{seed}:{sp.name}:everyday")
+        for text in rng.sample(EVERYDAY, 2):
+            said.append((sp, text, rng.choice(bm.SPEEDS), None, None))
+    for sp, text, speed, snr, noise in said:
+        try:
+            speech = tts.synthesize(text, sp.voice, speed, sp.variant)
+        except SpeechError:
+            continue
+        yield sp, text, bm.mix(speech, snr, noise or "fan", nrng, bank)
+
+
+def adapt(
+    out: str | Path = MLLR_PATH,
+    per_speaker: int = 21,
+    *,
+    seed: int = ADAPT_SEED,
+    work: str | Path | None = None,
+    speaker_limit: int | None = None,
+    map_dir: str | Path | None = None,
+    first_speaker: int = 0,
+    progress=None,
+) -> dict:
+    """Build the MLLR transform at ``out`` (and, with ``map_dir``, a MAP-adapted model there)
+    from the tuning speakers; returns what was used."""
+    if per_speaker < 1:
+        raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected >= 1")
+    base = model_dir()
+    own_tmp = work is None
+    work = Path(tempfile.mkdtemp(prefix="adapt-") if own_tmp else work)
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / "adapt.log"
+    try:
+        hmm = work / "hmm"
+        if hmm.exists():
+            shutil.rmtree(hmm)
+        shutil.copytree(base / "en-us", hmm)
+        _run([_tool("pocketsphinx_mdef_convert"), "-text", str(hmm / "mdef"),
+              str(hmm / "mdef.txt")], log)  # fmt: skip
+        write_s3(hmm / "mixture_weights", read_sendump(hmm / "sendump"))
+        wav = work / "wav"
+        wav.mkdir(exist_ok=True)
+        ids, lines = [], []
+        said = utterances(per_speaker, seed, speaker_limit, first_speaker)
+        for k, (_sp, text, audio) in enumerate(said):
+            uid = f"u{k:05d}"
+            write_wav(wav / f"{uid}.wav", floored(audio))
+            ids.append(uid)
+            lines.append(f"<s> {transcript(text)} </s> ({uid})")
+            if progress:
+                progress(k + 1)
+        (work / "ids").write_text("\n".join(ids) + "\n")
+        (work / "transcription").write_text("\n".join(lines) + "\n")
+        _run([_tool("sphinx_fe"), "-argfile", str(hmm / "feat.params"), "-samprate", "16000",
+              "-c", str(work / "ids"), "-di", str(wav), "-do", str(wav), "-ei", "wav",
+              "-eo", "mfc", "-mswav", "yes", "-remove_silence", "no"], log)  # fmt: skip
+        acc = work / "acc"
+        acc.mkdir(exist_ok=True)
+        _run([_tool("bw"), "-hmmdir", str(hmm), "-moddeffn", str(hmm / "mdef.txt"),
+              "-ts2cbfn", ".ptm.", "-feat", "1s_c_d_dd", "-svspec", "0-12/13-25/26-38",
+              "-cmn", "batch", "-agc", "none", "-dictfn", str(base / "cmudict-en-us.dict"),
+              "-fdictfn", str(hmm / "noisedict"), "-ctlfn", str(work / "ids"),
+              "-lsnfn", str(work / "transcription"), "-cepdir", str(wav), "-cepext", "mfc",
+              "-accumdir", str(acc)], log)  # fmt: skip
+        _run([_tool("mllr_solve"), "-meanfn", str(hmm / "means"), "-varfn",
+              str(hmm / "variances"), "-outmllrfn", str(out), "-accumdir", str(acc)],
+             log)  # fmt: skip
+        if map_dir is not None:
+            m = Path(map_dir)
+            if m.exists():
+                shutil.rmtree(m)
+            shutil.copytree(hmm, m)
+            (m / "sendump").unlink()
+            _run([_tool("map_adapt"), "-moddeffn", str(hmm / "mdef.txt"), "-ts2cbfn", ".ptm.",
+                  "-meanfn", str(hmm / "means"), "-varfn", str(hmm / "variances"),
+                  "-mixwfn", str(hmm / "mixture_weights"), "-tmatfn",
+                  str(hmm / "transition_matrices"), "-accumdir", str(acc),
+                  "-mapmeanfn", str(m / "means"), "-mapvarfn", str(m / "variances"),
+                  "-mapmixwfn", str(m / "mixture_weights"), "-maptmatfn",
+                  str(m / "transition_matrices")], log)  # fmt: skip
+        return {"utterances": len(ids), "out": str(out), "work": str(work)}
+    finally:
+        if own_tmp:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="adapt", description=__doc__.split("\n\n")[0])
+    p.add_argument("--per-speaker", type=int, default=21, metavar="N")
+    p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
+    p.add_argument(
+        "--first-speaker",
+        type=int,
+        default=0,
+        metavar="K",
+        help="leave out the first K tuning speakers (to compare methods on them)",
+    )
+    p.add_argument("--seed", type=int, default=ADAPT_SEED)
+    p.add_argument("--out", default=str(MLLR_PATH), metavar="PATH")
+    p.add_argument("--work", default=None, metavar="DIR", help="keep the features and counts")
+    p.add_argument("--map", default=None, metavar="DIR", help="also a MAP-adapted model in DIR")
+    args = p.parse_args(argv)
+    try:
+        done = adapt(
+            args.out,
+            args.per_speaker,
+            seed=args.seed,
+            work=args.work,
+            speaker_limit=args.speakers,
+            map_dir=args.map,
+            first_speaker=args.first_speaker,
+            progress=lambda k: k % 100 or print(k, file=sys.stderr, flush=True),
+        )
+    except (SpeechError, InvalidParameterError) as e:
+        print(f"adapt: {e}", file=sys.stderr)
+        return 2
+    print(f"{done['utterances']} utterances -> {done['out']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

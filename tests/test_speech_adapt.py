@@ -1,0 +1,114 @@
+"""Speaker adaptation of pocketsphinx's model (adapt.py): the file formats SphinxTrain needs, the
+transcripts, the floor the adaptation audio hears, and the whole pipeline on a few utterances."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+
+import numpy as np
+import pytest
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import adapt, tts
+from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+
+pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
+needs_espeak = pytest.mark.skipif(
+    not tts.available("espeak-ng"), reason="espeak-ng is not installed (apt-get install espeak-ng)"
+)
+needs_sphinxtrain = pytest.mark.skipif(
+    not (adapt.SPHINXTRAIN / "bw").is_file() or shutil.which("sphinx_fe") is None,
+    reason="apt-get install sphinxtrain sphinxbase-utils pocketsphinx",
+)
+
+
+def _string(text: str) -> bytes:
+    b = text.encode() + b"\0"
+    return struct.pack("<I", len(b)) + b
+
+
+def test_read_sendump_decodes_known_weights(tmp_path):
+    # 2 senones, 1 stream, 3 codewords; stored byte b means weight 1.0001 ** -(b << shift)
+    raw = np.array([[0, 10], [5, 0], [40, 1]], np.uint8)  # codeword × senone
+    body = _string("title") + _string("feature_count 1") + _string("mixw_shift 10")
+    body += struct.pack("<I", 0) + struct.pack("<II", 3, 2) + raw.tobytes()
+    path = tmp_path / "sendump"
+    path.write_bytes(body)
+    w = adapt.read_sendump(path)
+    assert w.shape == (2, 1, 3)
+    expected = np.power(1.0001, -(raw.T.astype(float) * 1024))
+    expected /= expected.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(w[:, 0, :], expected)
+
+
+def test_read_sendump_of_the_shipped_model():
+    w = adapt.read_sendump(adapt.model_dir() / "en-us" / "sendump")
+    assert w.shape == (5126, 3, 128)
+    np.testing.assert_allclose(w.sum(axis=2), 1.0)
+    assert (w > 0).all()
+
+
+def test_read_sendump_refuses_a_truncated_file(tmp_path):
+    body = _string("title") + _string("feature_count 1") + struct.pack("<I", 0)
+    (tmp_path / "s").write_bytes(body + struct.pack("<II", 3, 2) + b"\0" * 5)
+    with pytest.raises(adapt.SpeechError, match="expected 6"):
+        adapt.read_sendump(tmp_path / "s")
+
+
+def test_write_s3_layout(tmp_path):
+    a = np.arange(24, dtype=np.float32).reshape(2, 3, 4)
+    adapt.write_s3(tmp_path / "m", a)
+    data = (tmp_path / "m").read_bytes()
+    end = data.index(b"endhdr\n") + len(b"endhdr\n")
+    assert data.startswith(b"s3\nversion 1.0\n") and b"chksum0" not in data[:end]
+    assert end % 4 == 0
+    assert struct.unpack_from("=i", data, end)[0] == 0x11223344
+    assert struct.unpack_from("=IIII", data, end + 4) == (2, 3, 4, 24)
+    np.testing.assert_array_equal(np.frombuffer(data[end + 20 :], np.float32), a.ravel())
+    with pytest.raises(InvalidParameterError):
+        adapt.write_s3(tmp_path / "x", np.zeros((2, 2)))
+
+
+def test_transcript_spells_as_the_dictionary():
+    assert adapt.transcript("robot, extinguish fire C") == "robot extinguish fire c."
+    assert adapt.transcript("I'll take E and you take alpha") == "i'll take e. and you take alpha"
+    assert adapt.transcript("I suggest: you take fire B, I take fire D") == (
+        "i suggest you take fire b. i take fire d."
+    )
+
+
+@needs_espeak
+def test_floor_utterance_is_what_the_recognizer_hears():
+    a = tts.synthesize("you take fire bravo and I take delta")
+    r = PocketsphinxRecognizer()
+    r.start_utterance()
+    for i in range(0, len(a), 1000):
+        r.feed(a[i : i + 1000])
+    r._advance(final=True)
+    np.testing.assert_array_equal(
+        np.concatenate(r._floored), PocketsphinxRecognizer.floor_utterance(a)
+    )
+    assert not np.array_equal(PocketsphinxRecognizer.floor_utterance(a), a)
+
+
+def test_recognizer_refuses_a_missing_transform(tmp_path):
+    with pytest.raises(InvalidParameterError, match="mllr"):
+        PocketsphinxRecognizer(mllr=tmp_path / "none")
+
+
+@needs_espeak
+@needs_sphinxtrain
+def test_adapt_builds_a_transform_pocketsphinx_loads(tmp_path):
+    out = tmp_path / "t.mllr"
+    done = adapt.adapt(out, per_speaker=2, speaker_limit=2, work=tmp_path / "w")
+    assert done["utterances"] == 2 * (2 + 2)
+    lines = out.read_text().split()
+    assert lines[:3] == ["1", "3", "13"]  # one class, three streams of 13
+    a = np.array([float(x) for x in lines[3 : 3 + 169]]).reshape(13, 13)
+    assert not np.allclose(a, np.eye(13))  # the counts moved the means
+    transcription = (tmp_path / "w" / "transcription").read_text().splitlines()
+    assert all(t.startswith("<s> ") and t.endswith(")") for t in transcription)
+    r = PocketsphinxRecognizer(mllr=out)
+    h = r.recognize(tts.synthesize("you take fire bravo"))
+    assert h.text == "you take fire bravo"
