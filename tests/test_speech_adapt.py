@@ -11,7 +11,11 @@ import pytest
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import adapt, tts
-from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+from perturb_robot.hardware.speech.recognizer import (
+    ADAPTED_MODEL,
+    MODEL_FILES,
+    PocketsphinxRecognizer,
+)
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
 needs_espeak = pytest.mark.skipif(
@@ -92,23 +96,40 @@ def test_floor_utterance_is_what_the_recognizer_hears():
     assert not np.array_equal(PocketsphinxRecognizer.floor_utterance(a), a)
 
 
-def test_recognizer_refuses_a_missing_transform(tmp_path):
+def test_recognizer_refuses_a_missing_transform_or_model(tmp_path):
     with pytest.raises(InvalidParameterError, match="mllr"):
         PocketsphinxRecognizer(mllr=tmp_path / "none")
+    with pytest.raises(InvalidParameterError, match="model"):
+        PocketsphinxRecognizer(model=tmp_path)  # a directory with none of the files
+
+
+def test_the_default_recognizer_loads_the_adapted_model():
+    r = PocketsphinxRecognizer()
+    assert set(r.acoustic) == {"mean", "var", "tmat", "sendump"}
+    assert all(str(ADAPTED_MODEL) in v for v in r.acoustic.values())
+    assert PocketsphinxRecognizer(model=None).acoustic == {}
+    shipped = adapt.model_dir() / "en-us"
+    for f in ("means", "variances", "sendump"):
+        a, b = (ADAPTED_MODEL / f).read_bytes(), (shipped / f).read_bytes()
+        assert len(a) == len(b) and a != b  # same shapes, other values
+    w = adapt.read_sendump(ADAPTED_MODEL / "sendump")
+    np.testing.assert_allclose(w.sum(axis=2), 1.0)
 
 
 @needs_espeak
 @needs_sphinxtrain
-def test_adapt_builds_a_transform_pocketsphinx_loads(tmp_path):
-    out = tmp_path / "t.mllr"
-    done = adapt.adapt(out, per_speaker=2, speaker_limit=2, work=tmp_path / "w")
+def test_adapt_builds_a_model_and_transform_pocketsphinx_loads(tmp_path):
+    mllr, model = tmp_path / "t.mllr", tmp_path / "model"
+    done = adapt.adapt(model, per_speaker=2, speaker_limit=2, work=tmp_path / "w", mllr=mllr)
     assert done["utterances"] == 2 * (2 + 2)
-    lines = out.read_text().split()
+    lines = mllr.read_text().split()
     assert lines[:3] == ["1", "3", "13"]  # one class, three streams of 13
     a = np.array([float(x) for x in lines[3 : 3 + 169]]).reshape(13, 13)
     assert not np.allclose(a, np.eye(13))  # the counts moved the means
+    assert sorted(p.name for p in model.iterdir()) == sorted(MODEL_FILES)
+    base = adapt.model_dir() / "en-us" / "means"
+    assert (model / "means").read_bytes() != base.read_bytes()
     transcription = (tmp_path / "w" / "transcription").read_text().splitlines()
     assert all(t.startswith("<s> ") and t.endswith(")") for t in transcription)
-    r = PocketsphinxRecognizer(mllr=out)
-    h = r.recognize(tts.synthesize("you take fire bravo"))
-    assert h.text == "you take fire bravo"
+    for r in (PocketsphinxRecognizer(mllr=mllr, model=None), PocketsphinxRecognizer(model=model)):
+        assert r.recognize(tts.synthesize("you take fire bravo")).text == "you take fire bravo"

@@ -41,9 +41,9 @@ from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import FLOOR_DB, write_wav
 from perturb_robot.hardware.speech.errors import SpeechError
+from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
 SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
-MLLR_PATH = Path(__file__).with_name("mllr_matrix")  # the committed transform
 ADAPT_SEED = 1  # the benchmark measures the tuning half with seed 0: other utterances here
 
 # everyday sentences said besides the commands, so that the transform is not only the commands'
@@ -93,10 +93,32 @@ def model_dir() -> Path:
 
 
 def read_sendump(path: str | Path) -> np.ndarray:
-    """The mixture weights (senones × streams × codewords, each row summing to 1) of a
-    pocketsphinx ``sendump`` file (8-bit quantized negated log weights, base 1.0001).
-    SphinxTrain needs them as a ``mixture_weights`` file; the pocketsphinx wheel ships only
-    the ``sendump``."""
+    """Adapting pocketsphinx's US English model to the benchmark's tuning speakers (issue 12).
+
+        python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--seed S]
+            [--map DIR|none] [--mllr PATH] [--first-speaker K] [--speakers N] [--work DIR]
+
+    The acoustic model was trained on recorded American speech; the speakers here are synthetic
+    (espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
+    the tuning half's speakers say the command language and some everyday sentences, the model is
+    aligned to what they said (SphinxTrain's ``bw``: Baum-Welch counts against the known
+    transcripts) and its Gaussians re-estimated by MAP (``map_adapt``: every Gaussian moves toward
+    the data in proportion to how much of it it saw), written to ``--map DIR`` (default: the
+    model the recognizer loads, :data:`~perturb_robot.hardware.speech.recognizer.ADAPTED_MODEL`)
+    as the parameter files that replace pocketsphinx's; ``--mllr PATH`` also writes one global
+    MLLR transform (``mllr_solve``; measured weaker, README). Only tuning speakers are used, so the
+    held-out half stays unseen; ``--first-speaker K`` leaves out the first K of them too, to compare
+    methods on tuning speakers the adaptation did not hear.
+
+    Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
+    PocketsphinxRecognizer` hears it (the benchmark's speeds, padding and noise, the same
+    block-wise noise floor) and normalized by its own cepstral mean (``-cmn batch``), as the
+    recognizer does.
+
+    Needs Debian ``sphinxtrain`` (``bw``, ``map_adapt``, ``mllr_solve``, ``mk_s2sendump``),
+    ``sphinxbase-utils`` (``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``:
+    SphinxTrain reads text model definitions, pocketsphinx 5 ships a binary one).
+    """
     data = Path(path).read_bytes()
     pos = 0
 
@@ -189,18 +211,19 @@ def utterances(
 
 
 def adapt(
-    out: str | Path = MLLR_PATH,
+    map_dir: str | Path | None = None,
     per_speaker: int = 21,
     *,
     seed: int = ADAPT_SEED,
     work: str | Path | None = None,
     speaker_limit: int | None = None,
-    map_dir: str | Path | None = None,
+    mllr: str | Path | None = None,
     first_speaker: int = 0,
     progress=None,
 ) -> dict:
-    """Build the MLLR transform at ``out`` (and, with ``map_dir``, a MAP-adapted model there)
-    from the tuning speakers; returns what was used."""
+    """From the tuning speakers, a MAP-adapted model in ``map_dir`` (the parameter files
+    that replace pocketsphinx's: means, variances, transition_matrices, sendump) and/or a
+    global MLLR transform at ``mllr``; returns what was used."""
     if per_speaker < 1:
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected >= 1")
     base = model_dir()
@@ -240,23 +263,26 @@ def adapt(
               "-fdictfn", str(hmm / "noisedict"), "-ctlfn", str(work / "ids"),
               "-lsnfn", str(work / "transcription"), "-cepdir", str(wav), "-cepext", "mfc",
               "-accumdir", str(acc)], log)  # fmt: skip
-        _run([_tool("mllr_solve"), "-meanfn", str(hmm / "means"), "-varfn",
-              str(hmm / "variances"), "-outmllrfn", str(out), "-accumdir", str(acc)],
-             log)  # fmt: skip
+        if mllr is not None:
+            _run([_tool("mllr_solve"), "-meanfn", str(hmm / "means"), "-varfn",
+                  str(hmm / "variances"), "-outmllrfn", str(mllr), "-accumdir", str(acc)],
+                 log)  # fmt: skip
         if map_dir is not None:
             m = Path(map_dir)
-            if m.exists():
-                shutil.rmtree(m)
-            shutil.copytree(hmm, m)
-            (m / "sendump").unlink()
+            m.mkdir(parents=True, exist_ok=True)
             _run([_tool("map_adapt"), "-moddeffn", str(hmm / "mdef.txt"), "-ts2cbfn", ".ptm.",
                   "-meanfn", str(hmm / "means"), "-varfn", str(hmm / "variances"),
                   "-mixwfn", str(hmm / "mixture_weights"), "-tmatfn",
                   str(hmm / "transition_matrices"), "-accumdir", str(acc),
                   "-mapmeanfn", str(m / "means"), "-mapvarfn", str(m / "variances"),
-                  "-mapmixwfn", str(m / "mixture_weights"), "-maptmatfn",
+                  "-mapmixwfn", str(work / "map_mixture_weights"), "-maptmatfn",
                   str(m / "transition_matrices")], log)  # fmt: skip
-        return {"utterances": len(ids), "out": str(out), "work": str(work)}
+            # pocketsphinx's quantized weights again: a quarter of the size, and its fast path
+            _run([_tool("mk_s2sendump"), "-pocketsphinx", "yes", "-moddeffn",
+                  str(hmm / "mdef.txt"), "-mixwfn", str(work / "map_mixture_weights"),
+                  "-sendumpfn", str(m / "sendump")], log)  # fmt: skip
+        return {"utterances": len(ids), "map": map_dir and str(map_dir),
+                "mllr": mllr and str(mllr), "work": str(work)}  # fmt: skip
     finally:
         if own_tmp:
             shutil.rmtree(work, ignore_errors=True)
@@ -274,25 +300,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="leave out the first K tuning speakers (to compare methods on them)",
     )
     p.add_argument("--seed", type=int, default=ADAPT_SEED)
-    p.add_argument("--out", default=str(MLLR_PATH), metavar="PATH")
+    p.add_argument("--mllr", default=None, metavar="PATH", help="also a global MLLR transform")
     p.add_argument("--work", default=None, metavar="DIR", help="keep the features and counts")
-    p.add_argument("--map", default=None, metavar="DIR", help="also a MAP-adapted model in DIR")
+    p.add_argument("--map", default=str(ADAPTED_MODEL), metavar="DIR|none",
+                   help="the MAP-adapted model (default: the one the recognizer uses)")  # fmt: skip
     args = p.parse_args(argv)
     try:
         done = adapt(
-            args.out,
+            None if args.map == "none" else args.map,
             args.per_speaker,
             seed=args.seed,
             work=args.work,
             speaker_limit=args.speakers,
-            map_dir=args.map,
+            mllr=args.mllr,
             first_speaker=args.first_speaker,
             progress=lambda k: k % 100 or print(k, file=sys.stderr, flush=True),
         )
     except (SpeechError, InvalidParameterError) as e:
         print(f"adapt: {e}", file=sys.stderr)
         return 2
-    print(f"{done['utterances']} utterances -> {done['out']}")
+    print(f"{done['utterances']} utterances -> {done['map'] or ''} {done['mllr'] or ''}")
     return 0
 
 

@@ -347,6 +347,7 @@ def run(
     seed: int = 0,
     sounds: int = 30,
     speaker_limit: int | None = None,
+    first_speaker: int = 0,
     progress: Callable[[int, int], object] | None = None,
 ) -> dict:
     """Run the benchmark on one half; returns ``{"config", "records", "report"}``."""
@@ -354,7 +355,7 @@ def run(
         raise InvalidParameterError(f"half={half!r}: expected 'heldout' or 'tuning'")
     if per_speaker is not None and (isinstance(per_speaker, bool) or per_speaker < 1):
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected an integer >= 1")
-    group = split(speakers())[half][:speaker_limit]
+    group = split(speakers())[half][first_speaker:][:speaker_limit]
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
     items = design(group, per_speaker, seed)
     bank = babble_bank()
@@ -540,6 +541,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
     p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
+    p.add_argument("--first-speaker", type=int, default=0, metavar="K", help="skip the first K")
     p.add_argument("--sounds", type=int, default=30, metavar="N")
     p.add_argument("--engine", choices=("pocketsphinx", "vosk"), default="pocketsphinx")
     p.add_argument("--vosk-model", metavar="DIR", default=None)
@@ -552,7 +554,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="a pocketsphinx decoder setting to try (tuning), e.g. wip=20",
     )
     p.add_argument("--mllr", metavar="PATH", default=None, help="an MLLR transform (adapt.py)")
-    p.add_argument("--hmm", metavar="DIR", default=None, help="another acoustic model")
+    p.add_argument(
+        "--model",
+        metavar="DIR|none",
+        default=None,
+        help="acoustic parameter files in place of the adapted ones (none: pocketsphinx's own)",
+    )
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", default=None)
@@ -562,8 +569,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.ps_option or args.mllr or args.hmm:
-            from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+        if args.ps_option or args.mllr or args.model:
+            from perturb_robot.hardware.speech.recognizer import (
+                ADAPTED_MODEL,
+                PocketsphinxRecognizer,
+            )
 
             options = {}
             for kv in args.ps_option:
@@ -571,7 +581,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not sep:
                     raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
                 options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
-            rec: Recognizer = PocketsphinxRecognizer(options=options, mllr=args.mllr, hmm=args.hmm)
+            rec: Recognizer = PocketsphinxRecognizer(
+                options=options,
+                mllr=args.mllr,
+                model=None if args.model == "none" else (args.model or ADAPTED_MODEL),
+            )
         else:
             rec = make_recognizer(args.engine, args.vosk_model)
         if args.tune:
@@ -589,6 +603,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             sounds=args.sounds,
             speaker_limit=args.speakers,
+            first_speaker=args.first_speaker,
             progress=lambda k, n: k % 50 or print(f"{k}/{n}", file=sys.stderr, flush=True),
         )
     except (SpeechError, InvalidParameterError) as e:

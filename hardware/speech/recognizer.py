@@ -256,6 +256,10 @@ CONFIDENCE_SCALE = 2e-4
 DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
 FLOOR_BLOCK = 1600  # samples (0.1 s) the noise floor is added to at a time
 FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also measures
+# the model adapted to the tuning speakers (adapt.py --map): files that replace pocketsphinx's
+ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
+MODEL_FILES = {"means": "mean", "variances": "var", "transition_matrices": "tmat",
+               "sendump": "sendump"}  # fmt: skip
 PS_MIN_CONFIDENCE = 0.3  # the lowest that refuses >= 90 % of non-commands on the tuning half
 
 
@@ -302,7 +306,7 @@ class PocketsphinxRecognizer(Recognizer):
         options: dict | None = None,
         floor_db: float | None = FLOOR_DB,
         mllr: str | os.PathLike | None = None,
-        hmm: str | os.PathLike | None = None,
+        model: str | os.PathLike | None = ADAPTED_MODEL,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
@@ -316,14 +320,22 @@ class PocketsphinxRecognizer(Recognizer):
         self.letters = letters
         self.grammar = jsgf(letters)
         self.options = dict(DECODER_OPTIONS, **(options or {}))
-        # the acoustic model, shared by both passes: pocketsphinx's own (hmm None), with a
-        # speaker-adaptation transform (mllr; see adapt.py) or another model directory
+        # the acoustic model, shared by both passes: pocketsphinx's own with the parameter
+        # files of ``model`` in place of its own (default: adapted to the tuning speakers, see
+        # adapt.py; None: none) and an MLLR transform (``mllr``)
         acoustic: dict = {}
-        for key, path in (("mllr", mllr), ("hmm", hmm)):
-            if path is not None:
-                if not Path(path).exists():
-                    raise InvalidParameterError(f"{key} {str(path)!r} does not exist")
-                acoustic[key] = str(path)
+        if model is not None:
+            m = Path(model)
+            files = {k: m / f for f, k in MODEL_FILES.items() if (m / f).is_file()}
+            if not m.is_dir() or not files:
+                raise InvalidParameterError(
+                    f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
+                )
+            acoustic.update({k: str(v) for k, v in files.items()})
+        if mllr is not None:
+            if not Path(mllr).is_file():
+                raise InvalidParameterError(f"mllr {str(mllr)!r} does not exist")
+            acoustic["mllr"] = str(mllr)
         self.acoustic = acoustic
         self.options.update(acoustic)
         try:
