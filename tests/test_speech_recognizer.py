@@ -90,8 +90,8 @@ def test_synthesized_nato_commands_are_heard_right(recognizer, text, expected, t
             *case,
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="the adapted model is less sure of flite slt's 'I will wait' (0.29 < "
-                "0.35; pocketsphinx's own model 0.64): its adaptation data is 55 espeak-ng "
+                reason="the adapted model is less sure of flite slt's 'I will wait' (0.19 < "
+                "0.55; pocketsphinx's own model 0.64): its adaptation data is 55 espeak-ng "
                 "speakers to 3 flite ones (README, adaptation)",
             ),
         )

@@ -212,7 +212,7 @@ def utterances(
 
 def adapt(
     map_dir: str | Path | None = None,
-    per_speaker: int = 21,
+    per_speaker: int = 31,
     *,
     seed: int = ADAPT_SEED,
     work: str | Path | None = None,
@@ -290,7 +290,7 @@ def adapt(
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="adapt", description=__doc__.split("\n\n")[0])
-    p.add_argument("--per-speaker", type=int, default=21, metavar="N")
+    p.add_argument("--per-speaker", type=int, default=31, metavar="N")
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
     p.add_argument(
         "--first-speaker",
