@@ -133,3 +133,11 @@ def test_adapt_builds_a_model_and_transform_pocketsphinx_loads(tmp_path):
     assert all(t.startswith("<s> ") and t.endswith(")") for t in transcription)
     for r in (PocketsphinxRecognizer(mllr=mllr, model=None), PocketsphinxRecognizer(model=model)):
         assert r.recognize(tts.synthesize("you take fire bravo")).text == "you take fire bravo"
+
+
+def test_adapt_command_refuses_bad_input_in_one_line(capsys):
+    assert adapt.main(["--per-speaker", "0"]) == 2
+    assert adapt.main(["--map", "none"]) == 2  # neither a model nor a transform asked for
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("adapt: ") for line in err)
+    assert "per_speaker=0" in err[0] and "nothing to build" in err[1]

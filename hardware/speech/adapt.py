@@ -226,9 +226,11 @@ def adapt(
     global MLLR transform at ``mllr``; returns what was used."""
     if per_speaker < 1:
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected >= 1")
+    if map_dir is None and mllr is None:
+        raise InvalidParameterError("adapt: nothing to build (expected map_dir and/or mllr)")
     base = model_dir()
     own_tmp = work is None
-    work = Path(tempfile.mkdtemp(prefix="adapt-") if own_tmp else work)
+    work = Path(tempfile.mkdtemp(prefix="adapt-")) if work is None else Path(work)
     work.mkdir(parents=True, exist_ok=True)
     log = work / "adapt.log"
     try:
