@@ -328,3 +328,50 @@ def test_noise_floor_is_fixed_per_utterance_and_sits_below_its_active_power():
     below = 10 * np.log10(A.active_power(x) / np.mean(noise**2))
     assert abs(below - A.FLOOR_DB) < 1.0
     assert len(A.with_noise_floor(np.zeros(0, np.int16))) == 0
+
+
+# -- spectral subtraction of the background before the speech ---------------------------------
+
+
+def _fan_then_tone(seconds_lead: float = 0.25, seed: int = 0):
+    from perturb_robot.hardware.speech.benchmark import fan_noise
+
+    rng = np.random.default_rng(seed)
+    n = int(1.5 * SAMPLE_RATE)
+    noise = 300 * fan_noise(n, rng)
+    t = np.arange(n) / SAMPLE_RATE
+    tone = 6000 * np.sin(2 * np.pi * 440 * t) * (t >= seconds_lead)
+    return np.clip(noise + tone, -32768, 32767).astype(np.int16), noise, tone
+
+
+def test_spectral_subtraction_is_the_same_block_by_block():
+    from perturb_robot.hardware.speech.audio import lead_noise, spectral_subtract
+
+    a, _, _ = _fan_then_tone()
+    noise = lead_noise(a)
+    assert noise is not None
+    whole = spectral_subtract(a, 0, len(a), noise)
+    blocks = [spectral_subtract(a, i, min(i + 1600, len(a)), noise) for i in range(0, len(a), 1600)]
+    np.testing.assert_array_equal(whole, np.concatenate(blocks))
+
+
+def test_spectral_subtraction_removes_the_background_and_keeps_the_signal():
+    from perturb_robot.hardware.speech.audio import lead_noise, spectral_subtract
+
+    a, noise, tone = _fan_then_tone()
+    y = spectral_subtract(a, 0, len(a), lead_noise(a)).astype(np.float64)
+    lead = slice(640, 3200)  # after the first frame (the very first samples are kept)
+    assert np.mean(y[lead] ** 2) < np.mean(noise[lead] ** 2) / 4  # over 6 dB less background
+    later = slice(8000, 20000)
+    kept = np.mean(y[later] ** 2) / np.mean(tone[later] ** 2)
+    assert 0.8 < kept < 1.2  # the tone, 26 dB over the fan, passes
+
+
+def test_lead_noise_only_from_a_quiet_lead():
+    from perturb_robot.hardware.speech.audio import lead_noise
+
+    a, _, _ = _fan_then_tone(seconds_lead=0.0)  # the tone from the first sample
+    assert lead_noise(a) is None
+    assert lead_noise(np.zeros(16000, np.int16)) is None  # digital silence: nothing to remove
+    assert lead_noise(_fan_then_tone()[0][:1000]) is None  # no lead yet
+    assert lead_noise(_fan_then_tone()[0]) is not None

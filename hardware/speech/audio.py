@@ -116,6 +116,65 @@ def with_noise_floor(
     return np.clip(np.round(a + level * noise), -32768, 32767).astype(np.int16)
 
 
+# spectral subtraction of the background heard before the speech (issue 12: noise)
+DENOISE_FRAME = 640  # samples per analysis frame (40 ms, Hann)
+DENOISE_HOP = 160  # 10 ms: 75 % overlap, and a whole number of hops per 0.1 s block
+DENOISE_LEAD = 3200  # the first 0.2 s of an utterance: the background before the speech
+DENOISE_OVER = 2.0  # noise power subtracted twice over (musical noise stays lower) ...
+DENOISE_GAIN_FLOOR = 0.05  # ... down to this power gain at most
+DENOISE_MARGIN_DB = 6.0  # the lead must be this much quieter than the loudest 0.1 s after it
+
+
+def lead_noise(raw: np.ndarray) -> np.ndarray | None:
+    """The background's power spectrum from the first :data:`DENOISE_LEAD` samples of an
+    utterance (the mean over its whole frames), or None where that lead is not background: no
+    lead yet, silence, or not :data:`DENOISE_MARGIN_DB` quieter than the loudest 0.1 s of
+    ``raw`` (speech from the first sample)."""
+    x = np.asarray(raw, np.float64)
+    if len(x) < DENOISE_LEAD:
+        return None
+    lead = x[:DENOISE_LEAD]
+    p_lead = float(np.mean(lead**2))
+    blocks = [float(np.mean(x[i : i + 1600] ** 2)) for i in range(0, len(x) - 1599, 1600)]
+    if p_lead <= 1.0 or not blocks or 10 * np.log10(max(blocks) / p_lead) < DENOISE_MARGIN_DB:
+        return None
+    w = np.hanning(DENOISE_FRAME)
+    starts = range(0, DENOISE_LEAD - DENOISE_FRAME + 1, DENOISE_HOP)
+    spectra = [np.abs(np.fft.rfft(w * lead[s : s + DENOISE_FRAME])) ** 2 for s in starts]
+    return np.mean(spectra, axis=0)
+
+
+def spectral_subtract(raw: np.ndarray, start: int, end: int, noise: np.ndarray) -> np.ndarray:
+    """Samples ``start:end`` of ``raw`` with the power spectrum ``noise`` subtracted (weighted
+    overlap-add of Hann frames on a fixed grid of :data:`DENOISE_HOP`): the same samples
+    whatever block they are computed in, needing ``raw`` only to ``end`` + one frame."""
+    x = np.asarray(raw, np.float64)
+    n, hop = DENOISE_FRAME, DENOISE_HOP
+    w = np.hanning(n)
+    first, last = max(0, (start - n) // hop + 1), (end - 1) // hop
+    starts = np.arange(first, last + 1) * hop
+    padded = np.concatenate([x, np.zeros(n)])
+    frames = padded[starts[:, None] + np.arange(n)] * w  # one row per frame
+    spec = np.fft.rfft(frames, axis=1)
+    power = np.abs(spec) ** 2
+    gain = np.sqrt(np.maximum(1 - DENOISE_OVER * noise / np.maximum(power, 1e-12),
+                              DENOISE_GAIN_FLOOR))  # fmt: skip
+    y = np.fft.irfft(gain * spec, n, axis=1) * w
+    span = np.arange(starts[0], starts[-1] + n)
+    out_all = np.zeros(len(span))
+    norm_all = np.zeros(len(span))
+    for k, s in enumerate(starts - starts[0]):
+        out_all[s : s + n] += y[k]
+        norm_all[s : s + n] += w**2
+    out = out_all[start - starts[0] : end - starts[0]]
+    norm = norm_all[start - starts[0] : end - starts[0]]
+    # the first samples of an utterance lie under the rising edge of the first frames only:
+    # kept as they were rather than divided by a near-zero window sum
+    full = norm > 0.5 * np.sum(w[::hop] ** 2)
+    out = np.where(full, out / np.maximum(norm, 1e-6), x[start:end])
+    return np.clip(np.round(out), -32768, 32767).astype(np.int16)
+
+
 def check_chunk(chunk_samples: int) -> int:
     if isinstance(chunk_samples, bool) or not isinstance(chunk_samples, int) or chunk_samples < 1:
         raise InvalidParameterError(f"chunk_samples={chunk_samples!r}: expected an integer >= 1")

@@ -54,6 +54,8 @@ from perturb_robot.hardware.speech.audio import (
     UtteranceSplitter,
     check_chunk,
     check_speech,
+    lead_noise,
+    spectral_subtract,
     uncovered_speech,
     with_noise_floor,
 )
@@ -307,12 +309,14 @@ class PocketsphinxRecognizer(Recognizer):
         floor_db: float | None = FLOOR_DB,
         mllr: str | os.PathLike | None = None,
         model: str | os.PathLike | None = ADAPTED_MODEL,
+        denoise: bool = True,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
         )
         self._phone_score: float | None = None
         self.floor_db = floor_db
+        self.denoise = bool(denoise)
         try:
             from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
@@ -367,6 +371,7 @@ class PocketsphinxRecognizer(Recognizer):
         self._raw = np.zeros(0, np.int16)
         self._floored: list[np.ndarray] = []
         self._fed = 0
+        self._noise: np.ndarray | None = None
         f = self._phones
         _restart_stream(f)
         f.set_cmn(self._cmn_text(CMN_PRIOR))
@@ -397,6 +402,11 @@ class PocketsphinxRecognizer(Recognizer):
         raw, ahead = self._raw, FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
         while self._fed < len(raw) and (final or len(raw) - self._fed >= ahead):
             block = raw[self._fed : self._fed + FLOOR_BLOCK]
+            if self.denoise:
+                if self._fed == 0:  # the background before the speech, from its first 0.6 s
+                    self._noise = lead_noise(raw[:ahead])
+                if self._noise is not None:
+                    block = spectral_subtract(raw, self._fed, self._fed + len(block), self._noise)
             if self.floor_db is not None:
                 block = with_noise_floor(
                     block, self.floor_db, raw[: self._fed + ahead], self._fed // FLOOR_BLOCK
