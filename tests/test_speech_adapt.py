@@ -85,7 +85,7 @@ def test_transcript_spells_as_the_dictionary():
 @needs_espeak
 def test_floor_utterance_is_what_the_recognizer_hears():
     a = tts.synthesize("you take fire bravo and I take delta")
-    r = PocketsphinxRecognizer()
+    r = PocketsphinxRecognizer(denoise=False)  # the adaptation audio is not denoised (README)
     r.start_utterance()
     for i in range(0, len(a), 1000):
         r.feed(a[i : i + 1000])

@@ -80,16 +80,6 @@ def test_synthesized_nato_commands_are_heard_right(recognizer, text, expected, t
             *case,
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="with the 25 dB noise floor flite slt's 'bravo' here is heard as 'alpha' "
-                "(2 of 15 bravo phrasings at 0.9-1.1x; none at a 30 dB floor, which the tuning "
-                "half ranked lower): README, the noise floor",
-            ),
-        )
-        if case[0] == "you take bravo and I take delta"
-        else pytest.param(
-            *case,
-            marks=pytest.mark.xfail(
-                strict=True,
                 reason="the adapted model is less sure of flite slt's 'I will wait' (0.19 < "
                 "0.55; pocketsphinx's own model 0.64): its adaptation data is 55 espeak-ng "
                 "speakers to 3 flite ones (README, adaptation)",

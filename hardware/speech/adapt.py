@@ -15,7 +15,8 @@ Gaussian. Only tuning speakers are used, so the held-out half stays unseen.
 Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
 PocketsphinxRecognizer` hears it (the same padding and noise as the benchmark, the same
 block-wise noise floor) and normalized by its own cepstral mean (``-cmn batch``), as the
-recognizer does.
+recognizer does — but not denoised: the shipped model was built before the recognizer's
+spectral subtraction (``denoise``) was added.
 
 Needs Debian ``sphinxtrain`` (``bw``, ``mllr_solve``, ``map_adapt``), ``sphinxbase-utils``
 (``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``: SphinxTrain reads text
