@@ -54,6 +54,8 @@ from perturb_robot.hardware.speech.audio import (
     UtteranceSplitter,
     check_chunk,
     check_speech,
+    lead_noise,
+    spectral_subtract,
     uncovered_speech,
     with_noise_floor,
 )
@@ -256,7 +258,11 @@ CONFIDENCE_SCALE = 2e-4
 DECODER_OPTIONS: dict = {}  # pocketsphinx settings of the command decoder (tuning half)
 FLOOR_BLOCK = 1600  # samples (0.1 s) the noise floor is added to at a time
 FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also measures
-PS_MIN_CONFIDENCE = 0.3  # the lowest that refuses >= 90 % of non-commands on the tuning half
+# the model adapted to the tuning speakers (adapt.py --map): files that replace pocketsphinx's
+ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
+MODEL_FILES = {"means": "mean", "variances": "var", "transition_matrices": "tmat",
+               "sendump": "sendump"}  # fmt: skip
+PS_MIN_CONFIDENCE = 0.55  # refuses >= 90 % of non-commands on both tuning folds (README)
 
 
 def _log_score(hyp) -> float:
@@ -301,12 +307,16 @@ class PocketsphinxRecognizer(Recognizer):
         min_confidence: float | None = None,
         options: dict | None = None,
         floor_db: float | None = FLOOR_DB,
+        mllr: str | os.PathLike | None = None,
+        model: str | os.PathLike | None = ADAPTED_MODEL,
+        denoise: bool = True,
     ):
         super().__init__(
             noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
         )
         self._phone_score: float | None = None
         self.floor_db = floor_db
+        self.denoise = bool(denoise)
         try:
             from pocketsphinx import Decoder, get_model_path
         except ImportError as e:
@@ -314,6 +324,24 @@ class PocketsphinxRecognizer(Recognizer):
         self.letters = letters
         self.grammar = jsgf(letters)
         self.options = dict(DECODER_OPTIONS, **(options or {}))
+        # the acoustic model, shared by both passes: pocketsphinx's own with the parameter
+        # files of ``model`` in place of its own (default: adapted to the tuning speakers, see
+        # adapt.py; None: none) and an MLLR transform (``mllr``)
+        acoustic: dict = {}
+        if model is not None:
+            m = Path(model)
+            files = {k: m / f for f, k in MODEL_FILES.items() if (m / f).is_file()}
+            if not m.is_dir() or not files:
+                raise InvalidParameterError(
+                    f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
+                )
+            acoustic.update({k: str(v) for k, v in files.items()})
+        if mllr is not None:
+            if not Path(mllr).is_file():
+                raise InvalidParameterError(f"mllr {str(mllr)!r} does not exist")
+            acoustic["mllr"] = str(mllr)
+        self.acoustic = acoustic
+        self.options.update(acoustic)
         try:
             self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL", **self.options)
         except (KeyError, ValueError, TypeError, RuntimeError) as e:
@@ -328,7 +356,11 @@ class PocketsphinxRecognizer(Recognizer):
         # cepstral mean and the score the grammar is compared with
         model = Path(get_model_path()) / "en-us"
         self._phones = Decoder(
-            lm=None, allphone=str(model / "en-us-phone.lm.bin"), bestpath=False, loglevel="FATAL"
+            lm=None,
+            allphone=str(model / "en-us-phone.lm.bin"),
+            bestpath=False,
+            loglevel="FATAL",
+            **acoustic,
         )
 
     @staticmethod
@@ -339,6 +371,7 @@ class PocketsphinxRecognizer(Recognizer):
         self._raw = np.zeros(0, np.int16)
         self._floored: list[np.ndarray] = []
         self._fed = 0
+        self._noise: np.ndarray | None = None
         f = self._phones
         _restart_stream(f)
         f.set_cmn(self._cmn_text(CMN_PRIOR))
@@ -348,6 +381,19 @@ class PocketsphinxRecognizer(Recognizer):
         self._raw = np.concatenate([self._raw, chunk])
         self._advance(final=False)
 
+    @staticmethod
+    def floor_utterance(raw: np.ndarray, floor_db: float | None = FLOOR_DB) -> np.ndarray:
+        """A whole utterance with the noise floor added as :meth:`_advance` adds it while it
+        streams in (the same blocks and look-ahead)."""
+        if floor_db is None:
+            return raw
+        ahead = FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+        blocks = [
+            with_noise_floor(raw[i : i + FLOOR_BLOCK], floor_db, raw[: i + ahead], i // FLOOR_BLOCK)
+            for i in range(0, len(raw), FLOOR_BLOCK)
+        ]
+        return np.concatenate(blocks) if blocks else raw
+
     def _advance(self, final: bool) -> None:
         """Add the noise floor to the next blocks of :data:`FLOOR_BLOCK` samples and stream
         them to the phone loop pass. A block's floor level is the active power of the audio up
@@ -356,6 +402,11 @@ class PocketsphinxRecognizer(Recognizer):
         raw, ahead = self._raw, FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
         while self._fed < len(raw) and (final or len(raw) - self._fed >= ahead):
             block = raw[self._fed : self._fed + FLOOR_BLOCK]
+            if self.denoise:
+                if self._fed == 0:  # the background before the speech, from its first 0.6 s
+                    self._noise = lead_noise(raw[:ahead])
+                if self._noise is not None:
+                    block = spectral_subtract(raw, self._fed, self._fed + len(block), self._noise)
             if self.floor_db is not None:
                 block = with_noise_floor(
                     block, self.floor_db, raw[: self._fed + ahead], self._fed // FLOOR_BLOCK
