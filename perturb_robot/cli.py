@@ -38,6 +38,11 @@ SERVE_QUICK = {"offline_episodes": 20_000, "round_episodes": 5_000, "decision_ep
 
 
 PARTNER_METAVAR = "TYPE|fitted:P.json"
+ACOUSTIC_MODEL_HELP = (
+    "pocketsphinx's acoustic model: its parameter files from DIR (as the speech adapt command "
+    "writes), or none for pocketsphinx's own, trained on recorded speech (default: adapted to "
+    "the benchmark's tuning voices; hardware/speech/README.md)"
+)
 
 
 def _partner(text: str) -> str:
@@ -503,11 +508,17 @@ def _hardware_io(args: argparse.Namespace):
         microphone_voice,
         scripted_voice,
     )
-    from perturb_robot.hardware.speech.recognizer import make_recognizer
+    from perturb_robot.hardware.speech.recognizer import (
+        ADAPTED_MODEL,
+        acoustic_model_arg,
+        make_recognizer,
+    )
     from perturb_robot.hardware.speech.tts import Speaker
 
     if not args.port:
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
+    acoustic = (ADAPTED_MODEL if args.acoustic_model is None
+                else acoustic_model_arg(args.acoustic_model))  # fmt: skip
     emulator = None
     url = args.port
     if url == "emulator":
@@ -517,7 +528,7 @@ def _hardware_io(args: argparse.Namespace):
         url = emulator.url
     link = BoardLink(url)
     link.open()
-    recognizer = make_recognizer("auto", args.vosk_model)
+    recognizer = make_recognizer("auto", args.vosk_model, acoustic_model=acoustic)
     speaker = Speaker(play=not args.partner)
     if args.partner:
         from perturb_robot.team.partners import make_partner
@@ -680,6 +691,7 @@ def cmd_hear(args: argparse.Namespace) -> int:
         _check_outputs(args, inputs=args.files)
     argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
     argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
+    argv += ["--acoustic-model", args.acoustic_model] if args.acoustic_model else []
     argv += ["--json", args.json] if args.json else []
     return hear_main(argv)
 
@@ -900,6 +912,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
     se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
+    se.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     se.add_argument(
         "--confirm",
         default="all",
@@ -989,6 +1002,7 @@ def build_parser() -> argparse.ArgumentParser:
     he.add_argument("--engine", choices=("pocketsphinx", "vosk"), help="the recognizer (default: "
                     "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
+    he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     _result_args(he, plot=False)
     he.set_defaults(func=cmd_hear)
 

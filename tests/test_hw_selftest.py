@@ -115,3 +115,11 @@ def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
     assert main(["hear", str(wav), "--json", str(out)]) == 0
     (entry,) = json.loads(out.read_text())
     assert entry["command"] == {"kind": "suggest", "human": "D", "robot": "B"}
+    own = tmp_path / "own.json"  # pocketsphinx's own acoustic model
+    assert main(["hear", str(wav), "--acoustic-model", "none", "--json", str(own)]) == 0
+    assert json.loads(own.read_text())[0]["command"] == entry["command"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:  # not a model folder: one line, exit 2
+        main(["hear", str(wav), "--acoustic-model", str(tmp_path), "--json", str(own)])
+    assert info.value.code == 2
+    assert "means and variances" in capsys.readouterr().err

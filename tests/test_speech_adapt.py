@@ -15,6 +15,8 @@ from perturb_robot.hardware.speech.recognizer import (
     ADAPTED_MODEL,
     MODEL_FILES,
     PocketsphinxRecognizer,
+    acoustic_model_arg,
+    make_recognizer,
 )
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
@@ -108,6 +110,8 @@ def test_the_default_recognizer_loads_the_adapted_model():
     assert set(r.acoustic) == {"mean", "var", "tmat", "sendump"}
     assert all(str(ADAPTED_MODEL) in v for v in r.acoustic.values())
     assert PocketsphinxRecognizer(model=None).acoustic == {}
+    assert make_recognizer("pocketsphinx", acoustic_model=None).acoustic == {}
+    assert acoustic_model_arg("none") is None and acoustic_model_arg(str(ADAPTED_MODEL))
     shipped = adapt.model_dir() / "en-us"
     for f in ("means", "variances", "sendump"):
         a, b = (ADAPTED_MODEL / f).read_bytes(), (shipped / f).read_bytes()

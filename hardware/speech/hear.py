@@ -22,7 +22,13 @@ from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech.audio import WavSource
 from perturb_robot.hardware.speech.commands import SayAgain
 from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, SpeechError
-from perturb_robot.hardware.speech.recognizer import ENGINES, Recognizer, make_recognizer
+from perturb_robot.hardware.speech.recognizer import (
+    ADAPTED_MODEL,
+    ENGINES,
+    Recognizer,
+    acoustic_model_arg,
+    make_recognizer,
+)
 from perturb_robot.outputs import check_output, write_json
 
 
@@ -72,6 +78,13 @@ def describe(entry: dict) -> str:
     return f"{entry['file']}: {entry['text']!r} -> {verdict}"
 
 
+def _acoustic_model(text: str):
+    try:
+        return acoustic_model_arg(text)
+    except PerturbRobotError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hear", description="Recognize spoken commands in WAV files (offline)."
@@ -88,6 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         default=None,
         help="vosk model directory (default: $VOSK_MODEL_PATH)",
+    )
+    p.add_argument(
+        "--acoustic-model",
+        type=_acoustic_model,
+        default=ADAPTED_MODEL,
+        metavar="DIR|none",
+        help="pocketsphinx's acoustic model: its parameter files from DIR, or none for "
+        "pocketsphinx's own (default: adapted to the benchmark's tuning voices)",
     )
     p.add_argument(
         "--json",
@@ -113,7 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sources = read_wavs(args.files)  # a bad file costs no model loading
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RecognizerFallbackWarning)
-            recognizer = make_recognizer(engine, args.vosk_model)
+            recognizer = make_recognizer(
+                engine, args.vosk_model, acoustic_model=args.acoustic_model
+            )
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)
         entries = hear_files(args.files, recognizer=recognizer, sources=sources)

@@ -550,14 +550,31 @@ VOSK_MODEL_HINT = (
 )
 
 
+def acoustic_model_arg(text: str) -> Path | None:
+    """``--acoustic-model DIR|none``: pocketsphinx's parameter files from DIR (as written by
+    adapt.py), or ``none`` for pocketsphinx's own model."""
+    if text == "none":
+        return None
+    path = Path(text)
+    if not all((path / name).is_file() for name in ("means", "variances")):
+        raise InvalidParameterError(
+            f"--acoustic-model {text!r}: expected a folder with pocketsphinx's means and "
+            f"variances (as adapt.py writes), or 'none' for pocketsphinx's own model"
+        )
+    return path
+
+
 def make_recognizer(
     engine: str = "pocketsphinx",
     vosk_model: str | os.PathLike | None = None,
     *,
     letters: str = "both",
+    acoustic_model: str | os.PathLike | None = ADAPTED_MODEL,
 ) -> Recognizer:
     """The recognizer for ``engine``: "pocketsphinx", "vosk" (model from ``vosk_model`` or
     ``$VOSK_MODEL_PATH``) or "auto" (vosk when a model is configured, else pocketsphinx).
+    pocketsphinx loads ``acoustic_model`` (default: adapted to the benchmark's tuning speakers;
+    None: pocketsphinx's own, trained on recorded speech).
 
     vosk asked for by name and not usable (no model configured, a missing or broken directory,
     not an English model, vosk not installed) raises
@@ -569,7 +586,7 @@ def make_recognizer(
         raise InvalidParameterError(f"engine {engine!r}: expected one of {ENGINES}")
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
-        return PocketsphinxRecognizer(letters=letters)
+        return PocketsphinxRecognizer(letters=letters, model=acoustic_model)
     if model is None:
         raise RecognizerError(
             f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}"
@@ -582,6 +599,6 @@ def make_recognizer(
         reason = str(e)
     message = f"{reason}; falling back to pocketsphinx"
     warnings.warn(message, RecognizerFallbackWarning, stacklevel=2)
-    recognizer = PocketsphinxRecognizer(letters=letters)
+    recognizer = PocketsphinxRecognizer(letters=letters, model=acoustic_model)
     recognizer.fallback_reason = message
     return recognizer
