@@ -103,6 +103,7 @@ class SpokenPartner(Partner):
         *,
         confirm: Sequence[str] = CONFIRM_KINDS,
         max_corrections: int = MAX_CORRECTIONS,
+        recognizer: dict | None = None,
     ):
         bad = [k for k in confirm if k not in CONFIRM_KINDS]
         if isinstance(confirm, str) or bad:
@@ -115,12 +116,16 @@ class SpokenPartner(Partner):
         self.voice, self.tries, self.say = voice, tries, say or (lambda text: None)
         self.confirm = tuple(confirm)
         self.max_corrections = max_corrections
+        self.recognizer = dict(recognizer or {})  # its describe(), for the session header
         self.say_again = 0
         self.corrections = 0
         self.log: list[dict] = []
 
     def describe(self) -> dict:
-        return {"type": self.kind, "confirm": list(self.confirm), "tries": self.tries}
+        out = {"type": self.kind, "confirm": list(self.confirm), "tries": self.tries}
+        if self.recognizer:
+            out["recognizer"] = self.recognizer
+        return out
 
     def take_log(self) -> list[dict]:
         """The speech events since the last call (for the step's record)."""

@@ -543,7 +543,8 @@ def _hardware_io(args: argparse.Namespace):
         press = lambda fire: emulator.press("H", fire)  # noqa: E731
     # TEMP (hardware/session_io.py is being changed on another branch): its callbacks are typed
     # to return None; their results are ignored, so Callable[..., object] is their true type.
-    spoken = SpokenPartner(voice, say=speaker.say, confirm=_confirm_kinds(args))  # type: ignore[arg-type]
+    spoken = SpokenPartner(voice, say=speaker.say, confirm=_confirm_kinds(args),  # type: ignore[arg-type]
+                           recognizer=recognizer.describe())  # fmt: skip
     board = BoardEmbodiment(link, press_hook=press)  # type: ignore[arg-type]
     return SpokenParticipant(spoken), [board, VoiceEmbodiment(speaker)], emulator
 
@@ -691,7 +692,11 @@ def cmd_hear(args: argparse.Namespace) -> int:
         _check_outputs(args, inputs=args.files)
     argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
     argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
-    argv += ["--acoustic-model", args.acoustic_model] if args.acoustic_model else []
+    if args.acoustic_model is not None:  # checked here: one line, before any decoding
+        from perturb_robot.hardware.speech.recognizer import acoustic_model_arg
+
+        acoustic_model_arg(args.acoustic_model)
+        argv += ["--acoustic-model", args.acoustic_model]
     argv += ["--json", args.json] if args.json else []
     return hear_main(argv)
 

@@ -119,7 +119,14 @@ def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
     assert main(["hear", str(wav), "--acoustic-model", "none", "--json", str(own)]) == 0
     assert json.loads(own.read_text())[0]["command"] == entry["command"]
     capsys.readouterr()
-    with pytest.raises(SystemExit) as info:  # not a model folder: one line, exit 2
-        main(["hear", str(wav), "--acoustic-model", str(tmp_path), "--json", str(own)])
-    assert info.value.code == 2
-    assert "means and variances" in capsys.readouterr().err
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    for name in ("means", "variances"):
+        (junk / name).write_text("junk\n")
+    for bad, why in ((tmp_path, "means and variances"), (junk, "not a SphinxTrain"),
+                     ("", "means and variances")):  # fmt: skip
+        out = tmp_path / "bad.json"
+        assert main(["hear", str(wav), "--acoustic-model", str(bad), "--json", str(out)]) == 2
+        err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
+        assert len(err) == 1 and why in err[0], err
+        assert not out.exists()

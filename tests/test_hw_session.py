@@ -153,6 +153,12 @@ def test_hardware_io_needs_a_port(capsys):
     assert "--port" in capsys.readouterr().err
 
 
+def test_the_header_names_the_recognizer():
+    info = {"engine": "pocketsphinx", "acoustic_model": "pocketsphinx's own"}
+    assert SpokenPartner(lambda *a: None, recognizer=info).describe()["recognizer"] == info
+    assert "recognizer" not in SpokenPartner(lambda *a: None).describe()
+
+
 def test_the_hardware_questionnaire_is_never_invented():
     io = SpokenParticipant(SpokenPartner(lambda *a: None))
     assert io.ask({"a": "A?", "b": "B?"}, {}) == {"a": None, "b": None}

@@ -189,8 +189,10 @@ def test_given_policies_are_the_librarys_own(target, other_corners):
     a = prql(target, other_corners, 100, seed=9)
     b = prql(target, other_corners, 100, seed=9, policies=greedy_policies(other_corners))
     np.testing.assert_array_equal(a.Q, b.Q)
-    with pytest.raises(InvalidParameterError, match="policies have shape"):
-        prql(target, other_corners, 5, policies=greedy_policies(other_corners)[:1])
+    good = greedy_policies(other_corners)
+    for bad in (good[:1], good - good - 1, good * 0 + target.n_joint, good.tolist()):
+        with pytest.raises(InvalidParameterError, match="policies have"):
+            prql(target, other_corners, 5, policies=bad)  # shape, values, type
 
 
 def test_same_seed_same_run(target, other_corners):

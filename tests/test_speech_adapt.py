@@ -103,6 +103,9 @@ def test_recognizer_refuses_a_missing_transform_or_model(tmp_path):
         PocketsphinxRecognizer(mllr=tmp_path / "none")
     with pytest.raises(InvalidParameterError, match="model"):
         PocketsphinxRecognizer(model=tmp_path)  # a directory with none of the files
+    (tmp_path / "means").write_text("junk\n")  # pocketsphinx would stop the process on it
+    with pytest.raises(InvalidParameterError, match="not a SphinxTrain parameter file"):
+        PocketsphinxRecognizer(model=tmp_path)
 
 
 def test_the_default_recognizer_loads_the_adapted_model():
@@ -111,6 +114,10 @@ def test_the_default_recognizer_loads_the_adapted_model():
     assert all(str(ADAPTED_MODEL) in v for v in r.acoustic.values())
     assert PocketsphinxRecognizer(model=None).acoustic == {}
     assert make_recognizer("pocketsphinx", acoustic_model=None).acoustic == {}
+    assert make_recognizer("pocketsphinx", acoustic_model=None).describe()["acoustic_model"] == (
+        "pocketsphinx's own"
+    )
+    assert str(ADAPTED_MODEL) in str(r.describe()["acoustic_model"])
     assert acoustic_model_arg("none") is None and acoustic_model_arg(str(ADAPTED_MODEL))
     shipped = adapt.model_dir() / "en-us"
     for f in ("means", "variances", "sendump"):

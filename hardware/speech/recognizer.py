@@ -138,6 +138,16 @@ class Recognizer(ABC):
         self.min_confidence = float(min_confidence)
         self._open = False
         self._busy = 0.0
+
+    def describe(self) -> dict:
+        """What a session log records of the recognizer."""
+        out = {"engine": self.engine, "min_confidence": self.min_confidence}
+        acoustic = getattr(self, "acoustic", None)
+        if acoustic is not None:  # pocketsphinx: its own model, or files replacing its own
+            out["acoustic_model"] = sorted(set(acoustic.values())) or "pocketsphinx's own"
+        if self.fallback_reason:
+            out["fallback_reason"] = self.fallback_reason
+        return out
         self._chunks: list[np.ndarray] = []
 
     @abstractmethod
@@ -335,6 +345,8 @@ class PocketsphinxRecognizer(Recognizer):
                 raise InvalidParameterError(
                     f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
                 )
+            for f in files.values():
+                check_s3_file(f)
             acoustic.update({k: str(v) for k, v in files.items()})
         if mllr is not None:
             if not Path(mllr).is_file():
@@ -345,6 +357,12 @@ class PocketsphinxRecognizer(Recognizer):
         try:
             self._decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL", **self.options)
         except (KeyError, ValueError, TypeError, RuntimeError) as e:
+            if acoustic:
+                raise InvalidParameterError(
+                    f"pocketsphinx could not load the acoustic model or transform "
+                    f"{sorted(set(acoustic.values()))} ({e}): expected files as adapt.py "
+                    "writes them"
+                ) from e
             raise InvalidParameterError(
                 f"pocketsphinx options {options!r}: {e} (expected decoder settings such as "
                 "{'wip': 20.0})"
@@ -550,6 +568,23 @@ VOSK_MODEL_HINT = (
 )
 
 
+def check_s3_file(path: Path) -> None:
+    """Refuse a file that does not start as SphinxTrain's parameter files do (an ``s3`` line and
+    a header ending in ``endhdr``; ``sendump``: its format description), as pocketsphinx stops
+    the process on one it cannot parse."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if path.name == "sendump":
+        ok = b"BEGIN FILE FORMAT DESCRIPTION" in head[:64]
+    else:
+        ok = head.startswith(b"s3\n") and b"endhdr\n" in head
+    if not ok:
+        raise InvalidParameterError(
+            f"acoustic model file {str(path)!r} is not a SphinxTrain parameter file (no s3 "
+            "header): expected files as adapt.py writes them"
+        )
+
+
 def acoustic_model_arg(text: str) -> Path | None:
     """``--acoustic-model DIR|none``: pocketsphinx's parameter files from DIR (as written by
     adapt.py), or ``none`` for pocketsphinx's own model."""
@@ -561,6 +596,9 @@ def acoustic_model_arg(text: str) -> Path | None:
             f"--acoustic-model {text!r}: expected a folder with pocketsphinx's means and "
             f"variances (as adapt.py writes), or 'none' for pocketsphinx's own model"
         )
+    for name in MODEL_FILES:
+        if (path / name).is_file():
+            check_s3_file(path / name)
     return path
 
 

@@ -128,10 +128,18 @@ def prql(
         policies = np.zeros((1, mdp.n_states), np.int64)
     elif policies is None:
         policies = greedy_policies(library)
-    elif policies.shape != library.shape[:2] or policies.dtype != np.int64:
+    elif (
+        not isinstance(policies, np.ndarray)
+        or policies.shape != library.shape[:2]
+        or policies.dtype != np.int64
+        or policies.min(initial=0) < 0
+        or policies.max(initial=0) >= mdp.n_joint
+    ):
+        got = (f"shape {policies.shape} ({policies.dtype})" if isinstance(policies, np.ndarray)
+               else type(policies).__name__)  # fmt: skip
         raise InvalidParameterError(
-            f"policies have shape {policies.shape} ({policies.dtype}): expected "
-            f"{library.shape[:2]} int64, greedy_policies(library)"
+            f"policies have {got}: expected {library.shape[:2]} int64 joint actions in "
+            f"[0, {mdp.n_joint}), greedy_policies(library)"
         )
     n_choices = library.shape[0] + (1 if include_omega else 0)
     W, U = np.zeros(n_choices), np.zeros(n_choices, dtype=np.int64)
