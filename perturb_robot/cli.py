@@ -417,6 +417,12 @@ def cmd_session(args: argparse.Namespace) -> int:
     embodiments: list = []
     if getattr(args, "video", None) and args.embodiment != "tabletop":
         raise PerturbRobotError("--video records the MuJoCo table: add --embodiment tabletop")
+    speech = [f for f in ("--vosk-model", "--acoustic-model", "--port")
+              if getattr(args, f[2:].replace("-", "_"), None) is not None]  # fmt: skip
+    if args.io != "hardware" and speech:
+        raise PerturbRobotError(
+            f"{', '.join(speech)}: only with --io hardware (speech and the board)"
+        )
     if args.embodiment == "tabletop":
         from perturb_robot.tabletop.embodiment import TabletopEmbodiment  # MuJoCo only if asked
 

@@ -153,6 +153,16 @@ def test_hardware_io_needs_a_port(capsys):
     assert "--port" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("flag", [["--acoustic-model", "none"], ["--vosk-model", "/tmp"],
+                                  ["--port", "emulator"]])  # fmt: skip
+def test_speech_and_board_options_without_the_hardware_are_refused(tmp_path, capsys, flag):
+    argv = ["session", "--participant", "X", "--condition", "procedural-q", "--partner",
+            "rational", "--quick", "--log-dir", str(tmp_path / "logs"), *flag]  # fmt: skip
+    assert main(argv) == 2
+    assert "only with --io hardware" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()
+
+
 def test_the_header_names_the_recognizer():
     info = {"engine": "pocketsphinx", "acoustic_model": "pocketsphinx's own"}
     assert SpokenPartner(lambda *a: None, recognizer=info).describe()["recognizer"] == info
