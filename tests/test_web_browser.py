@@ -290,6 +290,9 @@ def test_reload_mid_round_loses_and_duplicates_nothing(browser, server):
     page.goto(link)
     seen: set = set()
     _play(page, stop_after=4, seen=seen)  # the introduction and the first steps
+    # an open prompt not yet answered (the last answered one stays on screen until the next comes)
+    fresh = "seen => document.body.dataset.prompt && !seen.includes(document.body.dataset.prompt)"
+    page.wait_for_function(fresh, arg=sorted(seen))
     page.wait_for_selector("#controls-respond:visible, #controls-initiate:visible, "
                            "#controls-choose:visible")  # fmt: skip
     _drop_connection(page, routes, blocked)
