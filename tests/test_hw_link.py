@@ -536,7 +536,9 @@ def test_a_reader_error_surfaces_on_the_next_call(board) -> None:
     for _ in range(2):  # and keeps surfacing while the link is down
         with pytest.raises(LinkDownError) as info:
             link.ping()
-        assert isinstance(info.value.__cause__, serial.SerialException)
+        # the port's I/O error: pyserial's SerialException from a read, or the OSError (EIO)
+        # a write meets first on an unplugged pty — whichever notices the unplug
+        assert isinstance(info.value.__cause__, serial.SerialException | OSError)
     assert [e.kind for e in link.errors] == ["link-down"]
     board.replug()
     link.reconnect()
