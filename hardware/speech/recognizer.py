@@ -141,10 +141,7 @@ class Recognizer(ABC):
 
     def describe(self) -> dict:
         """What a session log records of the recognizer."""
-        out = {"engine": self.engine, "min_confidence": self.min_confidence}
-        acoustic = getattr(self, "acoustic", None)
-        if acoustic is not None:  # pocketsphinx: its own model, or files replacing its own
-            out["acoustic_model"] = sorted(set(acoustic.values())) or "pocketsphinx's own"
+        out: dict = {"engine": self.engine, "min_confidence": self.min_confidence}
         if self.fallback_reason:
             out["fallback_reason"] = self.fallback_reason
         return out
@@ -308,6 +305,11 @@ class PocketsphinxRecognizer(Recognizer):
     ``hear`` or in a live session."""
 
     engine = "pocketsphinx"
+
+    def describe(self) -> dict:
+        """The base's, and the acoustic model: pocketsphinx's own, or the files replacing it."""
+        acoustic = sorted(set(self.acoustic.values())) or "pocketsphinx's own"
+        return {**super().describe(), "acoustic_model": acoustic}
 
     def __init__(
         self,
