@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _exchange_counts import compiled_joint_counts
 
 from perturb_robot.domains import FireTask
 from perturb_robot.errors import InvalidParameterError
@@ -117,12 +118,7 @@ def test_stochastic_partners_have_the_python_distribution(task, kind, opens, loc
     opts = ProtocolOptions(local_value=local, line4="answered")
     n = 6000
     py = _python_joint_counts(task, s, Q, Qr, C, partner, th, n, opens, opts)
-    feas = np.zeros(N, dtype=np.int64)
-    nf = feasible_actions_k(task.kernel_kind, s, N, feas)
-    seed_kernel(5)
-    pv, ov = partner_vector(partner), options_vector(opts)
-    kc = Counter(communicate_k(opens == "robot", Q, Qr, C, s, N, pv, 5.0, 5.0, ov, feas, nf)[0]
-                 for _ in range(n))  # fmt: skip
+    kc = compiled_joint_counts(task, s, Q, Qr, C, N, partner, 5.0, 5.0, opts, opens, n)
     keys = set(py) | set(kc)
     # Total variation distance between the two empirical distributions.
     tv = 0.5 * sum(abs(py[k] - kc[k]) for k in keys) / n

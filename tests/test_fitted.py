@@ -11,20 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _exchange_counts import compiled_joint_counts
 
 from perturb_robot.cli import main
 from perturb_robot.domains import FireTask
 from perturb_robot.errors import InvalidParameterError, LogFileError
 from perturb_robot.experiments.partner_fit import fit_partner, fit_summary
 from perturb_robot.experiments.study import run_study
-from perturb_robot.learning.kernels import seed_kernel
 from perturb_robot.team.colearning import CoLearningConfig, offline_base
-from perturb_robot.team.compiled import (
-    communicate_k,
-    feasible_actions_k,
-    options_vector,
-    partner_vector,
-)
 from perturb_robot.team.exchange import communicate
 from perturb_robot.team.fitted import (
     FittedModel,
@@ -229,12 +223,7 @@ def test_the_compiled_fitted_partner_has_the_python_distribution(opens):
     for _ in range(n):
         ex = communicate(opens, q, qr, partner, Turn(s, q, f, f, gen), th, options=opts)
         py[ex.human_action * N + ex.robot_action] += 1
-    feas = np.zeros(N, dtype=np.int64)
-    nf = feasible_actions_k(task.kernel_kind, s, N, feas)
-    seed_kernel(5)
-    pv, ov = partner_vector(partner), options_vector(opts)
-    kc = Counter(communicate_k(opens == "robot", Q, Qr, C, s, N, pv, 0.0, 5.0, ov, feas, nf)[0]
-                 for _ in range(n))  # fmt: skip
+    kc = compiled_joint_counts(task, s, Q, Qr, C, N, partner, 0.0, 5.0, opts, opens, n)
     tv = 0.5 * sum(abs(py[k] - kc[k]) for k in set(py) | set(kc)) / n
     assert tv < 0.05, (tv, py.most_common(5), kc.most_common(5))
 
