@@ -18,7 +18,9 @@ from perturb_robot.domains import (
     parse_task,
 )
 from perturb_robot.domains.base import KIND_FIRE, KIND_GRID
+from perturb_robot.domains.fire import decode_fire
 from perturb_robot.errors import InvalidParameterError, InvalidStateError, PerturbRobotError
+from perturb_robot.vocabulary import N_LEVELS
 
 
 def three_agent_tasks():
@@ -255,3 +257,43 @@ def test_parse_task_rejects_nan_and_inf(text):
 def test_make_task_rejects_a_key_that_is_not_a_pair(domain, key):
     with pytest.raises(InvalidParameterError, match=re.escape(repr(key))):
         make_task(domain, key)
+
+
+def _one_hot(value: int, size: int) -> list[float]:
+    return [1.0 if k == value else 0.0 for k in range(size)]
+
+
+def _plain_features(task: TeamMDP, s: int, joint: int, s2: int) -> list[float]:
+    """RBDist's encoding of one ⟨s, a, s'⟩, built from the domain's own decoding: each house's
+    intensity (fire) or each agent's row and column (grid), each action, one-hot."""
+
+    def state(x: int) -> list[float]:
+        if isinstance(task, FireTask):
+            return [v for lvl in decode_fire(x) for v in _one_hot(lvl, N_LEVELS)]
+        cells = task.decode(x)
+        return [v for r, c in cells for v in _one_hot(r, task.rows) + _one_hot(c, task.cols)]
+
+    acts = [v for a in task.split_joint(joint) for v in _one_hot(a, task.n_actions)]
+    return state(s) + acts + state(s2)
+
+
+@pytest.mark.parametrize(
+    "task",
+    [FireTask(5, 5), GridTask((4, 6)), *three_agent_tasks()],
+    ids=lambda t: f"{t.domain}-{t.n_agents}",
+)
+def test_transition_features_are_each_digit_one_hot(task):
+    rng = np.random.default_rng(7)
+    s, s2 = rng.integers(task.n_states, size=(2, 200))
+    joint = rng.integers(task.n_joint, size=200)
+    X = task.transition_features(s, joint, s2)
+    samples = zip(s.tolist(), joint.tolist(), s2.tolist(), strict=True)
+    expected = np.array([_plain_features(task, *t) for t in samples])
+    assert X.dtype == np.float64 and X.shape == expected.shape
+    np.testing.assert_array_equal(X, expected)
+    assert (X.sum(axis=1) == 2 * len(task.state_radices) + task.n_agents).all()
+
+
+def test_transition_features_refuse_mismatched_samples():
+    with pytest.raises(InvalidParameterError, match="one value per sample"):
+        FireTask(5, 5).transition_features([0, 1], [0], [0, 1])

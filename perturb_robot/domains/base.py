@@ -19,6 +19,7 @@ from typing import ClassVar, TypeAlias
 
 import numpy as np
 
+from perturb_robot._jit import njit
 from perturb_robot.errors import InvalidParameterError, InvalidStateError
 from perturb_robot.vocabulary import START_MODES as START_MODES
 
@@ -184,9 +185,28 @@ class TeamMDP(ABC):
         The reward is a function of ``(s, joint, s')``; the probabilities sum to one.
         """
 
+    @property
     @abstractmethod
+    def state_radices(self) -> tuple[int, ...]:
+        """The mixed radices of a state's code, most significant digit first (RBDist's
+        encoding: each digit one-hot)."""
+
     def transition_features(self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray) -> np.ndarray:
-        """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist)."""
+        """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist): the
+        digits of s (:attr:`state_radices`), of the joint action (one per agent) and of s',
+        each one-hot, concatenated."""
+        codes = [np.asarray(x, dtype=np.int64).reshape(-1) for x in (s, joint, s2)]
+        if not codes[0].shape == codes[1].shape == codes[2].shape:
+            raise InvalidParameterError(
+                f"s, joint and s2 must have one value per sample: got shapes "
+                f"{', '.join(str(c.shape) for c in codes)}"
+            )
+        sr = np.asarray(self.state_radices, dtype=np.int64)
+        radices = np.concatenate([sr, np.full(self.n_agents, self.n_actions, np.int64), sr])
+        out = np.zeros((codes[0].shape[0], int(radices.sum())))
+        n_digits = np.array([sr.size, self.n_agents, sr.size])
+        _one_hot_digits(np.stack(codes, axis=1), radices, n_digits, out)
+        return out
 
     @abstractmethod
     def describe(self) -> dict:
@@ -203,3 +223,23 @@ class TeamMDP(ABC):
         probs = np.array([dist[n][0] for n in nexts])
         s2 = nexts[int(rng.choice(len(nexts), p=probs / probs.sum()))]
         return s2, dist[s2][1], self.is_goal(s2)
+
+
+@njit
+def _one_hot_digits(codes, radices, n_digits, out):
+    """out[i] ← the mixed-radix digits (most significant first) of codes[i, 0], codes[i, 1], …,
+    each one-hot: value k's ``n_digits[k]`` digits take the next radices."""
+    for i in range(codes.shape[0]):
+        d0, col = 0, 0
+        for k in range(codes.shape[1]):
+            x = codes[i, k]
+            end = col
+            for d in range(d0, d0 + n_digits[k]):
+                end += radices[d]
+            for d in range(d0 + n_digits[k] - 1, d0 - 1, -1):
+                end -= radices[d]
+                out[i, end + x % radices[d]] = 1.0
+                x //= radices[d]
+            for d in range(d0, d0 + n_digits[k]):
+                col += radices[d]
+            d0 += n_digits[k]

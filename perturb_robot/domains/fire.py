@@ -374,12 +374,9 @@ class FireTask(TeamMDP):
                         new.append(min(top, lv + inc[i]))
                 yield encode_fire(new), p_b * p_h
 
-    def transition_features(self, s, joint, s2) -> np.ndarray:
-        s, joint, s2 = (np.asarray(x, dtype=np.int64) for x in (s, joint, s2))
-        parts = [_one_hot_digits(s, N_LEVELS, N_HOUSES)]
-        parts.append(_one_hot_digits(joint, self.n_actions, self.n_agents))
-        parts.append(_one_hot_digits(s2, N_LEVELS, N_HOUSES))
-        return np.concatenate(parts, axis=1)
+    @property
+    def state_radices(self) -> tuple[int, ...]:
+        return (N_LEVELS,) * N_HOUSES
 
     def describe(self) -> dict:
         return {
@@ -461,13 +458,3 @@ def _all_levels() -> np.ndarray:
 
 def _num(x: float) -> str:
     return f"{x:g}"
-
-
-def _one_hot_digits(values: np.ndarray, base: int, digits: int) -> np.ndarray:
-    """Mixed-radix digits (most significant first) of ``values`` as concatenated one-hots."""
-    out = np.zeros((values.shape[0], base * digits))
-    x = values.copy()
-    for d in range(digits - 1, -1, -1):
-        out[np.arange(values.shape[0]), d * base + x % base] = 1.0
-        x //= base
-    return out

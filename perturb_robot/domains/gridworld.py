@@ -353,34 +353,9 @@ class GridTask(TeamMDP):
             out[s2] = out.get(s2, 0.0) + pr
         return {s2: (pr, self.reward(s, s2, collected)) for s2, pr in out.items() if pr > 0}
 
-    def transition_features(self, s, joint, s2) -> np.ndarray:
-        s, joint, s2 = (np.asarray(x, dtype=np.int64) for x in (s, joint, s2))
-        n = s.shape[0]
-
-        def positions(states: np.ndarray) -> list[np.ndarray]:
-            out, x = [], states.copy()
-            for _ in range(self.n_agents):
-                out.append(x % self.n_cells)
-                x //= self.n_cells
-            return out[::-1]
-
-        def one_hot(values: np.ndarray, size: int) -> np.ndarray:
-            m = np.zeros((n, size))
-            m[np.arange(n), values] = 1.0
-            return m
-
-        parts = []
-        for pos in positions(s):
-            parts += [one_hot(pos // self.cols, self.rows), one_hot(pos % self.cols, self.cols)]
-        x = joint.copy()
-        acts = []
-        for _ in range(self.n_agents):
-            acts.append(one_hot(x % self.n_actions, self.n_actions))
-            x //= self.n_actions
-        parts += acts[::-1]
-        for pos in positions(s2):
-            parts += [one_hot(pos // self.cols, self.rows), one_hot(pos % self.cols, self.cols)]
-        return np.concatenate(parts, axis=1)
+    @property
+    def state_radices(self) -> tuple[int, ...]:
+        return (self.rows, self.cols) * self.n_agents  # each agent's row and column
 
     def describe(self) -> dict:
         return {
