@@ -19,6 +19,7 @@ from perturb_robot.learning.rbdist import (
     _sigmoid,
     fit_batched,
     rbdist_errors,
+    reconstruction_errors,
     train_source_rbms,
     trajectory_data,
     transition_data,
@@ -228,6 +229,26 @@ def test_reconstruction_error_of_binary_data_is_the_dense_one(sources):
     soft = data * 0.9  # not binary: the dense path
     dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(soft)) - soft) ** 2, axis=1))
     assert rbm.reconstruction_error(soft) == pytest.approx(dense, rel=1e-12)
+
+
+def test_sources_as_active_units_train_and_score_as_the_dense_rows(sources):
+    """The batched path never builds the dense rows: its RBMs and errors are those of
+    fit_batched and reconstruction_errors on the dense rows of the same samples."""
+    seeds = np.random.SeedSequence(5).generate_state(2 * len(sources))
+    dense = np.stack([transition_data(m, 300, start="random", horizon=30, seed=int(seeds[2 * i]))
+                      for i, m in enumerate(sources)])  # fmt: skip
+    rngs = [np.random.Generator(np.random.SFC64(int(x))) for x in seeds[1::2]]
+    want = fit_batched(dense, 8, RBMParams(), rngs)
+    got = train_source_rbms(sources, 300, 8, seed=5)
+    for a, b in zip(want, got, strict=True):
+        np.testing.assert_array_equal(a.W, b.W)
+        np.testing.assert_array_equal(a.b, b.b)
+        np.testing.assert_array_equal(a.c, b.c)
+    target = FireTask(7, 3)
+    rows = transition_data(target, 300, start="task", horizon=30, seed=9)
+    np.testing.assert_array_equal(
+        rbdist_errors(target, got, 300, seed=9), reconstruction_errors(got, rows)
+    )
 
 
 def test_threads_train_the_same_rbms(sources):

@@ -191,21 +191,38 @@ class TeamMDP(ABC):
         """The mixed radices of a state's code, most significant digit first (RBDist's
         encoding: each digit one-hot)."""
 
-    def transition_features(self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray) -> np.ndarray:
-        """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist): the
-        digits of s (:attr:`state_radices`), of the joint action (one per agent) and of s',
-        each one-hot, concatenated."""
+    def _feature_radices(self) -> np.ndarray:
+        """The radices of a ⟨s, a, s'⟩ code's digits: s's, one per agent's action, s''s."""
+        sr = np.asarray(self.state_radices, dtype=np.int64)
+        return np.concatenate([sr, np.full(self.n_agents, self.n_actions, np.int64), sr])
+
+    @property
+    def n_transition_features(self) -> int:
+        """Units of :meth:`transition_features`' rows."""
+        return int(self._feature_radices().sum())
+
+    def transition_actives(self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        """The units on in each row of :meth:`transition_features`, ascending: one per digit
+        (an int32 array, samples × digits)."""
         codes = [np.asarray(x, dtype=np.int64).reshape(-1) for x in (s, joint, s2)]
         if not codes[0].shape == codes[1].shape == codes[2].shape:
             raise InvalidParameterError(
                 f"s, joint and s2 must have one value per sample: got shapes "
                 f"{', '.join(str(c.shape) for c in codes)}"
             )
-        sr = np.asarray(self.state_radices, dtype=np.int64)
-        radices = np.concatenate([sr, np.full(self.n_agents, self.n_actions, np.int64), sr])
-        out = np.zeros((codes[0].shape[0], int(radices.sum())))
-        n_digits = np.array([sr.size, self.n_agents, sr.size])
-        _one_hot_digits(np.stack(codes, axis=1), radices, n_digits, out)
+        radices = self._feature_radices()
+        k = len(self.state_radices)
+        out = np.empty((codes[0].shape[0], radices.size), dtype=np.int32)
+        _digit_units(np.stack(codes, axis=1), radices, np.array([k, self.n_agents, k]), out)
+        return out
+
+    def transition_features(self, s: np.ndarray, joint: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        """Binary (0/1 float) encodings of ⟨s, a, s'⟩ samples, one row per sample (RBDist): the
+        digits of s (:attr:`state_radices`), of the joint action (one per agent) and of s',
+        each one-hot, concatenated."""
+        act = self.transition_actives(s, joint, s2)
+        out = np.zeros((act.shape[0], self.n_transition_features))
+        np.put_along_axis(out, act, 1.0, axis=1)
         return out
 
     @abstractmethod
@@ -226,20 +243,19 @@ class TeamMDP(ABC):
 
 
 @njit
-def _one_hot_digits(codes, radices, n_digits, out):
-    """out[i] ← the mixed-radix digits (most significant first) of codes[i, 0], codes[i, 1], …,
-    each one-hot: value k's ``n_digits[k]`` digits take the next radices."""
+def _digit_units(codes, radices, n_digits, out):
+    """out[i, d] ← the unit of digit d's one-hot: the radices before d plus the digit, for the
+    mixed-radix digits (most significant first) of codes[i, 0], codes[i, 1], … (value k's
+    ``n_digits[k]`` digits take the next radices)."""
+    n_d = radices.shape[0]
+    offset = np.zeros(n_d, dtype=np.int64)
+    for d in range(1, n_d):
+        offset[d] = offset[d - 1] + radices[d - 1]
     for i in range(codes.shape[0]):
-        d0, col = 0, 0
+        end = 0
         for k in range(codes.shape[1]):
             x = codes[i, k]
-            end = col
-            for d in range(d0, d0 + n_digits[k]):
-                end += radices[d]
-            for d in range(d0 + n_digits[k] - 1, d0 - 1, -1):
-                end -= radices[d]
-                out[i, end + x % radices[d]] = 1.0
+            end += n_digits[k]
+            for d in range(end - 1, end - 1 - n_digits[k], -1):
+                out[i, d] = offset[d] + x % radices[d]
                 x //= radices[d]
-            for d in range(d0, d0 + n_digits[k]):
-                col += radices[d]
-            d0 += n_digits[k]

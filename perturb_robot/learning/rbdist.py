@@ -32,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from numba.cpython.unsafe.numbers import trailing_zeros
 from threadpoolctl import threadpool_limits
 
 from perturb_robot._jit import njit, njit_vector
@@ -144,9 +145,7 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
             cache[dt] = x, lists
         x, lists = cache[dt]
         if lists is not None and dt == np.float32:
-            act, cnt, _ = lists
-            ph = _hidden_probs32(act, cnt, rbm.W, rbm.c, np.empty((x.shape[0], rbm.W.shape[1]), dt))
-            out[i] = _squared_error32(ph @ rbm.W.T, rbm.b, x) / x.shape[0]
+            out[i] = _unit_error32(rbm, lists[0], lists[1])
             continue
         if lists is None:
             ph = rbm.hidden_probs(x)
@@ -164,6 +163,15 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
     return out
 
 
+def _unit_error32(rbm: RBM, act: np.ndarray, cnt: np.ndarray) -> float:
+    """A float32 RBM's mean reconstruction error of the binary rows whose active units are
+    act[i, :cnt[i]] (the dense rows never built)."""
+    ph = _hidden_probs32(
+        act, cnt, rbm.W, rbm.c, np.empty((act.shape[0], rbm.W.shape[1]), rbm.W.dtype)
+    )
+    return _squared_error32(ph @ rbm.W.T, rbm.b, act, cnt) / act.shape[0]
+
+
 def _half_sigmoid(t: np.ndarray) -> np.ndarray:
     """t ← σ(2t) = (1 + tanh t) / 2, in place."""
     np.tanh(t, out=t)
@@ -174,7 +182,11 @@ def _half_sigmoid(t: np.ndarray) -> np.ndarray:
 
 def _visible_bias(data: np.ndarray) -> np.ndarray:
     """The reference's initial visible bias: the log-odds of each unit's mean (clipped)."""
-    p = np.clip(data.mean(axis=-2, dtype=np.float64), 1e-3, 1 - 1e-3)
+    return _log_odds(data.mean(axis=-2, dtype=np.float64))
+
+
+def _log_odds(mean: np.ndarray) -> np.ndarray:
+    p = np.clip(mean, 1e-3, 1 - 1e-3)
     return np.log(p) - np.log1p(-p)
 
 
@@ -341,15 +353,23 @@ def _sample_row(t, raw, base, value, out):
 @njit_vector
 def _visible_row(x, b, raw, base, act):
     """The visible sample of one chain step from x = (h / 2) @ Wᵀ: t = tanh(x + b / 2) (in
-    place), a unit on where 2u − 1 < t; its active units into ``act``, their count returned."""
+    place), a unit on where 2u − 1 < t; its active units into ``act``, their count returned
+    (the units on gathered as bits of 64-bit words, then read off lowest first)."""
     half = np.float32(0.5)
-    for j in range(x.shape[0]):
+    nv = x.shape[0]
+    for j in range(nv):
         x[j] = _tanh1(x[j] + half * b[j])
     n = 0
-    for j in range(x.shape[0]):
-        u = np.float32(raw[base + j] >> np.uint32(8))
-        act[n] = j
-        n += u * np.float32(2.0**-23) - np.float32(1.0) < x[j]
+    for j0 in range(0, nv, 64):
+        word = np.uint64(0)
+        for j in range(j0, min(j0 + 64, nv)):
+            u = np.float32(raw[base + j] >> np.uint32(8))
+            on = u * np.float32(2.0**-23) - np.float32(1.0) < x[j]
+            word |= np.uint64(on) << np.uint64(j - j0)
+        while word != 0:
+            act[n] = j0 + trailing_zeros(word)  # type: ignore[call-arg]
+            n += 1
+            word &= word - np.uint64(1)
     return n
 
 
@@ -365,14 +385,19 @@ def _hidden_probs32(act, cnt, W, c, out):
 
 
 @njit_vector
-def _squared_error32(x, b, v):
-    """Σ_i Σ_j (σ(x_ij + b_j) − v_ij)², the squares summed in float64 (``x`` overwritten)."""
+def _squared_error32(x, b, act, cnt):
+    """Σ_i Σ_j (σ(x_ij + b_j) − v_ij)² for the binary rows v_i given as active-unit lists, the
+    squares summed in float64 (``x`` overwritten)."""
     half = np.float32(0.5)
+    one = np.float32(1.0)
     total = 0.0
     for i in range(x.shape[0]):
         for j in range(x.shape[1]):
-            d = half + half * _tanh1(half * (x[i, j] + b[j])) - v[i, j]
-            x[i, j] = d * d
+            x[i, j] = half + half * _tanh1(half * (x[i, j] + b[j]))
+        for t in range(cnt[i]):
+            x[i, act[i, t]] -= one
+        for j in range(x.shape[1]):
+            x[i, j] *= x[i, j]
         row = 0.0
         for j in range(x.shape[1]):
             row += np.float64(x[i, j])
@@ -455,14 +480,7 @@ def fit_batched(
     words up front (the same stream). ``threads`` > 1 trains that many RBMs at a time (each
     reads only its own generator: the same RBMs for any count)."""
     S, n, nv = data.shape
-    threads = min(check_positive_int("threads", threads), S)
-    nh, bs, k = n_hidden, params.batch_size, params.cd_steps
-    f32 = np.float32
-    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(f32)
-    b = _visible_bias(data).astype(f32)  # (S, nv)
-    c = np.zeros((S, nh), dtype=f32)
-    vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
-    X = np.ascontiguousarray(data, dtype=f32)
+    X = np.ascontiguousarray(data, dtype=np.float32)
     if not np.all((X == 0) | (X == 1)):
         raise InvalidParameterError("RBDist samples must be binary (0/1) codes")
     kmax = int((X != 0).sum(axis=2).max(initial=0))
@@ -470,6 +488,42 @@ def fit_batched(
     cnt0 = np.empty((S, n), dtype=np.int64)
     for i in range(S):
         _actives(X[i], act0[i], cnt0[i])
+    means = data.mean(axis=-2, dtype=np.float64)
+    return _fit_units(act0, cnt0, nv, means, n_hidden, params, rngs, threads=threads)
+
+
+def _unit_lists(units: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per source, its samples' active units (samples × units on, as from
+    :meth:`TeamMDP.transition_actives`) in :func:`_actives`' layout: a spare last column, and
+    the counts."""
+    S, (n, d) = len(units), units[0].shape
+    act = np.empty((S, n, d + 1), dtype=np.int32)
+    for i, u in enumerate(units):
+        act[i, :, :d] = u
+    return act, np.full((S, n), d, dtype=np.int64)
+
+
+def _fit_units(
+    act0: np.ndarray,
+    cnt0: np.ndarray,
+    nv: int,
+    means: np.ndarray,
+    n_hidden: int,
+    params: RBMParams,
+    rngs: list[np.random.Generator],
+    *,
+    threads: int = 1,
+) -> list[RBM]:
+    """:func:`fit_batched` on samples given as active-unit lists (act0[i, r, :cnt0[i, r]]: the
+    units on in sample r of RBM i's ``nv``-unit data) and each unit's mean over them."""
+    S, n = cnt0.shape
+    threads = min(check_positive_int("threads", threads), S)
+    nh, bs, k = n_hidden, params.batch_size, params.cd_steps
+    f32 = np.float32
+    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(f32)
+    b = _log_odds(means).astype(f32)  # (S, nv)
+    c = np.zeros((S, nh), dtype=f32)
+    vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
     mom, decay = f32(params.momentum), f32(params.learning_rate * params.weight_decay)
     words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
 
@@ -513,6 +567,12 @@ def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int
     return mdp.transition_features(s, a, s2)
 
 
+def transition_units(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
+    """The units on in :func:`transition_data`'s rows (the same samples), ascending."""
+    s, a, s2 = sample_transitions(mdp, n, start=start, horizon=horizon, seed=seed)
+    return mdp.transition_actives(s, a, s2)
+
+
 @njit
 def _trajectory_kernel(kind, p, cells, Q, starts, H, alpha, gamma, eps, seed, s_out, a_out, s2_out):
     """Fill ⟨s, a, s'⟩ from ε-greedy Q-learning episodes of at most H steps, updating ``Q``."""
@@ -541,6 +601,12 @@ def trajectory_data(
 ) -> np.ndarray:
     """``n`` binary-coded ⟨s, a, s'⟩ samples of ``mdp`` from its own learning trajectories:
     ε-greedy Q-learning (``params``) from random starts, continuing from ``Q`` (a copy)."""
+    return mdp.transition_features(*_trajectory_samples(mdp, Q, n, params, seed))
+
+
+def _trajectory_samples(
+    mdp: TeamMDP, Q: np.ndarray, n: int, params: QParams, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = check_positive_int("n", n)
     Q = check_q(mdp, Q).copy()
     s, a, s2 = (np.zeros(n, dtype=np.int64) for _ in range(3))
@@ -549,7 +615,7 @@ def trajectory_data(
         kind, p, cells, Q, mdp.start_states("random"), params.horizon, params.alpha,
         params.gamma, params.epsilon, seed, s, a, s2,
     )  # fmt: skip
-    return mdp.transition_features(s, a, s2)
+    return s, a, s2
 
 
 def check_source_samples(source_samples: str) -> str:
@@ -593,24 +659,29 @@ def train_source_rbms(
                 f"({len(sources)}), got {'none' if library is None else len(library)}"
             )
         qp = params if params is not None else QParams(horizon=horizon)
-        datas = [trajectory_data(mdp, library[i], n_samples, params=qp, seed=int(seeds[2 * i]))
-                 for i, mdp in enumerate(sources)]  # fmt: skip
+        samples = [_trajectory_samples(mdp, library[i], n_samples, qp, int(seeds[2 * i]))
+                   for i, mdp in enumerate(sources)]  # fmt: skip
     else:
-        datas = [
-            transition_data(mdp, n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i]))
-            for i, mdp in enumerate(sources)
+        samples = [
+            sample_transitions(mdp, n_samples, start="random", horizon=horizon, seed=int(x))
+            for mdp, x in zip(sources, seeds[::2], strict=True)
         ]
     # SFC64: numpy's fastest bit generator (measured ~8 % off the grid's 500-unit training)
     rngs = [np.random.Generator(np.random.SFC64(int(x))) for x in seeds[1::2]]
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
-        if method == "batched":
-            X = np.empty((len(datas), *datas[0].shape), dtype=np.float32)
-            for i, d in enumerate(datas):
-                X[i] = d  # binary: exact in float32
-            return fit_batched(X, n_hidden, rbm, rngs, threads=threads)
+        if method == "batched":  # the samples as their active units, never as dense rows
+            units = [mdp.transition_actives(*x) for mdp, x in zip(sources, samples, strict=True)]
+            nv = sources[0].n_transition_features
+            if any(mdp.n_transition_features != nv for mdp in sources):
+                raise InvalidParameterError("RBDist's source tasks must share one encoding")
+            means = np.stack([np.bincount(u.ravel(), minlength=nv) / n_samples for u in units])
+            act0, cnt0 = _unit_lists(units)
+            return _fit_units(act0, cnt0, nv, means, n_hidden, rbm, rngs, threads=threads)
         return [
-            RBM(d.shape[1], n_hidden, r, rbm.init_scale).fit(d, rbm, r)
-            for d, r in zip(datas, rngs, strict=True)
+            RBM(mdp.n_transition_features, n_hidden, r, rbm.init_scale).fit(
+                mdp.transition_features(*x), rbm, r
+            )
+            for mdp, x, r in zip(sources, samples, rngs, strict=True)
         ]
 
 
@@ -637,10 +708,14 @@ def rbdist_errors(
     horizon: int = 30,
     seed: int = 0,
 ) -> np.ndarray:
-    """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM."""
-    data = transition_data(target, n_samples, start=start, horizon=horizon, seed=seed)
+    """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM
+    (float32 RBMs score the samples' active units, never building the dense rows)."""
+    sample = sample_transitions(target, n_samples, start=start, horizon=horizon, seed=seed)
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
-        return reconstruction_errors(rbms, data)
+        if not all(r.W.dtype == np.float32 for r in rbms):
+            return reconstruction_errors(rbms, target.transition_features(*sample))
+        act, cnt = _unit_lists([target.transition_actives(*sample)])
+        return np.array([_unit_error32(r, act[0], cnt[0]) for r in rbms])
 
 
 def prql_rbdist(
