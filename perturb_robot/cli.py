@@ -296,6 +296,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.plot and not args.scaling:
         print("perturb-robot bench: error: --plot needs --scaling", file=sys.stderr)
         return EXIT_USAGE
+    if args.only and args.scaling:
+        print(
+            f"perturb-robot bench: error: --only {' '.join(args.only)} picks bench measures; "
+            "--scaling always runs its whole set (AdaPT vs N and K, RBDist vs samples and "
+            "hidden units): give one or the other",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     _check_outputs(args)
     if args.scaling:
         from perturb_robot.experiments.bench import (

@@ -147,3 +147,11 @@ def test_run_scaling_refuses_what_cannot_be_fitted(kw):
 def test_plot_without_scaling_is_a_usage_error(capsys):
     assert main(["bench", "--plot", "x.png"]) == 2
     assert "--plot needs --scaling" in capsys.readouterr().err
+
+
+def test_only_with_scaling_is_a_usage_error(capsys, tmp_path):
+    out = tmp_path / "scaling.json"
+    assert main(["bench", "--scaling", "--only", "adapt_fire_2000", "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--only adapt_fire_2000 picks bench measures" in err and len(err.splitlines()) == 1
+    assert not out.exists()
