@@ -19,7 +19,9 @@ one-RBM-at-a-time numpy loop kept as the specification (:meth:`RBM.fit`), and ``
 (default), in float32, one compiled call per RBM and epoch — the dense hidden-to-visible product
 on one BLAS thread, the sigmoids as tanh(x/2) by a vectorised rational approximation, the
 products with the binary visible units (the data, the reconstructions, the gradient's) as row
-sums, an SFC64 generator's stream advanced inside the compiled loop. Both read each RBM's generator
+sums, an SFC64 generator's stream advanced inside the compiled loop; its samples (sources' and
+target's) come as their active units straight from the ⟨s, a, s'⟩ codes
+(:meth:`TeamMDP.transition_actives`), the dense rows never built. Both read each RBM's generator
 the same way: a permutation per epoch, and per minibatch one block of 24-bit uniforms taken two
 per 64-bit draw of the bit generator (:func:`uniforms`). They differ only by float32 rounding (a
 sampled unit flips where a uniform falls within rounding of its probability);
