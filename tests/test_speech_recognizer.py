@@ -206,6 +206,19 @@ def test_vosk_asked_for_with_a_missing_model_is_an_error(tmp_path):
         make_recognizer("vosk", missing)
 
 
+def test_vosk_model_that_is_a_file_or_given_to_pocketsphinx_is_an_error(tmp_path, capsys):
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"PK")
+    with pytest.raises(RecognizerError, match=r"model\.zip' is a file, not a directory"):
+        make_recognizer("vosk", model)
+    with pytest.raises(RecognizerError, match="with engine 'pocketsphinx', which does not read"):
+        make_recognizer("pocketsphinx", tmp_path)
+    wav = write_wav(tmp_path / "s.wav", silence(0.5))
+    assert hear.main([str(wav), "--engine", "pocketsphinx", "--vosk-model", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "does not read it" in err
+
+
 def test_vosk_asked_for_with_no_model_configured_is_an_error(monkeypatch):
     monkeypatch.delenv(VOSK_MODEL_ENV, raising=False)
     with pytest.raises(RecognizerError, match="none given: get an English model from"):

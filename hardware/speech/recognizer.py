@@ -503,7 +503,8 @@ class VoskRecognizer(Recognizer):
         super().__init__(noise_gate, min_confidence)
         path = Path(model_dir)
         if not path.is_dir():
-            raise RecognizerError(f"vosk model directory {str(path)!r} does not exist")
+            what = "is a file, not a directory" if path.exists() else "does not exist"
+            raise RecognizerError(f"vosk model directory {str(path)!r} {what}")
         try:
             import vosk
         except ImportError as e:
@@ -624,6 +625,11 @@ def make_recognizer(
     returned carries the same text in ``fallback_reason``."""
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r}: expected one of {ENGINES}")
+    if engine == "pocketsphinx" and vosk_model:
+        raise RecognizerError(
+            f"vosk model {str(vosk_model)!r} given with engine 'pocketsphinx', which does not "
+            "read it: use engine 'vosk' (or 'auto'), or leave the vosk model out"
+        )
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(letters=letters, model=acoustic_model)
