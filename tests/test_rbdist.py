@@ -251,6 +251,16 @@ def test_sources_as_active_units_train_and_score_as_the_dense_rows(sources):
     )
 
 
+def test_encodings_that_do_not_match_are_refused(sources, rbms):
+    three = FireTask(5, 5, n_agents=3)  # one more agent's action: a wider code
+    with pytest.raises(InvalidParameterError, match=r"in \[62, 62, 68\] units: expected one"):
+        train_source_rbms([*sources[:2], three], 50, 3)
+    with pytest.raises(InvalidParameterError, match="samples of 68 units scored by RBMs of 62"):
+        rbdist_errors(three, rbms, 50)
+    with pytest.raises(InvalidParameterError, match="samples of 61 units scored by RBMs of 62"):
+        reconstruction_errors(rbms, np.zeros((4, 61)))
+
+
 def test_threads_train_the_same_rbms(sources):
     one = train_source_rbms(sources, 300, 8, seed=2, threads=1)
     two = train_source_rbms(sources, 300, 8, seed=2, threads=2)

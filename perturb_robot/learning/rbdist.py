@@ -132,6 +132,7 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
     are sums of the rows of W its active units select, the active units found once for all
     RBMs; float32 RBMs (the batched training's) score in compiled passes with its tanh
     (:func:`_tanh1`), the others in numpy."""
+    _check_width(rbms, np.shape(data)[-1])
     out = np.empty(len(rbms))
     cache: dict = {}  # per dtype: the data, and its active units if binary
     for i, rbm in enumerate(rbms):
@@ -163,6 +164,15 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
         recon *= recon
         out[i] = np.mean(np.sum(recon, axis=1, dtype=np.float64))
     return out
+
+
+def _check_width(rbms: list[RBM], nv: int) -> None:
+    widths = sorted({rbm.W.shape[0] for rbm in rbms})
+    if widths and widths != [nv]:
+        raise InvalidParameterError(
+            f"samples of {nv} units scored by RBMs of {', '.join(map(str, widths))} visible "
+            "units: expected RBMs trained on the target's encoding"
+        )
 
 
 def _unit_error32(rbm: RBM, act: np.ndarray, cnt: np.ndarray) -> float:
@@ -569,12 +579,6 @@ def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int
     return mdp.transition_features(s, a, s2)
 
 
-def transition_units(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
-    """The units on in :func:`transition_data`'s rows (the same samples), ascending."""
-    s, a, s2 = sample_transitions(mdp, n, start=start, horizon=horizon, seed=seed)
-    return mdp.transition_actives(s, a, s2)
-
-
 @njit
 def _trajectory_kernel(kind, p, cells, Q, starts, H, alpha, gamma, eps, seed, s_out, a_out, s2_out):
     """Fill ⟨s, a, s'⟩ from ε-greedy Q-learning episodes of at most H steps, updating ``Q``."""
@@ -673,9 +677,13 @@ def train_source_rbms(
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if method == "batched":  # the samples as their active units, never as dense rows
             units = [mdp.transition_actives(*x) for mdp, x in zip(sources, samples, strict=True)]
-            nv = sources[0].n_transition_features
-            if any(mdp.n_transition_features != nv for mdp in sources):
-                raise InvalidParameterError("RBDist's source tasks must share one encoding")
+            widths = [mdp.n_transition_features for mdp in sources]
+            if len(set(widths)) > 1:
+                raise InvalidParameterError(
+                    f"RBDist's source tasks code ⟨s, a, s'⟩ in {widths} units: expected one "
+                    "encoding (tasks of one domain, grid size and team)"
+                )
+            nv = widths[0]
             means = np.stack([np.bincount(u.ravel(), minlength=nv) / n_samples for u in units])
             act0, cnt0 = _unit_lists(units)
             return _fit_units(act0, cnt0, nv, means, n_hidden, rbm, rngs, threads=threads)
@@ -712,6 +720,7 @@ def rbdist_errors(
 ) -> np.ndarray:
     """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM
     (float32 RBMs score the samples' active units, never building the dense rows)."""
+    _check_width(rbms, target.n_transition_features)
     sample = sample_transitions(target, n_samples, start=start, horizon=horizon, seed=seed)
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if not all(r.W.dtype == np.float32 for r in rbms):
