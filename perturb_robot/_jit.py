@@ -43,3 +43,6 @@ njit = numba.njit(cache=True, nogil=True)
 #: ``@njit`` with numpy's error model (a float division by zero gives inf, not an exception): for
 #: kernels whose divisions never see a zero, as it lets the compiler vectorise their loops.
 njit_vector = numba.njit(cache=True, nogil=True, error_model="numpy")
+#: :data:`njit_vector` that may also fuse a multiply and an add into one FMA (LLVM's ``contract``:
+#: one rounding instead of two): for float32 approximations that are not the paper's arithmetic.
+njit_fma = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -37,7 +37,7 @@ import numpy as np
 from numba.cpython.unsafe.numbers import trailing_zeros
 from threadpoolctl import threadpool_limits
 
-from perturb_robot._jit import njit, njit_vector
+from perturb_robot._jit import njit, njit_fma, njit_vector
 from perturb_robot.domains.base import TeamMDP
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 from perturb_robot.learning.evaluation import sample_transitions
@@ -318,7 +318,7 @@ TANH_Q = (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19
 TANH_CLAMP = 7.90531110763549805
 
 
-@njit_vector
+@njit_fma
 def _tanh1(x):
     """tanh of a float32 by the rational approximation :data:`TANH_P` / :data:`TANH_Q`."""
     f = np.float32
