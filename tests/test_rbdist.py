@@ -270,6 +270,12 @@ def test_threads_train_the_same_rbms(sources):
         np.testing.assert_array_equal(a.c, b.c)
     with pytest.raises(InvalidParameterError, match="threads"):
         train_source_rbms(sources, 300, 8, threads=0)
+    target = FireTask(3, 7)
+    np.testing.assert_array_equal(
+        rbdist_errors(target, one, 300, threads=1), rbdist_errors(target, one, 300, threads=3)
+    )
+    with pytest.raises(InvalidParameterError, match="threads"):
+        rbdist_errors(target, one, 300, threads=0)
 
 
 def test_unknown_method_is_refused(sources):

@@ -717,16 +717,26 @@ def rbdist_errors(
     start: str = "task",
     horizon: int = 30,
     seed: int = 0,
+    threads: int = 1,
 ) -> np.ndarray:
     """Mean reconstruction error of the target's first ``n_samples`` samples per source RBM
-    (float32 RBMs score the samples' active units, never building the dense rows)."""
+    (float32 RBMs score the samples' active units, never building the dense rows, ``threads``
+    RBMs at a time: the same errors for any count)."""
+    threads = min(check_positive_int("threads", threads), max(len(rbms), 1))
     _check_width(rbms, target.n_transition_features)
     sample = sample_transitions(target, n_samples, start=start, horizon=horizon, seed=seed)
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if not all(r.W.dtype == np.float32 for r in rbms):
             return reconstruction_errors(rbms, target.transition_features(*sample))
         act, cnt = _unit_lists([target.transition_actives(*sample)])
-        return np.array([_unit_error32(r, act[0], cnt[0]) for r in rbms])
+
+        def score(rbm: RBM) -> float:
+            return _unit_error32(rbm, act[0], cnt[0])
+
+        if threads == 1:
+            return np.array([score(r) for r in rbms])
+        with ThreadPoolExecutor(threads) as pool:  # the kernels and BLAS release the GIL
+            return np.array(list(pool.map(score, rbms)))
 
 
 def prql_rbdist(
@@ -751,7 +761,7 @@ def prql_rbdist(
     """The whole PRQL-RBDist pipeline: RBMs on the sources (unless ``rbms`` are given, trained
     with ``n_hidden`` units by ``method`` on ``source_samples``: random-action samples, or the
     sources' own learning trajectories continuing from ``library``), the target's samples
-    scored, PRQL seeded with the winner (``threads``: see :func:`train_source_rbms`;
+    scored, PRQL seeded with the winner (``threads``: RBMs trained and scored at a time;
     ``policies``: see :func:`prql`)."""
     check_source_samples(source_samples)
     if len(sources) != len(library):
@@ -766,8 +776,9 @@ def prql_rbdist(
             threads=threads,
         )  # fmt: skip
     errors = rbdist_errors(
-        target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target
-    )
+        target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target,
+        threads=threads,
+    )  # fmt: skip
     chosen = int(np.argmin(errors))
     result = prql(
         target, library, episodes, prior=library[chosen], start=start, params=params,
