@@ -268,6 +268,16 @@ def test_vosk_with_a_broken_model_is_an_error_or_a_warned_fallback(tmp_path):
     assert isinstance(rec, PocketsphinxRecognizer)
 
 
+def test_vosk_says_kaldis_reason_in_its_one_line_and_nothing_else(tmp_path, capfd):
+    """Kaldi prints its own ERROR line on file descriptor 2: it becomes part of ours."""
+    pytest.importorskip("vosk", reason="vosk is not installed (pip install vosk)")
+    with pytest.raises(RecognizerError) as e:
+        make_recognizer("vosk", tmp_path)
+    assert f"Folder '{tmp_path}' does not contain model files)" in str(e.value)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
 def test_unknown_engine():
     with pytest.raises(InvalidParameterError, match="engine 'whisper'"):
         make_recognizer("whisper")

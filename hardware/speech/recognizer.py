@@ -33,10 +33,14 @@ where to get a model; "auto" falls back to pocketsphinx with a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
+import re
+import sys
+import tempfile
 import time
 import warnings
 from abc import ABC, abstractmethod
@@ -510,13 +514,18 @@ class VoskRecognizer(Recognizer):
         except ImportError as e:
             raise RecognizerError(f"vosk is missing ({e}): pip install vosk") from e
         vosk.SetLogLevel(-1)
-        try:
-            self._model = vosk.Model(str(path))
-        except Exception as e:  # vosk raises a bare Exception for any unusable model
+        with _fd2_captured() as said:  # Kaldi writes its reason to fd 2, past sys.stderr
+            try:
+                self._model = vosk.Model(str(path))
+                failure = None
+            except Exception as e:  # vosk raises a bare Exception for any unusable model
+                failure = e
+        if failure is not None:
+            reason = _kaldi_error(said[0]) or str(failure)
             raise RecognizerError(
-                f"vosk cannot load a model from {str(path)!r} ({e}): expected an unpacked "
+                f"vosk cannot load a model from {str(path)!r} ({reason}): expected an unpacked "
                 "Kaldi model directory (am/, conf/, graph/ …)"
-            ) from e
+            ) from failure
         self.model_dir = path
         wanted = phrase_list if phrase_list is not None else phrases()
         words = sorted({w for p in wanted for w in p.split() if w != "[unk]"})
@@ -603,6 +612,33 @@ def acoustic_model_arg(text: str) -> Path | None:
         if (path / name).is_file():
             check_s3_file(path / name)
     return path
+
+
+@contextlib.contextmanager
+def _fd2_captured() -> Iterator[list[str]]:
+    """The process's file descriptor 2 into a temporary file for the block (C libraries write
+    there directly); the list it yields receives what was written."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    said: list[str] = []
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            said.append(tmp.read().decode(errors="replace"))
+
+
+def _kaldi_error(text: str) -> str:
+    """The first sentence of Kaldi's first ``ERROR (...)`` line in ``text``, or ""."""
+    for line in text.splitlines():
+        found = re.match(r"\s*ERROR \(.*?:\d+\)\s*(.*)", line)  # (VoskAPI:Model():model.cc:122)
+        if found and found.group(1).strip():
+            return found.group(1).strip().split(". ")[0].rstrip(".")
+    return ""
 
 
 def make_recognizer(
