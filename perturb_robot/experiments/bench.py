@@ -129,8 +129,8 @@ def _rbdist(domain: str, hidden: int):
     return setup
 
 
-#: PRQL-RBDist's source RBMs are independent: the bench trains as many at a time as this
-#: process has cores (the same RBMs as one at a time; compare's runs use one each).
+#: PRQL-RBDist's source RBMs are independent: the bench trains and scores as many at a time as
+#: this process has cores (the same RBMs and errors as one at a time; compare's runs use one each).
 RBDIST_THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
@@ -189,7 +189,7 @@ register(
 register(
     BenchCase(
         "rbdist_fire_500",
-        f"PRQL-RBDist, 500 hidden units (RBMs trained, {RBDIST_THREADS} at a time), "
+        f"PRQL-RBDist, 500 hidden units (RBMs trained and scored {RBDIST_THREADS} at a time), "
         "2,000 fire episodes",
         _rbdist("fire", 500),
         77.79,
