@@ -33,6 +33,24 @@ def _cache_dir() -> Path:
     return root / "numba" / _source_hash()
 
 
+def _prefer_512_bit_vectors() -> None:
+    """On a CPU with AVX-512, let LLVM vectorise loops 16 floats wide: its default tuning for
+    such CPUs keeps them at 256 bits (``prefer-256-bit``). Measured here: the float32 tanh 0.33 →
+    0.24 ns per element, RBDist's 500-unit training ~5 % faster; results are the same (without
+    fast-math the vector width does not reorder float arithmetic). Set through numba's
+    ``NUMBA_CPU_FEATURES`` (this host's features, one tuning flag off), inherited by worker
+    processes; a ``NUMBA_CPU_FEATURES`` or ``NUMBA_CPU_NAME`` already set is left alone."""
+    if "NUMBA_CPU_FEATURES" in os.environ or "NUMBA_CPU_NAME" in os.environ:
+        return
+    import llvmlite.binding as ll
+
+    features = ll.get_host_cpu_features().flatten()
+    if "+avx512f" in features.split(","):
+        os.environ["NUMBA_CPU_FEATURES"] = features + ",-prefer-256-bit"
+
+
+_prefer_512_bit_vectors()
+
 import numba  # noqa: E402
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
