@@ -85,17 +85,40 @@ def test_transcript_spells_as_the_dictionary():
 
 
 @needs_espeak
-def test_floor_utterance_is_what_the_recognizer_hears():
-    a = tts.synthesize("you take fire bravo and I take delta")
-    r = PocketsphinxRecognizer(denoise=False)  # the adaptation audio is not denoised (README)
+@pytest.mark.parametrize("denoise", [True, False])
+def test_heard_utterance_is_what_the_recognizer_hears(denoise):
+    from perturb_robot.hardware.speech.benchmark import mix
+
+    speech = tts.synthesize("you take fire bravo and I take delta")
+    a = mix(speech, 10.0, "fan", np.random.default_rng(3), [])  # background before the speech
+    r = PocketsphinxRecognizer(denoise=denoise)
     r.start_utterance()
     for i in range(0, len(a), 1000):
         r.feed(a[i : i + 1000])
     r._advance(final=True)
-    np.testing.assert_array_equal(
-        np.concatenate(r._floored), PocketsphinxRecognizer.floor_utterance(a)
-    )
-    assert not np.array_equal(PocketsphinxRecognizer.floor_utterance(a), a)
+    heard = PocketsphinxRecognizer.heard_utterance(a, denoise=denoise)
+    np.testing.assert_array_equal(np.concatenate(r._floored), heard)
+    assert not np.array_equal(heard, a)
+    lead = slice(0, 3200)  # the fan noise alone: subtracted only with denoise
+    plain = PocketsphinxRecognizer.heard_utterance(a, denoise=False)
+    power = [float(np.mean(x[lead].astype(float) ** 2)) for x in (heard, plain)]
+    assert (power[0] < 0.5 * power[1]) == denoise
+
+
+@needs_espeak
+@pytest.mark.skipif(not tts.available("flite"), reason="flite is not installed")
+def test_flite_speakers_say_their_commands_again():
+    once = list(adapt.utterances(2, speaker_limit=2, first_speaker=54))
+    names = [sp.name for sp, _, _ in once]
+    assert sorted(names) == ["espeak-ng:en-us-nyc+robert"] * 4 + ["flite:awb"] * 4
+    thrice = list(adapt.utterances(2, speaker_limit=2, first_speaker=54, flite_repeats=3))
+    # R = 1 is a prefix of R = 3; the repeats are flite's, other draws
+    assert len(thrice) == 4 + 2 * 3 + 2
+    for (sp, text, audio), (sp2, text2, audio2) in zip(once, thrice[: len(once)], strict=True):
+        assert (sp, text) == (sp2, text2) and np.array_equal(audio, audio2)
+    assert {sp.name for sp, _, _ in thrice[len(once) :]} == {"flite:awb"}
+    with pytest.raises(InvalidParameterError, match="flite_repeats=0"):
+        list(adapt.utterances(2, speaker_limit=1, flite_repeats=0))
 
 
 def test_recognizer_refuses_a_missing_transform_or_model(tmp_path):
@@ -149,6 +172,8 @@ def test_adapt_builds_a_model_and_transform_pocketsphinx_loads(tmp_path):
 def test_adapt_command_refuses_bad_input_in_one_line(capsys):
     assert adapt.main(["--per-speaker", "0"]) == 2
     assert adapt.main(["--map", "none"]) == 2  # neither a model nor a transform asked for
+    assert adapt.main(["--flite-repeats", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all(line.startswith("adapt: ") for line in err)
+    assert len(err) == 3 and all(line.startswith("adapt: ") for line in err)
     assert "per_speaker=0" in err[0] and "nothing to build" in err[1]
+    assert "flite_repeats=0" in err[2]

@@ -1,26 +1,33 @@
 """Adapting pocketsphinx's US English model to the benchmark's tuning speakers (issue 12).
 
-    python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--seed S] [--out PATH]
-        [--work DIR] [--map]
+    python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--flite-repeats R]
+        [--seed S] [--map DIR|none] [--mllr PATH] [--first-speaker K] [--speakers N]
+        [--no-denoise] [--work DIR]
 
 The acoustic model was trained on recorded American speech; the speakers here are synthetic
 (espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
 the tuning half's speakers say the command language and some everyday sentences, the model is
 aligned to what they said (SphinxTrain's ``bw``: Baum-Welch counts against the known
-transcripts) and its Gaussian means moved toward their voices — by one global MLLR transform
-(``mllr_solve``, a 39×39 matrix and bias per feature stream; pocketsphinx applies it when it
-loads the model: ``Decoder(mllr=...)``) or, with ``--map``, by MAP re-estimation of every
-Gaussian. Only tuning speakers are used, so the held-out half stays unseen.
+transcripts) and its Gaussians re-estimated by MAP (``map_adapt``: every Gaussian moves toward
+the data in proportion to how much of it it saw), written to ``--map DIR`` (default: the
+model the recognizer loads, :data:`~perturb_robot.hardware.speech.recognizer.ADAPTED_MODEL`)
+as the parameter files that replace pocketsphinx's; ``--mllr PATH`` also writes one global
+MLLR transform (``mllr_solve``; measured weaker, README). Only tuning speakers are used, so the
+held-out half stays unseen; ``--first-speaker K`` leaves out the first K of them too, to compare
+methods on tuning speakers the adaptation did not hear. ``--flite-repeats R`` has each flite
+speaker say its commands R times (other draws of speed and noise): three flite speakers
+against 55 espeak-ng ones.
 
 Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
-PocketsphinxRecognizer` hears it (the same padding and noise as the benchmark, the same
-block-wise noise floor) and normalized by its own cepstral mean (``-cmn batch``), as the
-recognizer does — but not denoised: the shipped model was built before the recognizer's
-spectral subtraction (``denoise``) was added.
+PocketsphinxRecognizer` hears it (the benchmark's speeds, padding and noise, the background
+subtracted, the same block-wise noise floor:
+:meth:`~perturb_robot.hardware.speech.recognizer.PocketsphinxRecognizer.heard_utterance`;
+``--no-denoise``: not subtracted, as the first models were built) and normalized by its own
+cepstral mean (``-cmn batch``), as the recognizer does.
 
-Needs Debian ``sphinxtrain`` (``bw``, ``mllr_solve``, ``map_adapt``), ``sphinxbase-utils``
-(``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``: SphinxTrain reads text
-model definitions, pocketsphinx 5 ships a binary one).
+Needs Debian ``sphinxtrain`` (``bw``, ``map_adapt``, ``mllr_solve``, ``mk_s2sendump``),
+``sphinxbase-utils`` (``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``:
+SphinxTrain reads text model definitions, pocketsphinx 5 ships a binary one).
 """
 
 from __future__ import annotations
@@ -94,32 +101,8 @@ def model_dir() -> Path:
 
 
 def read_sendump(path: str | Path) -> np.ndarray:
-    """Adapting pocketsphinx's US English model to the benchmark's tuning speakers (issue 12).
-
-        python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--seed S]
-            [--map DIR|none] [--mllr PATH] [--first-speaker K] [--speakers N] [--work DIR]
-
-    The acoustic model was trained on recorded American speech; the speakers here are synthetic
-    (espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
-    the tuning half's speakers say the command language and some everyday sentences, the model is
-    aligned to what they said (SphinxTrain's ``bw``: Baum-Welch counts against the known
-    transcripts) and its Gaussians re-estimated by MAP (``map_adapt``: every Gaussian moves toward
-    the data in proportion to how much of it it saw), written to ``--map DIR`` (default: the
-    model the recognizer loads, :data:`~perturb_robot.hardware.speech.recognizer.ADAPTED_MODEL`)
-    as the parameter files that replace pocketsphinx's; ``--mllr PATH`` also writes one global
-    MLLR transform (``mllr_solve``; measured weaker, README). Only tuning speakers are used, so the
-    held-out half stays unseen; ``--first-speaker K`` leaves out the first K of them too, to compare
-    methods on tuning speakers the adaptation did not hear.
-
-    Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
-    PocketsphinxRecognizer` hears it (the benchmark's speeds, padding and noise, the same
-    block-wise noise floor) and normalized by its own cepstral mean (``-cmn batch``), as the
-    recognizer does.
-
-    Needs Debian ``sphinxtrain`` (``bw``, ``map_adapt``, ``mllr_solve``, ``mk_s2sendump``),
-    ``sphinxbase-utils`` (``sphinx_fe``) and ``pocketsphinx`` (``pocketsphinx_mdef_convert``:
-    SphinxTrain reads text model definitions, pocketsphinx 5 ships a binary one).
-    """
+    """The mixture weights of a pocketsphinx ``sendump`` file (8-bit negated logs, base
+    1.0001, shifted by ``mixw_shift``) as senone × stream × codeword probabilities."""
     data = Path(path).read_bytes()
     pos = 0
 
@@ -174,11 +157,21 @@ def transcript(text: str) -> str:
     return " ".join(f"{w}." if re.fullmatch(r"[a-e]", w) else w for w in words)
 
 
-def floored(audio: np.ndarray, floor_db: float | None = FLOOR_DB) -> np.ndarray:
-    """``audio`` with the noise floor the recognizer adds (the same blocks and look-ahead)."""
+def heard(audio: np.ndarray, floor_db: float | None = FLOOR_DB, denoise: bool = True):
+    """``audio`` as the recognizer hears it (background subtracted, noise floor added)."""
     from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
 
-    return PocketsphinxRecognizer.floor_utterance(audio, floor_db)
+    return PocketsphinxRecognizer.heard_utterance(audio, floor_db, denoise)
+
+
+def _repeats(repeats: int, flite_repeats: int | None) -> int:
+    """``flite_repeats`` (default: ``repeats``), both checked."""
+    flite = repeats if flite_repeats is None else flite_repeats
+    if repeats < 1 or flite < 1:
+        raise InvalidParameterError(
+            f"repeats={repeats!r}, flite_repeats={flite_repeats!r}: expected >= 1"
+        )
+    return flite
 
 
 def utterances(
@@ -186,13 +179,17 @@ def utterances(
     seed: int = ADAPT_SEED,
     speaker_limit: int | None = None,
     first_speaker: int = 0,
+    repeats: int = 1,
+    flite_repeats: int | None = None,
 ):
     """(speaker, text, audio) of the adaptation set: the tuning half (its speakers from
-    ``first_speaker``, at most ``speaker_limit``), each speaker
-    ``per_speaker`` commands from the benchmark's design (its speeds and noise) and two
-    everyday sentences."""
+    ``first_speaker``, at most ``speaker_limit``), each speaker ``per_speaker`` commands from
+    the benchmark's design (its speeds and noise) and two everyday sentences; each espeak-ng
+    speaker says its commands ``repeats`` times, each flite one ``flite_repeats`` times
+    (default: ``repeats``), the repeats with other draws of letters, speed and noise."""
     from perturb_robot.hardware.speech import benchmark as bm
 
+    flite_repeats = _repeats(repeats, flite_repeats)
     tuning = bm.split(bm.speakers())["tuning"][first_speaker:]
     group = tuning[:speaker_limit]
     items = bm.design(group, per_speaker, seed, oog_per_speaker=0)
@@ -203,6 +200,10 @@ def utterances(
         rng = random.Random(f"{seed}:{sp.name}:everyday")
         for text in rng.sample(EVERYDAY, 2):
             said.append((sp, text, rng.choice(bm.SPEEDS), None, None))
+    for r in range(1, max(repeats, flite_repeats)):  # after the rest: R = 1 is unchanged
+        again = [sp for sp in group if r < (flite_repeats if sp.voice == "flite" else repeats)]
+        for it in bm.design(again, per_speaker, seed + 1000 * r, oog_per_speaker=0):
+            said.append((it.speaker, it.text, it.speed, it.snr, it.noise))
     for sp, text, speed, snr, noise in said:
         try:
             speech = tts.synthesize(text, sp.voice, speed, sp.variant)
@@ -220,6 +221,9 @@ def adapt(
     speaker_limit: int | None = None,
     mllr: str | Path | None = None,
     first_speaker: int = 0,
+    repeats: int = 1,
+    flite_repeats: int | None = None,
+    denoise: bool = True,
     progress=None,
 ) -> dict:
     """From the tuning speakers, a MAP-adapted model in ``map_dir`` (the parameter files
@@ -229,6 +233,7 @@ def adapt(
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected >= 1")
     if map_dir is None and mllr is None:
         raise InvalidParameterError("adapt: nothing to build (expected map_dir and/or mllr)")
+    _repeats(repeats, flite_repeats)
     base = model_dir()
     own_tmp = work is None
     work = Path(tempfile.mkdtemp(prefix="adapt-")) if work is None else Path(work)
@@ -245,10 +250,10 @@ def adapt(
         wav = work / "wav"
         wav.mkdir(exist_ok=True)
         ids, lines = [], []
-        said = utterances(per_speaker, seed, speaker_limit, first_speaker)
+        said = utterances(per_speaker, seed, speaker_limit, first_speaker, repeats, flite_repeats)
         for k, (_sp, text, audio) in enumerate(said):
             uid = f"u{k:05d}"
-            write_wav(wav / f"{uid}.wav", floored(audio))
+            write_wav(wav / f"{uid}.wav", heard(audio, denoise=denoise))
             ids.append(uid)
             lines.append(f"<s> {transcript(text)} </s> ({uid})")
             if progress:
@@ -302,6 +307,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="K",
         help="leave out the first K tuning speakers (to compare methods on them)",
     )
+    p.add_argument(
+        "--repeats", type=int, default=1, metavar="R",
+        help="each espeak-ng speaker says its commands R times",
+    )  # fmt: skip
+    p.add_argument(
+        "--flite-repeats", type=int, default=None, metavar="R",
+        help="each flite speaker says its commands R times (default: --repeats)",
+    )  # fmt: skip
+    p.add_argument(
+        "--no-denoise", action="store_true",
+        help="adapt to audio without the background subtracted (as the first models were)",
+    )  # fmt: skip
     p.add_argument("--seed", type=int, default=ADAPT_SEED)
     p.add_argument("--mllr", default=None, metavar="PATH", help="also a global MLLR transform")
     p.add_argument("--work", default=None, metavar="DIR", help="keep the features and counts")
@@ -317,6 +334,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             speaker_limit=args.speakers,
             mllr=args.mllr,
             first_speaker=args.first_speaker,
+            repeats=args.repeats,
+            flite_repeats=args.flite_repeats,
+            denoise=not args.no_denoise,
             progress=lambda k: k % 100 or print(k, file=sys.stderr, flush=True),
         )
     except (SpeechError, InvalidParameterError) as e:

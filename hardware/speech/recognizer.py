@@ -402,35 +402,46 @@ class PocketsphinxRecognizer(Recognizer):
         self._advance(final=False)
 
     @staticmethod
-    def floor_utterance(raw: np.ndarray, floor_db: float | None = FLOOR_DB) -> np.ndarray:
-        """A whole utterance with the noise floor added as :meth:`_advance` adds it while it
-        streams in (the same blocks and look-ahead)."""
-        if floor_db is None:
-            return raw
+    def _heard_block(
+        raw: np.ndarray, start: int, noise: np.ndarray | None, floor_db: float | None
+    ) -> np.ndarray:
+        """The :data:`FLOOR_BLOCK` samples of ``raw`` from ``start`` as both passes hear them:
+        the background spectrum ``noise`` subtracted (None: not), then the noise floor, its
+        level from the audio up to :data:`FLOOR_LOOKAHEAD` blocks after them."""
+        block = raw[start : start + FLOOR_BLOCK]
+        if noise is not None:
+            block = spectral_subtract(raw, start, start + len(block), noise)
+        if floor_db is not None:
+            ahead = FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+            block = with_noise_floor(block, floor_db, raw[: start + ahead], start // FLOOR_BLOCK)
+        return block
+
+    @staticmethod
+    def heard_utterance(
+        raw: np.ndarray, floor_db: float | None = FLOOR_DB, denoise: bool = True
+    ) -> np.ndarray:
+        """A whole utterance as :meth:`_advance` prepares it while it streams in (the
+        background subtracted where ``denoise``, the noise floor added: the same blocks and
+        look-ahead), e.g. to adapt the acoustic model to what the recognizer hears."""
         ahead = FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
+        noise = lead_noise(raw[:ahead]) if denoise else None
         blocks = [
-            with_noise_floor(raw[i : i + FLOOR_BLOCK], floor_db, raw[: i + ahead], i // FLOOR_BLOCK)
+            PocketsphinxRecognizer._heard_block(raw, i, noise, floor_db)
             for i in range(0, len(raw), FLOOR_BLOCK)
         ]
         return np.concatenate(blocks) if blocks else raw
 
     def _advance(self, final: bool) -> None:
-        """Add the noise floor to the next blocks of :data:`FLOOR_BLOCK` samples and stream
-        them to the phone loop pass. A block's floor level is the active power of the audio up
-        to :data:`FLOOR_LOOKAHEAD` blocks after it (at the end: of the whole utterance), so the
-        blocks, their floor and both passes are the same however the audio was chunked."""
+        """Prepare the next blocks of :data:`FLOOR_BLOCK` samples (:meth:`_heard_block`) and
+        stream them to the phone loop pass. A block's floor level is the active power of the
+        audio up to :data:`FLOOR_LOOKAHEAD` blocks after it (at the end: of the whole
+        utterance), so the blocks, their floor and both passes are the same however the audio
+        was chunked."""
         raw, ahead = self._raw, FLOOR_BLOCK * (1 + FLOOR_LOOKAHEAD)
         while self._fed < len(raw) and (final or len(raw) - self._fed >= ahead):
-            block = raw[self._fed : self._fed + FLOOR_BLOCK]
-            if self.denoise:
-                if self._fed == 0:  # the background before the speech, from its first 0.6 s
-                    self._noise = lead_noise(raw[:ahead])
-                if self._noise is not None:
-                    block = spectral_subtract(raw, self._fed, self._fed + len(block), self._noise)
-            if self.floor_db is not None:
-                block = with_noise_floor(
-                    block, self.floor_db, raw[: self._fed + ahead], self._fed // FLOOR_BLOCK
-                )
+            if self.denoise and self._fed == 0:  # the background before the speech
+                self._noise = lead_noise(raw[:ahead])
+            block = self._heard_block(raw, self._fed, self._noise, self.floor_db)
             self._phones.process_raw(block.tobytes())
             self._floored.append(block)
             self._fed += len(block)
