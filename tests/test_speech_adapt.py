@@ -169,11 +169,24 @@ def test_adapt_builds_a_model_and_transform_pocketsphinx_loads(tmp_path):
         assert r.recognize(tts.synthesize("you take fire bravo")).text == "you take fire bravo"
 
 
+@needs_sphinxtrain
+def test_a_second_map_iteration_aligns_with_the_adapted_model(tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    adapt.adapt(one, per_speaker=2, speaker_limit=1, work=tmp_path / "w1")
+    adapt.adapt(two, per_speaker=2, speaker_limit=1, work=tmp_path / "w2", iterations=2)
+    assert (tmp_path / "w2" / "acc2" / "gauden_counts").is_file()
+    assert not (tmp_path / "w1" / "acc2").exists()
+    assert (one / "means").read_bytes() != (two / "means").read_bytes()
+    r = PocketsphinxRecognizer(model=two)
+    assert r.recognize(tts.synthesize("you take fire bravo")).text == "you take fire bravo"
+
+
 def test_adapt_command_refuses_bad_input_in_one_line(capsys):
     assert adapt.main(["--per-speaker", "0"]) == 2
     assert adapt.main(["--map", "none"]) == 2  # neither a model nor a transform asked for
     assert adapt.main(["--flite-repeats", "0"]) == 2
+    assert adapt.main(["--iterations", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("adapt: ") for line in err)
+    assert len(err) == 4 and all(line.startswith("adapt: ") for line in err)
     assert "per_speaker=0" in err[0] and "nothing to build" in err[1]
-    assert "flite_repeats=0" in err[2]
+    assert "flite_repeats=0" in err[2] and "iterations=0" in err[3]

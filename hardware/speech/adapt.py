@@ -2,7 +2,7 @@
 
     python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--flite-repeats R]
         [--seed S] [--map DIR|none] [--mllr PATH] [--first-speaker K] [--speakers N]
-        [--no-denoise] [--work DIR]
+        [--no-denoise] [--iterations N] [--work DIR]
 
 The acoustic model was trained on recorded American speech; the speakers here are synthetic
 (espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
@@ -212,6 +212,32 @@ def utterances(
         yield sp, text, bm.mix(speech, snr, noise or "fan", nrng, bank)
 
 
+def _bw(hmm: Path, base: Path, work: Path, wav: Path, name: str, log: Path) -> Path:
+    """Baum-Welch counts of the features in ``wav`` against their transcripts under the
+    model in ``hmm``, in ``work / name``."""
+    acc = work / name
+    acc.mkdir(exist_ok=True)
+    _run([_tool("bw"), "-hmmdir", str(hmm), "-moddeffn", str(hmm / "mdef.txt"),
+          "-ts2cbfn", ".ptm.", "-feat", "1s_c_d_dd", "-svspec", "0-12/13-25/26-38",
+          "-cmn", "batch", "-agc", "none", "-dictfn", str(base / "cmudict-en-us.dict"),
+          "-fdictfn", str(hmm / "noisedict"), "-ctlfn", str(work / "ids"),
+          "-lsnfn", str(work / "transcription"), "-cepdir", str(wav), "-cepext", "mfc",
+          "-accumdir", str(acc)], log)  # fmt: skip
+    return acc
+
+
+def _map_adapt(prior: Path, acc: Path, out: Path, mixw: Path, log: Path) -> None:
+    """MAP re-estimation of the model in ``prior`` from the counts in ``acc``: means,
+    variances and transitions to ``out``, the mixture weights to ``mixw``."""
+    _run([_tool("map_adapt"), "-moddeffn", str(prior / "mdef.txt"), "-ts2cbfn", ".ptm.",
+          "-meanfn", str(prior / "means"), "-varfn", str(prior / "variances"),
+          "-mixwfn", str(prior / "mixture_weights"), "-tmatfn",
+          str(prior / "transition_matrices"), "-accumdir", str(acc),
+          "-mapmeanfn", str(out / "means"), "-mapvarfn", str(out / "variances"),
+          "-mapmixwfn", str(mixw), "-maptmatfn", str(out / "transition_matrices")],
+         log)  # fmt: skip
+
+
 def adapt(
     map_dir: str | Path | None = None,
     per_speaker: int = 31,
@@ -224,16 +250,21 @@ def adapt(
     repeats: int = 1,
     flite_repeats: int | None = None,
     denoise: bool = True,
+    iterations: int = 1,
     progress=None,
 ) -> dict:
     """From the tuning speakers, a MAP-adapted model in ``map_dir`` (the parameter files
     that replace pocketsphinx's: means, variances, transition_matrices, sendump) and/or a
-    global MLLR transform at ``mllr``; returns what was used."""
+    global MLLR transform at ``mllr``; returns what was used. ``iterations`` > 1: the counts
+    collected again with the adapted model and MAP re-estimated from the same prior (EM
+    toward the MAP estimate)."""
     if per_speaker < 1:
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected >= 1")
     if map_dir is None and mllr is None:
         raise InvalidParameterError("adapt: nothing to build (expected map_dir and/or mllr)")
     _repeats(repeats, flite_repeats)
+    if iterations < 1:
+        raise InvalidParameterError(f"iterations={iterations!r}: expected >= 1")
     base = model_dir()
     own_tmp = work is None
     work = Path(tempfile.mkdtemp(prefix="adapt-")) if work is None else Path(work)
@@ -263,14 +294,7 @@ def adapt(
         _run([_tool("sphinx_fe"), "-argfile", str(hmm / "feat.params"), "-samprate", "16000",
               "-c", str(work / "ids"), "-di", str(wav), "-do", str(wav), "-ei", "wav",
               "-eo", "mfc", "-mswav", "yes", "-remove_silence", "no"], log)  # fmt: skip
-        acc = work / "acc"
-        acc.mkdir(exist_ok=True)
-        _run([_tool("bw"), "-hmmdir", str(hmm), "-moddeffn", str(hmm / "mdef.txt"),
-              "-ts2cbfn", ".ptm.", "-feat", "1s_c_d_dd", "-svspec", "0-12/13-25/26-38",
-              "-cmn", "batch", "-agc", "none", "-dictfn", str(base / "cmudict-en-us.dict"),
-              "-fdictfn", str(hmm / "noisedict"), "-ctlfn", str(work / "ids"),
-              "-lsnfn", str(work / "transcription"), "-cepdir", str(wav), "-cepext", "mfc",
-              "-accumdir", str(acc)], log)  # fmt: skip
+        acc = _bw(hmm, base, work, wav, "acc", log)
         if mllr is not None:
             _run([_tool("mllr_solve"), "-meanfn", str(hmm / "means"), "-varfn",
                   str(hmm / "variances"), "-outmllrfn", str(mllr), "-accumdir", str(acc)],
@@ -278,16 +302,20 @@ def adapt(
         if map_dir is not None:
             m = Path(map_dir)
             m.mkdir(parents=True, exist_ok=True)
-            _run([_tool("map_adapt"), "-moddeffn", str(hmm / "mdef.txt"), "-ts2cbfn", ".ptm.",
-                  "-meanfn", str(hmm / "means"), "-varfn", str(hmm / "variances"),
-                  "-mixwfn", str(hmm / "mixture_weights"), "-tmatfn",
-                  str(hmm / "transition_matrices"), "-accumdir", str(acc),
-                  "-mapmeanfn", str(m / "means"), "-mapvarfn", str(m / "variances"),
-                  "-mapmixwfn", str(work / "map_mixture_weights"), "-maptmatfn",
-                  str(m / "transition_matrices")], log)  # fmt: skip
+            mixw = work / "map_mixture_weights"
+            _map_adapt(hmm, acc, m, mixw, log)
+            for i in range(2, iterations + 1):  # align with the adapted model, same prior
+                again = work / f"hmm{i}"
+                if again.exists():
+                    shutil.rmtree(again)
+                shutil.copytree(hmm, again)
+                for f in ("means", "variances", "transition_matrices"):
+                    shutil.copyfile(m / f, again / f)
+                shutil.copyfile(mixw, again / "mixture_weights")
+                _map_adapt(hmm, _bw(again, base, work, wav, f"acc{i}", log), m, mixw, log)
             # pocketsphinx's quantized weights again: a quarter of the size, and its fast path
             _run([_tool("mk_s2sendump"), "-pocketsphinx", "yes", "-moddeffn",
-                  str(hmm / "mdef.txt"), "-mixwfn", str(work / "map_mixture_weights"),
+                  str(hmm / "mdef.txt"), "-mixwfn", str(mixw),
                   "-sendumpfn", str(m / "sendump")], log)  # fmt: skip
         return {"utterances": len(ids), "map": map_dir and str(map_dir),
                 "mllr": mllr and str(mllr), "work": str(work)}  # fmt: skip
@@ -319,6 +347,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--no-denoise", action="store_true",
         help="adapt to audio without the background subtracted (as the first models were)",
     )  # fmt: skip
+    p.add_argument(
+        "--iterations", type=int, default=1, metavar="N",
+        help="MAP iterations (the counts collected again with the adapted model)",
+    )  # fmt: skip
     p.add_argument("--seed", type=int, default=ADAPT_SEED)
     p.add_argument("--mllr", default=None, metavar="PATH", help="also a global MLLR transform")
     p.add_argument("--work", default=None, metavar="DIR", help="keep the features and counts")
@@ -337,6 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             repeats=args.repeats,
             flite_repeats=args.flite_repeats,
             denoise=not args.no_denoise,
+            iterations=args.iterations,
             progress=lambda k: k % 100 or print(k, file=sys.stderr, flush=True),
         )
     except (SpeechError, InvalidParameterError) as e:
