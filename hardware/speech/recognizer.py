@@ -269,7 +269,7 @@ FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also m
 ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
 MODEL_FILES = {"means": "mean", "variances": "var", "transition_matrices": "tmat",
                "sendump": "sendump"}  # fmt: skip
-PS_MIN_CONFIDENCE = 0.55  # refuses >= 90 % of non-commands on both tuning folds (README)
+PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
 
 
 def _log_score(hyp) -> float:
