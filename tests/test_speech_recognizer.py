@@ -80,9 +80,9 @@ def test_synthesized_nato_commands_are_heard_right(recognizer, text, expected, t
             *case,
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="the adapted model is less sure of flite slt's 'I will wait' (0.19 < "
-                "0.55; pocketsphinx's own model 0.64): its adaptation data is 55 espeak-ng "
-                "speakers to 3 flite ones (README, adaptation)",
+                reason="the adapted model is less sure of flite slt's 'I will wait' (0.48 < "
+                "0.6; the model before flite's commands were said 4 times 0.03, pocketsphinx's "
+                "own 0.72): 55 espeak-ng speakers to 3 flite ones (README, adaptation)",
             ),
         )
         if case[0] == "I will wait"
