@@ -172,7 +172,7 @@ def test_adapt_builds_a_model_and_transform_pocketsphinx_loads(tmp_path):
 @needs_sphinxtrain
 def test_a_second_map_iteration_aligns_with_the_adapted_model(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
-    adapt.adapt(one, per_speaker=2, speaker_limit=1, work=tmp_path / "w1")
+    adapt.adapt(one, per_speaker=2, speaker_limit=1, work=tmp_path / "w1", iterations=1)
     adapt.adapt(two, per_speaker=2, speaker_limit=1, work=tmp_path / "w2", iterations=2)
     assert (tmp_path / "w2" / "acc2" / "gauden_counts").is_file()
     assert not (tmp_path / "w1" / "acc2").exists()

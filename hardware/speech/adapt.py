@@ -15,8 +15,10 @@ as the parameter files that replace pocketsphinx's; ``--mllr PATH`` also writes 
 MLLR transform (``mllr_solve``; measured weaker, README). Only tuning speakers are used, so the
 held-out half stays unseen; ``--first-speaker K`` leaves out the first K of them too, to compare
 methods on tuning speakers the adaptation did not hear. ``--flite-repeats R`` has each flite
-speaker say its commands R times (other draws of speed and noise): three flite speakers
-against 55 espeak-ng ones.
+speaker say its commands R times (other draws of speed and noise; default
+:data:`FLITE_REPEATS`): three flite speakers against 55 espeak-ng ones; ``--iterations N``
+collects the counts again with the adapted model and re-estimates from the same prior
+(default :data:`MAP_ITERATIONS`). The defaults rebuild the shipped model.
 
 Each utterance is prepared exactly as :class:`~perturb_robot.hardware.speech.recognizer.
 PocketsphinxRecognizer` hears it (the benchmark's speeds, padding and noise, the background
@@ -53,6 +55,10 @@ from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
 SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
 ADAPT_SEED = 1  # the benchmark measures the tuning half with seed 0: other utterances here
+# the shipped recipe, chosen on the two tuning folds (README): flite's three speakers say their
+# commands this many times (against 55 espeak-ng speakers), and MAP is iterated this often
+FLITE_REPEATS = 4
+MAP_ITERATIONS = 2
 
 # everyday sentences said besides the commands, so that the transform is not only the commands'
 # words (none is one of the benchmark's out-of-grammar sentences)
@@ -248,9 +254,9 @@ def adapt(
     mllr: str | Path | None = None,
     first_speaker: int = 0,
     repeats: int = 1,
-    flite_repeats: int | None = None,
+    flite_repeats: int | None = FLITE_REPEATS,
     denoise: bool = True,
-    iterations: int = 1,
+    iterations: int = MAP_ITERATIONS,
     progress=None,
 ) -> dict:
     """From the tuning speakers, a MAP-adapted model in ``map_dir`` (the parameter files
@@ -340,16 +346,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="each espeak-ng speaker says its commands R times",
     )  # fmt: skip
     p.add_argument(
-        "--flite-repeats", type=int, default=None, metavar="R",
-        help="each flite speaker says its commands R times (default: --repeats)",
+        "--flite-repeats", type=int, default=FLITE_REPEATS, metavar="R",
+        help=f"each flite speaker says its commands R times (default {FLITE_REPEATS})",
     )  # fmt: skip
     p.add_argument(
         "--no-denoise", action="store_true",
         help="adapt to audio without the background subtracted (as the first models were)",
     )  # fmt: skip
     p.add_argument(
-        "--iterations", type=int, default=1, metavar="N",
-        help="MAP iterations (the counts collected again with the adapted model)",
+        "--iterations", type=int, default=MAP_ITERATIONS, metavar="N",
+        help=f"MAP iterations: counts collected again with the adapted model ({MAP_ITERATIONS})",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=ADAPT_SEED)
     p.add_argument("--mllr", default=None, metavar="PATH", help="also a global MLLR transform")
