@@ -1,8 +1,8 @@
 """Adapting pocketsphinx's US English model to the benchmark's tuning speakers (issue 12).
 
-    python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--flite-repeats R]
-        [--seed S] [--map DIR|none] [--mllr PATH] [--first-speaker K] [--speakers N]
-        [--no-denoise] [--iterations N] [--work DIR]
+    python -m perturb_robot.hardware.speech.adapt [--per-speaker N] [--repeats R]
+        [--flite-repeats R] [--iterations N] [--no-denoise] [--seed S] [--map DIR|none]
+        [--mllr PATH] [--first-speaker K] [--speakers N] [--work DIR]
 
 The acoustic model was trained on recorded American speech; the speakers here are synthetic
 (espeak-ng, flite) and mostly British or robotic. Speaker adaptation is the standard remedy:
