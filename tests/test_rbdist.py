@@ -12,8 +12,10 @@ from perturb_robot.domains import FireTask
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.learning import prql_rbdist
 from perturb_robot.learning.rbdist import (
+    FEW_HIDDEN,
     RBM,
     RBMParams,
+    _few_hidden_product,
     _hidden_row,
     _sfc64_fill,
     _sigmoid,
@@ -197,6 +199,26 @@ def test_batched_consumes_each_generator_as_the_reference_does(sources, bit_gene
         np.testing.assert_allclose(b.W, a.W, atol=1e-5)
         np.testing.assert_allclose(b.b, a.b, atol=1e-5)
         np.testing.assert_allclose(b.c, a.c, atol=1e-5)
+
+
+@pytest.mark.parametrize("hidden", [1, FEW_HIDDEN])
+def test_few_hidden_units_take_the_loop_for_the_product(sources, hidden):
+    """Up to FEW_HIDDEN units the hidden-to-visible product is a compiled loop, not BLAS: the
+    same product, and RBMs that agree with the reference."""
+    rng = np.random.default_rng(hidden)
+    H = (rng.random((50, hidden)) < 0.5).astype(np.float32) * np.float32(0.5)
+    W = rng.normal(size=(N_FEATURES, hidden)).astype(np.float32)
+    PV = np.full((50, N_FEATURES), np.nan, dtype=np.float32)
+    _few_hidden_product(H, W, 37, PV)
+    np.testing.assert_allclose(PV[:37], H[:37] @ W.T, rtol=1e-6, atol=1e-6)
+    assert np.isnan(PV[37:]).all()  # only the minibatch's rows
+    params = RBMParams(epochs=3)
+    ref = train_source_rbms(sources, 500, hidden, rbm=params, seed=4, method="reference")
+    bat = train_source_rbms(sources, 500, hidden, rbm=params, seed=4, threads=2)
+    target = FireTask(7, 3)
+    e_ref, e_bat = rbdist_errors(target, ref, 500, seed=5), rbdist_errors(target, bat, 500, seed=5)
+    np.testing.assert_allclose(e_bat, e_ref, rtol=BATCHED_RTOL)
+    assert int(np.argmin(e_bat)) == int(np.argmin(e_ref))
 
 
 def test_compiled_sfc64_is_numpys_stream():

@@ -435,6 +435,27 @@ def _sfc64_fill(st, out, n):
     st[0], st[1], st[2], st[3] = a, b, c, d
 
 
+#: Up to this many hidden units the hidden-to-visible product is a compiled loop, not BLAS: a
+#: product that small is mostly call overhead, and OpenBLAS serialises small calls from threads
+#: (measured: 1 hidden unit, 2 threads no faster than 1; with the loop, 2× on 2 cores).
+FEW_HIDDEN = 4
+
+
+@njit
+def _few_hidden_product(H, W, m, PV):
+    """PV[:m] = H[:m] @ Wᵀ for a few hidden units, each row the sum of W's columns its hidden
+    units select, times their value."""
+    nv, nh = W.shape
+    for r in range(m):
+        for j in range(nv):
+            PV[r, j] = 0.0
+        for q in range(nh):
+            h = H[r, q]
+            if h != 0.0:
+                for j in range(nv):
+                    PV[r, j] += h * W[j, q]
+
+
 @njit
 def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, decay, work):
     """One epoch of CD-k for one RBM (rows ``order``): per minibatch its uniforms (from the
@@ -460,7 +481,10 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
             _sample_row(T0[r], raw, r * nh, half, H[r])
         p = m * nh
         for step in range(k):
-            np.dot(H[:m], W.T, PV[:m])
+            if nh <= FEW_HIDDEN:
+                _few_hidden_product(H, W, m, PV)
+            else:
+                np.dot(H[:m], W.T, PV[:m])
             for r in range(m):
                 cnt[r] = _visible_row(PV[r], b, raw, p + r * nv, act[r])  # v, as active units
             p += m * nv
