@@ -368,6 +368,24 @@ def test_prql_rbdist_whole_pipeline(sources, library):
     assert not np.array_equal(other.errors, result.errors)
 
 
+@pytest.mark.parametrize("method, threads", [("batched", 1), ("batched", 2), ("reference", 1)])
+def test_the_pipeline_scores_each_rbm_as_trained_as_rbdist_errors_does(
+    sources, library, method, threads
+):
+    """prql_rbdist scores each RBM in the thread that trained it: the errors of
+    rbdist_errors on the RBMs train_source_rbms gives for the same seeds."""
+    target = FireTask(6, 2)
+    result = prql_rbdist(target, sources, library, 5, n_hidden=6, n_samples=300, seed=11,
+                         method=method, threads=threads)  # fmt: skip
+    s_rbm, s_target, _ = np.random.SeedSequence(11).generate_state(3)
+    rbms = train_source_rbms(sources, 300, 6, seed=int(s_rbm), method=method)
+    np.testing.assert_array_equal(
+        result.errors, rbdist_errors(target, rbms, 300, seed=int(s_target))
+    )
+    with pytest.raises(InvalidParameterError, match=r"in \[62, 68\] units: expected one"):
+        prql_rbdist(FireTask(5, 5, n_agents=3), sources, library, 5, n_samples=50)
+
+
 def test_prql_rbdist_with_given_rbms_is_seeded(sources, library, rbms):
     target = FireTask(3, 3)
     a = prql_rbdist(target, sources, library, 10, rbms=rbms, n_samples=500, seed=2)

@@ -30,6 +30,7 @@ tests/test_rbdist.py checks that both choose the same source and agree on recons
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -549,9 +550,11 @@ def _fit_units(
     rngs: list[np.random.Generator],
     *,
     threads: int = 1,
+    on_trained: Callable[[int, RBM], None] | None = None,
 ) -> list[RBM]:
     """:func:`fit_batched` on samples given as active-unit lists (act0[i, r, :cnt0[i, r]]: the
-    units on in sample r of RBM i's ``nv``-unit data) and each unit's mean over them."""
+    units on in sample r of RBM i's ``nv``-unit data) and each unit's mean over them;
+    ``on_trained(i, rbm)`` as each is done, in the thread that trained it."""
     S, n = cnt0.shape
     threads = min(check_positive_int("threads", threads), S)
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
@@ -587,6 +590,8 @@ def _fit_units(
             if sfc:
                 full["state"]["state"] = state.copy()
                 r.bit_generator.state = full
+        if on_trained is not None:
+            on_trained(i, RBM.from_arrays(W[i], b[i], c[i]))
 
     if threads == 1:
         for i in range(S):
@@ -669,10 +674,12 @@ def train_source_rbms(
     library: np.ndarray | None = None,
     params: QParams | None = None,
     threads: int = 1,
+    on_trained: Callable[[int, RBM], None] | None = None,
 ) -> list[RBM]:
     """One RBM per source task, each on ``n_samples`` samples of that source (``method``: see
     the module docstring; both consume the same seeds the same way; ``threads``: RBMs trained
-    at a time by ``"batched"``, the same RBMs for any count).
+    at a time by ``"batched"``, the same RBMs for any count; ``on_trained(i, rbm)`` as each is
+    done, in the thread that trained it).
 
     ``source_samples``: ``"random"`` — random joint actions from random starts, episodes of at
     most ``horizon``; ``"trajectories"`` — the source's own learning trajectories, continuing
@@ -710,13 +717,18 @@ def train_source_rbms(
             nv = widths[0]
             means = np.stack([np.bincount(u.ravel(), minlength=nv) / n_samples for u in units])
             act0, cnt0 = _unit_lists(units)
-            return _fit_units(act0, cnt0, nv, means, n_hidden, rbm, rngs, threads=threads)
-        return [
-            RBM(mdp.n_transition_features, n_hidden, r, rbm.init_scale).fit(
-                mdp.transition_features(*x), rbm, r
+            return _fit_units(
+                act0, cnt0, nv, means, n_hidden, rbm, rngs, threads=threads, on_trained=on_trained
             )
-            for mdp, x, r in zip(sources, samples, rngs, strict=True)
-        ]
+        out = []
+        for i, (mdp, x, r) in enumerate(zip(sources, samples, rngs, strict=True)):
+            data = mdp.transition_features(*x)
+            out.append(
+                RBM(mdp.n_transition_features, n_hidden, r, rbm.init_scale).fit(data, rbm, r)
+            )
+            if on_trained is not None:
+                on_trained(i, out[-1])
+        return out
 
 
 @dataclass
@@ -731,6 +743,13 @@ class RBDistResult:
     @property
     def Q(self) -> np.ndarray:
         return self.prql.Q
+
+
+def _unit_scorer(target: TeamMDP, sample: tuple) -> Callable[[RBM], float]:
+    """A float32 RBM's mean reconstruction error of the target's samples ``sample`` (⟨s, a,
+    s'⟩ arrays), from their active units."""
+    act, cnt = _unit_lists([target.transition_actives(*sample)])
+    return lambda rbm: _unit_error32(rbm, act[0], cnt[0])
 
 
 def rbdist_errors(
@@ -752,10 +771,7 @@ def rbdist_errors(
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if not all(r.W.dtype == np.float32 for r in rbms):
             return reconstruction_errors(rbms, target.transition_features(*sample))
-        act, cnt = _unit_lists([target.transition_actives(*sample)])
-
-        def score(rbm: RBM) -> float:
-            return _unit_error32(rbm, act[0], cnt[0])
+        score = _unit_scorer(target, sample)
 
         if threads == 1:
             return np.array([score(r) for r in rbms])
@@ -793,16 +809,38 @@ def prql_rbdist(
             f"{len(sources)} source tasks but {len(library)} library Q's: one Q per source"
         )
     s_rbm, s_target, s_prql = (int(x) for x in np.random.SeedSequence(seed).generate_state(3))
-    if rbms is None:
-        rbms = train_source_rbms(
+    if rbms is None and check_method(method) == "batched":
+        # each RBM scored as soon as it is trained, in its thread (no core waits for the last)
+        widths = {mdp.n_transition_features for mdp in [target, *sources]}
+        if len(widths) > 1:
+            raise InvalidParameterError(
+                f"the target and source tasks code ⟨s, a, s'⟩ in {sorted(widths)} units: "
+                "expected one encoding (tasks of one domain, grid size and team)"
+            )
+        sample = sample_transitions(
+            target, n_samples, start=start, horizon=params.horizon, seed=s_target
+        )
+        score, errors = _unit_scorer(target, sample), np.empty(len(sources))
+
+        def scored(i: int, trained: RBM) -> None:
+            errors[i] = score(trained)
+
+        train_source_rbms(
             sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
             method=method, source_samples=source_samples, library=library, params=params,
+            threads=threads, on_trained=scored,
+        )  # fmt: skip
+    else:
+        if rbms is None:
+            rbms = train_source_rbms(
+                sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
+                method=method, source_samples=source_samples, library=library, params=params,
+                threads=threads,
+            )  # fmt: skip
+        errors = rbdist_errors(
+            target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target,
             threads=threads,
         )  # fmt: skip
-    errors = rbdist_errors(
-        target, rbms, n_samples, start=start, horizon=params.horizon, seed=s_target,
-        threads=threads,
-    )  # fmt: skip
     chosen = int(np.argmin(errors))
     result = prql(
         target, library, episodes, prior=library[chosen], start=start, params=params,
