@@ -167,6 +167,16 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
     return out
 
 
+def _one_encoding(tasks: str, widths: list[int]) -> int:
+    """The one width of ``tasks``' ⟨s, a, s'⟩ codes (``widths``, one per task or each once)."""
+    if len(set(widths)) > 1:
+        raise InvalidParameterError(
+            f"{tasks} code ⟨s, a, s'⟩ in {widths} units: expected one encoding (tasks of one "
+            "domain, grid size and team)"
+        )
+    return widths[0]
+
+
 def _check_width(rbms: list[RBM], nv: int) -> None:
     widths = sorted({rbm.W.shape[0] for rbm in rbms})
     if widths and widths != [nv]:
@@ -438,7 +448,7 @@ def _sfc64_fill(st, out, n):
 
 #: Up to this many hidden units the hidden-to-visible product is a compiled loop, not BLAS: a
 #: product that small is mostly call overhead, and OpenBLAS serialises small calls from threads
-#: (measured: 1 hidden unit, 2 threads no faster than 1; with the loop, 2× on 2 cores).
+#: (measured: 1 hidden unit, 2 RBMs on 2 threads no faster than on 1; with the loop 1.4–1.6×).
 FEW_HIDDEN = 4
 
 
@@ -708,13 +718,7 @@ def train_source_rbms(
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if method == "batched":  # the samples as their active units, never as dense rows
             units = [mdp.transition_actives(*x) for mdp, x in zip(sources, samples, strict=True)]
-            widths = [mdp.n_transition_features for mdp in sources]
-            if len(set(widths)) > 1:
-                raise InvalidParameterError(
-                    f"RBDist's source tasks code ⟨s, a, s'⟩ in {widths} units: expected one "
-                    "encoding (tasks of one domain, grid size and team)"
-                )
-            nv = widths[0]
+            nv = _one_encoding("RBDist's source tasks", [m.n_transition_features for m in sources])
             means = np.stack([np.bincount(u.ravel(), minlength=nv) / n_samples for u in units])
             act0, cnt0 = _unit_lists(units)
             return _fit_units(
@@ -812,11 +816,7 @@ def prql_rbdist(
     if rbms is None and check_method(method) == "batched":
         # each RBM scored as soon as it is trained, in its thread (no core waits for the last)
         widths = {mdp.n_transition_features for mdp in [target, *sources]}
-        if len(widths) > 1:
-            raise InvalidParameterError(
-                f"the target and source tasks code ⟨s, a, s'⟩ in {sorted(widths)} units: "
-                "expected one encoding (tasks of one domain, grid size and team)"
-            )
+        _one_encoding("the target and source tasks", sorted(widths))
         sample = sample_transitions(
             target, n_samples, start=start, horizon=params.horizon, seed=s_target
         )
