@@ -107,6 +107,7 @@ def test_bad_button_timeouts_are_refused(value):
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng (Debian) is not installed")
 def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
     from perturb_robot.hardware.speech.audio import write_wav
+    from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
     from perturb_robot.hardware.speech.tts import synthesize
 
     wav = tmp_path / "cmd.wav"
@@ -123,8 +124,12 @@ def test_hear_cli_on_a_synthesized_command(tmp_path, capsys):
     junk.mkdir()
     for name in ("means", "variances"):
         (junk / name).write_text("junk\n")
+    swapped = tmp_path / "swapped"
+    swapped.mkdir()
+    for name, other in (("means", "variances"), ("variances", "means")):
+        (swapped / name).write_bytes((ADAPTED_MODEL / other).read_bytes())
     for bad, why in ((tmp_path, "means and variances"), (junk, "not a SphinxTrain"),
-                     ("", "means and variances")):  # fmt: skip
+                     ("", "means and variances"), (swapped, "swapped")):  # fmt: skip
         out = tmp_path / "bad.json"
         assert main(["hear", str(wav), "--acoustic-model", str(bad), "--json", str(out)]) == 2
         err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]

@@ -131,6 +131,47 @@ def test_recognizer_refuses_a_missing_transform_or_model(tmp_path):
         PocketsphinxRecognizer(model=tmp_path)
 
 
+def _gaussians(tmp_path, **files):
+    """A model folder holding the shipped model's files under other names, or bytes given."""
+    folder = tmp_path / "model"
+    folder.mkdir(exist_ok=True)
+    for name, what in files.items():
+        data = what if isinstance(what, bytes) else (ADAPTED_MODEL / what).read_bytes()
+        (folder / name).write_bytes(data)
+    return folder
+
+
+def _refused(folder, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        PocketsphinxRecognizer(model=folder)
+    with pytest.raises(InvalidParameterError, match=match):
+        acoustic_model_arg(str(folder))
+
+
+def test_swapped_means_and_variances_are_refused(tmp_path):
+    _refused(_gaussians(tmp_path, means="variances", variances="means"),
+             r"variance of -\d.* \(are means and variances swapped\?\)")  # fmt: skip
+
+
+def test_gaussians_truncated_or_shaped_otherwise_or_not_finite_are_refused(tmp_path):
+    means = (ADAPTED_MODEL / "means").read_bytes()
+    _refused(_gaussians(tmp_path, means=means[:-100], variances="variances"), "truncated")
+    end = means.index(b"endhdr\n") + 7
+    n_mgau, n_feat, n_density = struct.unpack_from("<III", means, end + 4)
+    veclen = struct.unpack_from(f"<{n_feat}I", means, end + 16)
+    fewer = n_density // 2  # half the densities: a well-formed file of another model
+    blk = n_mgau * fewer * sum(veclen)
+    head = struct.pack("<iIII", 0x11223344, n_mgau, n_feat, fewer)
+    other = (means[:end] + head + struct.pack(f"<{n_feat}I", *veclen) + struct.pack("<I", blk)
+             + np.ones(blk, "<f4").tobytes() + b"\0" * 4)  # fmt: skip
+    _refused(_gaussians(tmp_path, means=other, variances="variances"), r"shaped \(42, 3, 64,")
+    variances = bytearray((ADAPTED_MODEL / "variances").read_bytes())
+    variances[end + 100 : end + 104] = np.array([np.nan], "<f4").tobytes()
+    _refused(_gaussians(tmp_path, means="means", variances=bytes(variances)), "not finite")
+    # the shipped files, copied, load
+    assert acoustic_model_arg(str(_gaussians(tmp_path, means="means", variances="variances")))
+
+
 def test_the_default_recognizer_loads_the_adapted_model():
     r = PocketsphinxRecognizer()
     assert set(r.acoustic) == {"mean", "var", "tmat", "sendump"}

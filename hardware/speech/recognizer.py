@@ -346,14 +346,13 @@ class PocketsphinxRecognizer(Recognizer):
         acoustic: dict = {}
         if model is not None:
             m = Path(model)
-            files = {k: m / f for f, k in MODEL_FILES.items() if (m / f).is_file()}
-            if not m.is_dir() or not files:
+            found = {f: m / f for f in MODEL_FILES if (m / f).is_file()}
+            if not m.is_dir() or not found:
                 raise InvalidParameterError(
                     f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
                 )
-            for f in files.values():
-                check_s3_file(f)
-            acoustic.update({k: str(v) for k, v in files.items()})
+            check_model_files(found)
+            acoustic.update({MODEL_FILES[f]: str(v) for f, v in found.items()})
         if mllr is not None:
             if not Path(mllr).is_file():
                 raise InvalidParameterError(f"mllr {str(mllr)!r} does not exist")
@@ -608,6 +607,70 @@ def check_s3_file(path: Path) -> None:
         )
 
 
+def read_s3_gaussians(path: Path) -> tuple[tuple[int, ...], np.ndarray]:
+    """A SphinxTrain Gaussian parameter file (``means``, ``variances``): its shape (codebooks,
+    streams, densities, then each stream's length) and its values (float32). Refuses a file
+    whose body is not as its header promises (truncated, or a count that does not add up)."""
+    raw = path.read_bytes()
+    end = raw.find(b"endhdr\n")
+
+    def bad(why: str) -> InvalidParameterError:
+        return InvalidParameterError(
+            f"acoustic model file {str(path)!r} {why}: expected files as adapt.py writes them"
+        )
+
+    if not raw.startswith(b"s3\n") or end < 0:
+        raise bad("is not a SphinxTrain parameter file (no s3 header)")
+    body = raw[end + 7 :]
+    order = {b"\x44\x33\x22\x11": "<", b"\x11\x22\x33\x44": ">"}.get(body[:4], "")
+    if not order or len(body) < 16:
+        raise bad("has no byte-order mark after its header")
+    n_mgau, n_feat, n_density = (int(x) for x in np.frombuffer(body[4:16], f"{order}u4"))
+    at = 16 + 4 * n_feat + 4
+    if n_feat > 64 or len(body) < at:
+        raise bad(f"is truncated or not Gaussians ({n_feat} streams)")
+    veclen = [int(x) for x in np.frombuffer(body[16 : at - 4], f"{order}u4")]
+    (blk,) = (int(x) for x in np.frombuffer(body[at - 4 : at], f"{order}u4"))
+    checksum = 4 if b"chksum0 yes" in raw[:end] else 0
+    if blk != n_mgau * n_density * sum(veclen) or len(body) != at + 4 * blk + checksum:
+        raise bad(f"holds {len(body) - at} bytes for {blk} values: truncated or not Gaussians")
+    values = np.frombuffer(body[at : at + 4 * blk], f"{order}f4")
+    return (n_mgau, n_feat, n_density, *veclen), values
+
+
+def check_model_files(files: dict[str, Path]) -> None:
+    """Refuse acoustic model files (by name: ``means``, ``variances``, …) that pocketsphinx
+    would stop the process on or would load into nonsense: not SphinxTrain files, Gaussians
+    not shaped as pocketsphinx's own en-us model's (its other files are used beside them),
+    values that are not finite, or a variance that is not positive (means and variances
+    swapped, say)."""
+    from pocketsphinx import get_model_path
+
+    for path in files.values():
+        check_s3_file(path)
+    for name in ("means", "variances"):
+        if name not in files:
+            continue
+        shape, values = read_s3_gaussians(files[name])
+        own_shape, _ = read_s3_gaussians(Path(get_model_path()) / "en-us" / "en-us" / name)
+        if shape != own_shape:
+            raise InvalidParameterError(
+                f"acoustic model file {str(files[name])!r} has Gaussians shaped {shape}: "
+                f"expected {own_shape} (codebooks, streams, densities, stream lengths) as "
+                "pocketsphinx's en-us model, which adapt.py adapts"
+            )
+        if not np.isfinite(values).all():
+            raise InvalidParameterError(
+                f"acoustic model file {str(files[name])!r} holds values that are not finite: "
+                "expected files as adapt.py writes them"
+            )
+        if name == "variances" and (low := float(values.min())) <= 0.0:
+            raise InvalidParameterError(
+                f"acoustic model file {str(files[name])!r} holds a variance of {low:g}: "
+                "expected all positive (are means and variances swapped?)"
+            )
+
+
 def acoustic_model_arg(text: str) -> Path | None:
     """``--acoustic-model DIR|none``: pocketsphinx's parameter files from DIR (as written by
     adapt.py), or ``none`` for pocketsphinx's own model."""
@@ -619,9 +682,7 @@ def acoustic_model_arg(text: str) -> Path | None:
             f"--acoustic-model {text!r}: expected a folder with pocketsphinx's means and "
             f"variances (as adapt.py writes), or 'none' for pocketsphinx's own model"
         )
-    for name in MODEL_FILES:
-        if (path / name).is_file():
-            check_s3_file(path / name)
+    check_model_files({name: path / name for name in MODEL_FILES if (path / name).is_file()})
     return path
 
 
