@@ -278,43 +278,77 @@ def _hidden_half(act, cnt, rows, r0, m, W, c, out):
 
 
 @njit
-def _update(act0, cnt0, rows, r0, m, act, cnt, p0, p, W, vW, b, vb, c, vc, mom, scale, decay,
-            pos, neg, n_pos, n_neg):  # fmt: skip
+def _update(act0, cnt0, rows, r0, m, act, cnt, t0, t, dsum, W, vW, b, vb, c, vc, mom, scale,
+            decay, pos, neg, n_pos, n_neg, acc):  # fmt: skip
     """Momentum CD step: vW ← mom·vW − decay·W + scale·(v₀ᵀp₀ − vᵀp), vb, vc alike (no decay);
     then W, b, c += their velocities. v₀ (the data rows rows[r0 : r0 + m]) and v (the
-    minibatch's own rows) come as active-unit lists; ``p0``, ``p`` arrive as tanh(x / 2) and are
-    turned into probabilities (times ``scale``) in place; each row of the gradient sums the rows
-    of p₀ and p where its unit is on (``pos``, ``neg``, ``n_pos``, ``n_neg``: work space)."""
+    minibatch's own rows) come as active-unit lists; p₀, p as t = tanh(x / 2) (``t0``, ``t``,
+    each with a last row of zeros), so p = (1 + t) / 2 and a unit's gradient row is
+    (n₊ − n₋ + Σ₊ t₀ − Σ₋ t) / 2 over the rows where it is on in v₀ (n₊ of them) and in v (n₋);
+    ``dsum`` = Σ_r (t₀ − t) gives vc's. A unit's rows are summed four of v₀ and four of v at a
+    time, short groups filled with the zero row, the last group fused with the momentum step:
+    one pass over W's row for most units. ``pos``, ``neg``, ``n_pos``, ``n_neg``, ``acc``: work
+    space."""
     nv, nh = W.shape
-    one = W.dtype.type(1.0)
-    half = W.dtype.type(0.5) * scale
+    z = t0.shape[0] - 1
+    hs = W.dtype.type(0.5) * scale
     for q in range(nh):
-        vc[q] *= mom
-    for r in range(m):
-        for q in range(nh):
-            p0[r, q] = half + half * p0[r, q]
-            p[r, q] = half + half * p[r, q]
-            vc[q] += p0[r, q] - p[r, q]
+        vc[q] = mom * vc[q] + hs * dsum[q]
     n_pos[:] = 0
     n_neg[:] = 0
     for r in range(m):  # per unit, the rows where it is on
         i = rows[r0 + r]
-        for t in range(cnt0[i]):
-            j = act0[i, t]
+        for k in range(cnt0[i]):
+            j = act0[i, k]
             pos[j, n_pos[j]] = r
             n_pos[j] += 1
-        for t in range(cnt[r]):
-            j = act[r, t]
+        for k in range(cnt[r]):
+            j = act[r, k]
             neg[j, n_neg[j]] = r
             n_neg[j] += 1
     for j in range(nv):
-        for q in range(nh):
-            vW[j, q] = mom * vW[j, q] - decay * W[j, q]
-        _add_rows(p0, pos[j], n_pos[j], vW, j, one)
-        _add_rows(p, neg[j], n_neg[j], vW, j, -one)
-        for q in range(nh):
-            W[j, q] += vW[j, q]
-        vb[j] = mom * vb[j] + scale * (n_pos[j] - n_neg[j])
+        a, e = n_pos[j], n_neg[j]
+        for k in range(4):
+            pos[j, a + k] = z
+            neg[j, e + k] = z
+        groups = max((a + 3) // 4, (e + 3) // 4, 1)
+        dn = W.dtype.type(a - e)
+        for g in range(groups):
+            g4 = 4 * g
+            i0, i1, i2, i3 = (
+                (z, z, z, z)
+                if g4 >= a
+                else (pos[j, g4], pos[j, g4 + 1], pos[j, g4 + 2], pos[j, g4 + 3])
+            )
+            k0, k1, k2, k3 = (
+                (z, z, z, z)
+                if g4 >= e
+                else (neg[j, g4], neg[j, g4 + 1], neg[j, g4 + 2], neg[j, g4 + 3])
+            )
+            last = g == groups - 1
+            if g == 0 and last:
+                for q in range(nh):
+                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
+                    d -= (t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])
+                    v = mom * vW[j, q] - decay * W[j, q] + hs * (d + dn)
+                    vW[j, q] = v
+                    W[j, q] += v
+            elif g == 0:
+                for q in range(nh):
+                    acc[q] = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
+                    acc[q] -= (t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])
+            elif last:
+                for q in range(nh):
+                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
+                    d = acc[q] + (d - ((t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])))
+                    v = mom * vW[j, q] - decay * W[j, q] + hs * (d + dn)
+                    vW[j, q] = v
+                    W[j, q] += v
+            else:
+                for q in range(nh):
+                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
+                    acc[q] += d - ((t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q]))
+        vb[j] = mom * vb[j] + scale * (a - e)
         b[j] += vb[j]
     for q in range(nh):
         c[q] += vc[q]
@@ -473,7 +507,7 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
     SFC64 state ``st``, or else the words ``pre`` drawn for the epoch), h₀, the chain, the
     momentum update. Hidden units as t = tanh(x / 2) and h / 2, so that (h / 2) @ Wᵀ is x / 2
     of the visible units (:func:`_sample_row`); that product on BLAS."""
-    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg = work
+    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg, dsum, acc = work
     n = order.shape[0]
     nv, nh = W.shape
     half = np.float32(0.5)
@@ -486,10 +520,13 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
         else:
             _sfc64_fill(st, raw, draws)
         off += 2 * ((draws + 1) // 2)
+        dsum[:] = 0.0  # Σ_r (t₀ − t), the hidden bias's gradient, while the rows are hot
         for r in range(m):
             i = order[start + r]
             _hidden_row(act0[i], cnt0[i], W, c, T0[r])
             _sample_row(T0[r], raw, r * nh, half, H[r])
+            for q in range(nh):
+                dsum[q] += T0[r, q]
         p = m * nh
         for step in range(k):
             if nh <= FEW_HIDDEN:
@@ -503,10 +540,13 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
                 _hidden_row(act[r], cnt[r], W, c, T[r])
                 if step < k - 1:
                     _sample_row(T[r], raw, p + r * nh, half, H[r])
+                else:
+                    for q in range(nh):
+                        dsum[q] -= T[r, q]
             if step < k - 1:
                 p += m * nh
-        _update(act0, cnt0, order, start, m, act, cnt, T0, T, W, vW, b, vb, c, vc, mom,
-                np.float32(lr / m), decay, pos, neg, n_pos, n_neg)  # fmt: skip
+        _update(act0, cnt0, order, start, m, act, cnt, T0, T, dsum, W, vW, b, vb, c, vc, mom,
+                np.float32(lr / m), decay, pos, neg, n_pos, n_neg, acc)  # fmt: skip
 
 
 def fit_batched(
@@ -581,10 +621,12 @@ def _fit_units(
         r = rngs[i]
         work = (
             np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32),
-            *(np.empty((bs, nh), f32) for _ in range(3)), np.empty((bs, nv), f32),
+            *(np.zeros((bs + 1, nh), f32) for _ in range(2)),  # t₀, t: a last row of zeros
+            np.empty((bs, nh), f32), np.empty((bs, nv), f32),
             np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
-            *(np.empty((nv, bs), dtype=np.int64) for _ in range(2)),
+            *(np.empty((nv, bs + 4), dtype=np.int64) for _ in range(2)),
             *(np.empty(nv, dtype=np.int64) for _ in range(2)),
+            np.empty(nh, f32), np.empty(nh, f32),
         )  # fmt: skip
         sfc = isinstance(r.bit_generator, np.random.SFC64)
         state, pre = np.empty(4, dtype=np.uint64), np.empty(0, dtype=np.uint32)
