@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from perturb_robot.errors import InvalidParameterError
-from perturb_robot.hardware.speech import adapt, tts
+from perturb_robot.hardware.speech import adapt, model_files, tts
 from perturb_robot.hardware.speech.recognizer import (
     ADAPTED_MODEL,
     MODEL_FILES,
@@ -58,7 +58,7 @@ def test_read_sendump_of_the_shipped_model():
 def test_read_sendump_refuses_a_truncated_file(tmp_path):
     body = _string("title") + _string("feature_count 1") + struct.pack("<I", 0)
     (tmp_path / "s").write_bytes(body + struct.pack("<II", 3, 2) + b"\0" * 5)
-    with pytest.raises(adapt.SpeechError, match="expected 6"):
+    with pytest.raises(InvalidParameterError, match="expected 6"):
         adapt.read_sendump(tmp_path / "s")
 
 
@@ -133,8 +133,8 @@ def test_recognizer_refuses_a_missing_transform_or_model(tmp_path):
 
 def _gaussians(tmp_path, **files):
     """A model folder holding the shipped model's files under other names, or bytes given."""
-    folder = tmp_path / "model"
-    folder.mkdir(exist_ok=True)
+    folder = tmp_path / f"model{len(list(tmp_path.iterdir()))}"  # a new one per call
+    folder.mkdir()
     for name, what in files.items():
         data = what if isinstance(what, bytes) else (ADAPTED_MODEL / what).read_bytes()
         (folder / name).write_bytes(data)
@@ -153,23 +153,63 @@ def test_swapped_means_and_variances_are_refused(tmp_path):
              r"variance of -\d.* \(are means and variances swapped\?\)")  # fmt: skip
 
 
-def test_gaussians_truncated_or_shaped_otherwise_or_not_finite_are_refused(tmp_path):
+def _s3(words: np.ndarray, order: str = "<") -> bytes:
+    """A SphinxTrain file of these 32-bit words after the mark, with its checksum."""
+    w = np.asarray(words, np.uint32)
+    head = b"s3\nversion 1.0\nchksum0 yes\n      endhdr\n"
+    tail = np.array([model_files._checksum(w)], np.uint32)
+    return head + np.concatenate([[0x11223344], w, tail]).astype(f"{order}u4").tobytes()
+
+
+def _words(name: str) -> np.ndarray:
+    """The shipped model file's words after the mark (checksum dropped), native order."""
+    data = (ADAPTED_MODEL / name).read_bytes()
+    return np.frombuffer(data[data.index(b"endhdr\n") + 11 : -4], "<u4").copy()
+
+
+def test_model_files_cut_edited_or_shaped_otherwise_are_refused(tmp_path):
     means = (ADAPTED_MODEL / "means").read_bytes()
+    assert _s3(_words("means")) == means  # the checksum as sphinxbase computes it
     _refused(_gaussians(tmp_path, means=means[:-100], variances="variances"), "truncated")
-    end = means.index(b"endhdr\n") + 7
-    n_mgau, n_feat, n_density = struct.unpack_from("<III", means, end + 4)
-    veclen = struct.unpack_from(f"<{n_feat}I", means, end + 16)
-    fewer = n_density // 2  # half the densities: a well-formed file of another model
-    blk = n_mgau * fewer * sum(veclen)
-    head = struct.pack("<iIII", 0x11223344, n_mgau, n_feat, fewer)
-    other = (means[:end] + head + struct.pack(f"<{n_feat}I", *veclen) + struct.pack("<I", blk)
-             + np.ones(blk, "<f4").tobytes() + b"\0" * 4)  # fmt: skip
-    _refused(_gaussians(tmp_path, means=other, variances="variances"), r"shaped \(42, 3, 64,")
-    variances = bytearray((ADAPTED_MODEL / "variances").read_bytes())
-    variances[end + 100 : end + 104] = np.array([np.nan], "<f4").tobytes()
-    _refused(_gaussians(tmp_path, means="means", variances=bytes(variances)), "not finite")
-    # the shipped files, copied, load
-    assert acoustic_model_arg(str(_gaussians(tmp_path, means="means", variances="variances")))
+    edited = bytearray(means)
+    edited[200:204] = np.float32(1.2345).tobytes()  # pocketsphinx: FATAL checksum error
+    _refused(_gaussians(tmp_path, means=bytes(edited), variances="variances"), "fails its checksum")
+    w = _words("means")
+    n_mgau, n_feat, n_density = w[:3]
+    veclen = w[3 : 3 + n_feat]
+    fewer = n_density // 2  # a well-formed file of another model
+    blk = n_mgau * fewer * veclen.sum()
+    other = np.concatenate(
+        [[n_mgau, n_feat, fewer], veclen, [blk], np.ones(blk, np.float32).view(np.uint32)]
+    )
+    _refused(_gaussians(tmp_path, means=_s3(other), variances="variances"), r"shaped \(42, 3, 64,")
+    v = _words("variances")
+    v[100] = np.array([np.nan], np.float32).view(np.uint32)[0]
+    _refused(_gaussians(tmp_path, means="means", variances=_s3(v)), "not finite")
+    tmat = _words("transition_matrices")
+    ok = {"means": "means", "variances": "variances"}
+    _refused(_gaussians(tmp_path, **ok, transition_matrices=_s3(tmat[:-7])), "truncated")
+    tmat[10] = np.array([1.5], np.float32).view(np.uint32)[0]
+    _refused(_gaussians(tmp_path, **ok, transition_matrices=_s3(tmat)), r"outside \[0, 1\]")
+    sendump = (ADAPTED_MODEL / "sendump").read_bytes()
+    for cut in (3000, sendump.index(b"\0\0\0\0") + 2, len(sendump) - 1):  # pocketsphinx: a crash
+        _refused(_gaussians(tmp_path, **ok, sendump=sendump[:cut]), "truncated")
+    linked = _gaussians(tmp_path, **ok)
+    (linked / "sendump").symlink_to(tmp_path / "nothing")
+    _refused(linked, "is not a file")
+    (linked / "sendump").unlink()
+    (linked / "transition_matrices").mkdir()
+    _refused(linked, "is not a file")
+    (odd := _gaussians(tmp_path, variances="variances")).joinpath("means").mkdir()
+    with pytest.raises(InvalidParameterError, match="means': not a file"):
+        acoustic_model_arg(str(odd))
+    # the shipped files, copied, load; so do big-endian copies of them
+    folder = _gaussians(tmp_path, means="means", variances="variances",
+                        transition_matrices="transition_matrices", sendump="sendump")  # fmt: skip
+    assert acoustic_model_arg(str(folder))
+    for name in ("means", "variances", "transition_matrices"):
+        (folder / name).write_bytes(_s3(_words(name), ">"))
+    assert acoustic_model_arg(str(folder)) and PocketsphinxRecognizer(model=folder).acoustic
 
 
 def test_the_default_recognizer_loads_the_adapted_model():

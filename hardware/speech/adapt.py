@@ -51,6 +51,7 @@ from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import FLOOR_DB, write_wav
 from perturb_robot.hardware.speech.errors import SpeechError
+from perturb_robot.hardware.speech.model_files import sendump_layout
 from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
 SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
@@ -108,34 +109,15 @@ def model_dir() -> Path:
 
 def read_sendump(path: str | Path) -> np.ndarray:
     """The mixture weights of a pocketsphinx ``sendump`` file (8-bit negated logs, base
-    1.0001, shifted by ``mixw_shift``) as senone × stream × codeword probabilities."""
-    data = Path(path).read_bytes()
-    pos = 0
-
-    def word() -> int:
-        nonlocal pos
-        (v,) = struct.unpack_from("<I", data, pos)
-        pos += 4
-        return v
-
-    header: dict[str, int] = {}
-    while True:
-        n = word()
-        if n == 0:
-            break
-        text = data[pos : pos + n - 1].decode("latin-1")
-        pos += n
-        parts = text.split()
-        if len(parts) == 2 and parts[1].isdigit():
-            header[parts[0]] = int(parts[1])
+    1.0001, shifted by ``mixw_shift``) as senone × stream × codeword probabilities (its layout:
+    :func:`~perturb_robot.hardware.speech.model_files.sendump_layout`)."""
+    path = Path(path)
+    header, n_codewords, n_senones, pos = sendump_layout(path)
     if header.get("cluster_count", 0) != 0:
         raise SpeechError(f"{path}: clustered sendump files are not supported")
     shift, n_feat = header.get("mixw_shift", 10), header["feature_count"]
-    n_codewords, n_senones = word(), word()
-    if len(data) - pos != n_feat * n_codewords * n_senones:
-        raise SpeechError(f"{path}: {len(data) - pos} bytes of weights, expected "
-                          f"{n_feat * n_codewords * n_senones}")  # fmt: skip
-    raw = np.frombuffer(data, np.uint8, offset=pos).reshape(n_feat, n_codewords, n_senones)
+    raw = np.frombuffer(path.read_bytes(), np.uint8, offset=pos)
+    raw = raw.reshape(n_feat, n_codewords, n_senones)
     w = np.power(1.0001, -(raw.astype(np.float64) * (1 << shift)))
     w = w.transpose(2, 0, 1)
     return w / w.sum(axis=2, keepdims=True)

@@ -66,6 +66,7 @@ from perturb_robot.hardware.speech.audio import (
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
 from perturb_robot.hardware.speech.grammar import jsgf, phrases
+from perturb_robot.hardware.speech.model_files import MODEL_FILES, check_model_files
 
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
@@ -271,8 +272,6 @@ FLOOR_BLOCK = 1600  # samples (0.1 s) the noise floor is added to at a time
 FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also measures
 # the model adapted to the tuning speakers (adapt.py --map): files that replace pocketsphinx's
 ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
-MODEL_FILES = {"means": "mean", "variances": "var", "transition_matrices": "tmat",
-               "sendump": "sendump"}  # fmt: skip
 PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
 
 
@@ -346,7 +345,7 @@ class PocketsphinxRecognizer(Recognizer):
         acoustic: dict = {}
         if model is not None:
             m = Path(model)
-            found = {f: m / f for f in MODEL_FILES if (m / f).is_file()}
+            found = {f: m / f for f in MODEL_FILES if (m / f).exists() or (m / f).is_symlink()}
             if not m.is_dir() or not found:
                 raise InvalidParameterError(
                     f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
@@ -590,99 +589,22 @@ VOSK_MODEL_HINT = (
 )
 
 
-def check_s3_file(path: Path) -> None:
-    """Refuse a file that does not start as SphinxTrain's parameter files do (an ``s3`` line and
-    a header ending in ``endhdr``; ``sendump``: its format description), as pocketsphinx stops
-    the process on one it cannot parse."""
-    with open(path, "rb") as fh:
-        head = fh.read(4096)
-    if path.name == "sendump":
-        ok = b"BEGIN FILE FORMAT DESCRIPTION" in head[:64]
-    else:
-        ok = head.startswith(b"s3\n") and b"endhdr\n" in head
-    if not ok:
-        raise InvalidParameterError(
-            f"acoustic model file {str(path)!r} is not a SphinxTrain parameter file (no s3 "
-            "header): expected files as adapt.py writes them"
-        )
-
-
-def read_s3_gaussians(path: Path) -> tuple[tuple[int, ...], np.ndarray]:
-    """A SphinxTrain Gaussian parameter file (``means``, ``variances``): its shape (codebooks,
-    streams, densities, then each stream's length) and its values (float32). Refuses a file
-    whose body is not as its header promises (truncated, or a count that does not add up)."""
-    raw = path.read_bytes()
-    end = raw.find(b"endhdr\n")
-
-    def bad(why: str) -> InvalidParameterError:
-        return InvalidParameterError(
-            f"acoustic model file {str(path)!r} {why}: expected files as adapt.py writes them"
-        )
-
-    if not raw.startswith(b"s3\n") or end < 0:
-        raise bad("is not a SphinxTrain parameter file (no s3 header)")
-    body = raw[end + 7 :]
-    order = {b"\x44\x33\x22\x11": "<", b"\x11\x22\x33\x44": ">"}.get(body[:4], "")
-    if not order or len(body) < 16:
-        raise bad("has no byte-order mark after its header")
-    n_mgau, n_feat, n_density = (int(x) for x in np.frombuffer(body[4:16], f"{order}u4"))
-    at = 16 + 4 * n_feat + 4
-    if n_feat > 64 or len(body) < at:
-        raise bad(f"is truncated or not Gaussians ({n_feat} streams)")
-    veclen = [int(x) for x in np.frombuffer(body[16 : at - 4], f"{order}u4")]
-    (blk,) = (int(x) for x in np.frombuffer(body[at - 4 : at], f"{order}u4"))
-    checksum = 4 if b"chksum0 yes" in raw[:end] else 0
-    if blk != n_mgau * n_density * sum(veclen) or len(body) != at + 4 * blk + checksum:
-        raise bad(f"holds {len(body) - at} bytes for {blk} values: truncated or not Gaussians")
-    values = np.frombuffer(body[at : at + 4 * blk], f"{order}f4")
-    return (n_mgau, n_feat, n_density, *veclen), values
-
-
-def check_model_files(files: dict[str, Path]) -> None:
-    """Refuse acoustic model files (by name: ``means``, ``variances``, …) that pocketsphinx
-    would stop the process on or would load into nonsense: not SphinxTrain files, Gaussians
-    not shaped as pocketsphinx's own en-us model's (its other files are used beside them),
-    values that are not finite, or a variance that is not positive (means and variances
-    swapped, say)."""
-    from pocketsphinx import get_model_path
-
-    for path in files.values():
-        check_s3_file(path)
-    for name in ("means", "variances"):
-        if name not in files:
-            continue
-        shape, values = read_s3_gaussians(files[name])
-        own_shape, _ = read_s3_gaussians(Path(get_model_path()) / "en-us" / "en-us" / name)
-        if shape != own_shape:
-            raise InvalidParameterError(
-                f"acoustic model file {str(files[name])!r} has Gaussians shaped {shape}: "
-                f"expected {own_shape} (codebooks, streams, densities, stream lengths) as "
-                "pocketsphinx's en-us model, which adapt.py adapts"
-            )
-        if not np.isfinite(values).all():
-            raise InvalidParameterError(
-                f"acoustic model file {str(files[name])!r} holds values that are not finite: "
-                "expected files as adapt.py writes them"
-            )
-        if name == "variances" and (low := float(values.min())) <= 0.0:
-            raise InvalidParameterError(
-                f"acoustic model file {str(files[name])!r} holds a variance of {low:g}: "
-                "expected all positive (are means and variances swapped?)"
-            )
-
-
 def acoustic_model_arg(text: str) -> Path | None:
     """``--acoustic-model DIR|none``: pocketsphinx's parameter files from DIR (as written by
     adapt.py), or ``none`` for pocketsphinx's own model."""
     if text == "none":
         return None
     path = Path(text)
-    if not all((path / name).is_file() for name in ("means", "variances")):
+    missing = [name for name in ("means", "variances") if not (path / name).is_file()]
+    if missing:
+        odd = [n for n in missing if (path / n).exists() or (path / n).is_symlink()]
+        what = f" ({', '.join(repr(str(path / n)) for n in odd)}: not a file)" if odd else ""
         raise InvalidParameterError(
-            f"--acoustic-model {text!r}: expected a folder with pocketsphinx's means and "
+            f"--acoustic-model {text!r}{what}: expected a folder with pocketsphinx's means and "
             f"variances (as adapt.py writes), or 'none' for pocketsphinx's own model"
         )
-    check_model_files({name: path / name for name in MODEL_FILES if (path / name).is_file()})
+    names = [name for name in MODEL_FILES if (path / name).exists() or (path / name).is_symlink()]
+    check_model_files({name: path / name for name in names})
     return path
 
 
