@@ -34,19 +34,6 @@ def _bad(path: Path, why: str) -> InvalidParameterError:
     )
 
 
-def check_s3_file(path: Path) -> None:
-    """Refuse a file that does not start as SphinxTrain's parameter files do (an ``s3`` line and
-    a header ending in ``endhdr``; ``sendump``: its format description)."""
-    with open(path, "rb") as fh:
-        head = fh.read(4096)
-    if path.name == "sendump":
-        ok = b"BEGIN FILE FORMAT DESCRIPTION" in head[:64]
-    else:
-        ok = head.startswith(b"s3\n") and b"endhdr\n" in head
-    if not ok:
-        raise _bad(path, "is not a SphinxTrain parameter file (no s3 header)")
-
-
 @njit
 def _checksum(words):
     """sphinxbase's checksum of 32-bit words: s ← rotl(s, 20) + w (mod 2³²)."""
@@ -145,6 +132,13 @@ def sendump_layout(path: Path) -> tuple[dict[str, int], int, int, int]:
     return header, n_codewords, n_senones, pos
 
 
+def model_entries(folder: Path) -> dict[str, Path]:
+    """The entries of ``folder`` named as model files (:data:`MODEL_FILES`): files, or anything
+    else under those names (a folder, a broken link), for :func:`check_model_files` to refuse."""
+    paths = {name: folder / name for name in MODEL_FILES}
+    return {name: p for name, p in paths.items() if p.exists() or p.is_symlink()}
+
+
 def own_model() -> Path:
     """pocketsphinx's own en-us acoustic model folder (the one adapt.py adapts)."""
     from pocketsphinx import get_model_path
@@ -180,7 +174,8 @@ def check_model_files(files: dict[str, Path]) -> None:
             )
         if not path.is_file():
             raise _bad(path, "is not a file (a folder, or a link to nothing)")
-        check_s3_file(path)
+        if name == "sendump" and b"BEGIN FILE FORMAT DESCRIPTION" not in path.read_bytes()[:64]:
+            raise _bad(path, "is not a SphinxTrain parameter file (no format description)")
         shape, values = _read(path)
         if shape != (own := _own_shape(name)):
             raise _bad(path, f"is shaped {shape} where pocketsphinx's en-us model's is {own}")

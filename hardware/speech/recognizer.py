@@ -66,7 +66,11 @@ from perturb_robot.hardware.speech.audio import (
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
 from perturb_robot.hardware.speech.grammar import jsgf, phrases
-from perturb_robot.hardware.speech.model_files import MODEL_FILES, check_model_files
+from perturb_robot.hardware.speech.model_files import (
+    MODEL_FILES,
+    check_model_files,
+    model_entries,
+)
 
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
@@ -345,7 +349,7 @@ class PocketsphinxRecognizer(Recognizer):
         acoustic: dict = {}
         if model is not None:
             m = Path(model)
-            found = {f: m / f for f in MODEL_FILES if (m / f).exists() or (m / f).is_symlink()}
+            found = model_entries(m)
             if not m.is_dir() or not found:
                 raise InvalidParameterError(
                     f"model {str(m)!r}: expected a directory with some of {sorted(MODEL_FILES)}"
@@ -595,16 +599,16 @@ def acoustic_model_arg(text: str) -> Path | None:
     if text == "none":
         return None
     path = Path(text)
+    entries = model_entries(path)
     missing = [name for name in ("means", "variances") if not (path / name).is_file()]
     if missing:
-        odd = [n for n in missing if (path / n).exists() or (path / n).is_symlink()]
-        what = f" ({', '.join(repr(str(path / n)) for n in odd)}: not a file)" if odd else ""
+        odd = [repr(str(entries[n])) for n in missing if n in entries]
+        what = f" ({', '.join(odd)}: not a file)" if odd else ""
         raise InvalidParameterError(
             f"--acoustic-model {text!r}{what}: expected a folder with pocketsphinx's means and "
             f"variances (as adapt.py writes), or 'none' for pocketsphinx's own model"
         )
-    names = [name for name in MODEL_FILES if (path / name).exists() or (path / name).is_symlink()]
-    check_model_files({name: path / name for name in names})
+    check_model_files(entries)
     return path
 
 
