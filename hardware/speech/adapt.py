@@ -51,7 +51,7 @@ from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import FLOOR_DB, write_wav
 from perturb_robot.hardware.speech.errors import SpeechError
-from perturb_robot.hardware.speech.model_files import sendump_layout
+from perturb_robot.hardware.speech.model_files import read_sendump_bytes
 from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
 SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
@@ -109,15 +109,13 @@ def model_dir() -> Path:
 
 def read_sendump(path: str | Path) -> np.ndarray:
     """The mixture weights of a pocketsphinx ``sendump`` file (8-bit negated logs, base
-    1.0001, shifted by ``mixw_shift``) as senone × stream × codeword probabilities (its layout:
-    :func:`~perturb_robot.hardware.speech.model_files.sendump_layout`)."""
+    1.0001, shifted by ``mixw_shift``) as senone × stream × codeword probabilities (the file
+    read by :func:`~perturb_robot.hardware.speech.model_files.read_sendump_bytes`)."""
     path = Path(path)
-    header, n_codewords, n_senones, pos = sendump_layout(path)
+    header, raw = read_sendump_bytes(path)
     if header.get("cluster_count", 0) != 0:
         raise SpeechError(f"{path}: clustered sendump files are not supported")
-    shift, n_feat = header.get("mixw_shift", 10), header["feature_count"]
-    raw = np.frombuffer(path.read_bytes(), np.uint8, offset=pos)
-    raw = raw.reshape(n_feat, n_codewords, n_senones)
+    shift = header.get("mixw_shift", 10)
     w = np.power(1.0001, -(raw.astype(np.float64) * (1 << shift)))
     w = w.transpose(2, 0, 1)
     return w / w.sum(axis=2, keepdims=True)

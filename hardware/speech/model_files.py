@@ -102,9 +102,9 @@ def read_s3_array(path: Path) -> tuple[tuple[int, int, int], np.ndarray]:
     return (d1, d2, d3), _verified(path, w, stored)[4:].view(np.float32)
 
 
-def sendump_layout(path: Path) -> tuple[dict[str, int], int, int, int]:
-    """A ``sendump`` file's header fields, its codeword and senone counts and where its weights
-    (one byte each, stream × codeword × senone) start; refuses a file cut short."""
+def read_sendump_bytes(path: Path) -> tuple[dict[str, int], np.ndarray]:
+    """A ``sendump`` file's header fields and its weights as stored (one byte each, stream ×
+    codeword × senone); refuses a file cut short."""
     data = path.read_bytes()
     pos = 0
 
@@ -129,7 +129,8 @@ def sendump_layout(path: Path) -> tuple[dict[str, int], int, int, int]:
     if "feature_count" not in header or len(data) - pos != expected:
         raise _bad(path, f"holds {len(data) - pos} bytes of weights, expected {expected}: "
                          "truncated")  # fmt: skip
-    return header, n_codewords, n_senones, pos
+    weights = np.frombuffer(data, np.uint8, offset=pos)
+    return header, weights.reshape(header["feature_count"], n_codewords, n_senones)
 
 
 def model_entries(folder: Path) -> dict[str, Path]:
@@ -152,8 +153,7 @@ def _read(path: Path) -> tuple[tuple[int, ...], np.ndarray | None]:
         return read_s3_gaussians(path)
     if path.name == "transition_matrices":
         return read_s3_array(path)
-    header, n_codewords, n_senones, _ = sendump_layout(path)
-    return (header["feature_count"], n_codewords, n_senones), None
+    return read_sendump_bytes(path)[1].shape, None
 
 
 @functools.cache
@@ -174,8 +174,10 @@ def check_model_files(files: dict[str, Path]) -> None:
             )
         if not path.is_file():
             raise _bad(path, "is not a file (a folder, or a link to nothing)")
-        if name == "sendump" and b"BEGIN FILE FORMAT DESCRIPTION" not in path.read_bytes()[:64]:
-            raise _bad(path, "is not a SphinxTrain parameter file (no format description)")
+        if name == "sendump":
+            with open(path, "rb") as fh:
+                if b"BEGIN FILE FORMAT DESCRIPTION" not in fh.read(64):
+                    raise _bad(path, "is not a SphinxTrain parameter file (no format description)")
         shape, values = _read(path)
         if shape != (own := _own_shape(name)):
             raise _bad(path, f"is shaped {shape} where pocketsphinx's en-us model's is {own}")

@@ -325,29 +325,18 @@ def _update(act0, cnt0, rows, r0, m, act, cnt, t0, t, dsum, W, vW, b, vb, c, vc,
                 if g4 >= e
                 else (neg[j, g4], neg[j, g4 + 1], neg[j, g4 + 2], neg[j, g4 + 3])
             )
-            last = g == groups - 1
-            if g == 0 and last:
-                for q in range(nh):
-                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
-                    d -= (t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])
+            first, last = g == 0, g == groups - 1
+            for q in range(nh):
+                d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
+                d -= (t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])
+                if not first:
+                    d = acc[q] + d
+                if last:
                     v = mom * vW[j, q] - decay * W[j, q] + hs * (d + dn)
                     vW[j, q] = v
                     W[j, q] += v
-            elif g == 0:
-                for q in range(nh):
-                    acc[q] = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
-                    acc[q] -= (t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])
-            elif last:
-                for q in range(nh):
-                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
-                    d = acc[q] + (d - ((t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q])))
-                    v = mom * vW[j, q] - decay * W[j, q] + hs * (d + dn)
-                    vW[j, q] = v
-                    W[j, q] += v
-            else:
-                for q in range(nh):
-                    d = (t0[i0, q] + t0[i1, q]) + (t0[i2, q] + t0[i3, q])
-                    acc[q] += d - ((t[k0, q] + t[k1, q]) + (t[k2, q] + t[k3, q]))
+                else:
+                    acc[q] = d
         vb[j] = mom * vb[j] + scale * (a - e)
         b[j] += vb[j]
     for q in range(nh):
