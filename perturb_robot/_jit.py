@@ -53,6 +53,11 @@ _prefer_512_bit_vectors()
 
 import numba  # noqa: E402
 
+# numba reads its environment when first imported: a module that imported numba before this one
+# (``from numba... import`` sorts above ``from perturb_robot...``) holds the setting unread, and
+# the compiler's target machine, built at the first compile or cache load, would not see it
+numba.config.reload_config()
+
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = str(_cache_dir())  # type: ignore[attr-defined]
 

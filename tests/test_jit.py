@@ -1,5 +1,5 @@
-"""The one numba configuration: 512-bit vectors where the CPU has AVX-512, a user's own
-NUMBA_CPU_FEATURES or NUMBA_CPU_NAME left alone."""
+"""The one numba configuration: 512-bit vectors where the CPU has AVX-512, whichever module
+imports numba first; a user's own NUMBA_CPU_FEATURES or NUMBA_CPU_NAME left alone."""
 
 from __future__ import annotations
 
@@ -9,7 +9,13 @@ import sys
 
 import llvmlite.binding as ll
 
-PROBE = "import os, perturb_robot._jit; print(os.environ.get('NUMBA_CPU_FEATURES', ''))"
+# the features numba's compiler targets (its target machine, built on first use), after an import
+# in which numba is imported before perturb_robot._jit (rbdist's ``from numba...`` line)
+PROBE = (
+    "import perturb_robot.learning.rbdist\n"
+    "from numba.core.registry import cpu_target\n"
+    "print(cpu_target.target_context.codegen().magic_tuple()[2])"
+)
 
 
 def _features_after_import(**env: str) -> str:
@@ -28,7 +34,7 @@ def test_avx512_hosts_get_512_bit_vectors_and_others_their_default():
     if "+avx512f" in host.split(","):
         assert got == host + ",-prefer-256-bit"
     else:
-        assert got == ""
+        assert got == host
 
 
 def test_a_users_numba_cpu_settings_are_left_alone():
