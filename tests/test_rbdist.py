@@ -11,10 +11,12 @@ import pytest
 from perturb_robot.domains import FireTask
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.learning import prql_rbdist
+from perturb_robot.learning.prql import prql
 from perturb_robot.learning.rbdist import (
     FEW_HIDDEN,
     RBM,
     RBMParams,
+    _EarlyPRQL,
     _few_hidden_product,
     _hidden_row,
     _sfc64_fill,
@@ -384,6 +386,32 @@ def test_the_pipeline_scores_each_rbm_as_trained_as_rbdist_errors_does(
     )
     with pytest.raises(InvalidParameterError, match=r"in \[62, 68\] units: expected one"):
         prql_rbdist(FireTask(5, 5, n_agents=3), sources, library, 5, n_samples=50)
+
+
+@pytest.mark.parametrize("last_error, chosen, runs", [(0.5, 1, 1), (0.05, 3, 2), (0.1, 1, 1)])
+def test_the_early_prql_is_kept_only_when_the_last_rbm_does_not_win(
+    sources, library, last_error, chosen, runs
+):
+    """Once all but one RBM are scored, PRQL seeded with the best so far starts; the last one's
+    error decides whether it is kept (a tie goes to the lower index, as np.argmin) or PRQL runs
+    again with the winner — either way the result of PRQL seeded with the winner."""
+    target, lib = FireTask(6, 2), np.concatenate([library, library[:1] - 7.0])
+    calls: list[int] = []
+
+    def seeded(i: int):
+        calls.append(i)
+        return prql(target, lib, 10, prior=lib[i], seed=5)
+
+    errors = np.array([0.3, 0.1, 0.2, np.nan])
+    early = _EarlyPRQL(errors, seeded)
+    for i in (2, 0, 1):
+        early.scored(i)
+    errors[3] = last_error
+    assert int(np.argmin(errors)) == chosen
+    got, want = early.result(chosen), prql(target, lib, 10, prior=lib[chosen], seed=5)
+    np.testing.assert_array_equal(got.Q, want.Q)
+    np.testing.assert_array_equal(got.returns, want.returns)
+    assert calls[0] == 1 and len(calls) == runs and calls[-1] == chosen
 
 
 def test_prql_rbdist_with_given_rbms_is_seeded(sources, library, rbms):

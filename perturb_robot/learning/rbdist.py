@@ -30,6 +30,7 @@ tests/test_rbdist.py checks that both choose the same source and agree on recons
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -780,6 +781,49 @@ class RBDistResult:
         return self.prql.Q
 
 
+class _EarlyPRQL:
+    """PRQL started on a core the RBMs no longer need: once all but one source RBM are scored,
+    PRQL seeded with the best of them runs in a thread of its own while the last one trains. It
+    is kept when the last one does not win — the same call as after it, so the same result — and
+    otherwise run again with the winner."""
+
+    def __init__(self, errors: np.ndarray, seeded: Callable[[int], PRQLResult]) -> None:
+        self._errors, self._seeded = errors, seeded
+        self._lock, self._scored = threading.Lock(), list[int]()
+        self._guess, self._thread = -1, threading.Thread(target=self._run, daemon=True)
+        self._started = False
+        self._out: list[PRQLResult | BaseException] = []
+
+    def scored(self, i: int) -> None:
+        """RBM i's error is in: on the last but one, start PRQL with the lowest error so far."""
+        with self._lock:
+            self._scored.append(i)
+            if len(self._scored) != len(self._errors) - 1:
+                return
+            self._guess = min(self._scored, key=lambda j: (self._errors[j], j))  # np.argmin's
+        self._started = True
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._out.append(self._seeded(self._guess))
+        except BaseException as exc:  # re-raised by result() if this run is the one kept
+            self._out.append(exc)
+
+    def result(self, chosen: int) -> PRQLResult:
+        """PRQL seeded with source ``chosen``: the early run if it guessed right."""
+        if not self._started:
+            return self._seeded(chosen)
+        if self._guess != chosen:
+            out = self._seeded(chosen)
+            self._thread.join()
+            return out
+        self._thread.join()
+        if isinstance(self._out[0], BaseException):
+            raise self._out[0]
+        return self._out[0]
+
+
 def _unit_scorer(target: TeamMDP, sample: tuple) -> Callable[[RBM], float]:
     """A float32 RBM's mean reconstruction error of the target's samples ``sample`` (⟨s, a,
     s'⟩ arrays), from their active units."""
@@ -844,6 +888,14 @@ def prql_rbdist(
             f"{len(sources)} source tasks but {len(library)} library Q's: one Q per source"
         )
     s_rbm, s_target, s_prql = (int(x) for x in np.random.SeedSequence(seed).generate_state(3))
+
+    def seeded(chosen: int) -> PRQLResult:
+        return prql(
+            target, library, episodes, prior=library[chosen], start=start, params=params,
+            transfer=transfer, seed=s_prql, policies=policies,
+        )  # fmt: skip
+
+    early = None
     if rbms is None and check_method(method) == "batched":
         # each RBM scored as soon as it is trained, in its thread (no core waits for the last)
         widths = {mdp.n_transition_features for mdp in [target, *sources]}
@@ -852,9 +904,13 @@ def prql_rbdist(
             target, n_samples, start=start, horizon=params.horizon, seed=s_target
         )
         score, errors = _unit_scorer(target, sample), np.empty(len(sources))
+        if threads > 1 and len(sources) > 1:
+            early = _EarlyPRQL(errors, seeded)
 
         def scored(i: int, trained: RBM) -> None:
             errors[i] = score(trained)
+            if early is not None:
+                early.scored(i)
 
         train_source_rbms(
             sources, n_samples, n_hidden, rbm=rbm, horizon=params.horizon, seed=s_rbm,
@@ -873,8 +929,5 @@ def prql_rbdist(
             threads=threads,
         )  # fmt: skip
     chosen = int(np.argmin(errors))
-    result = prql(
-        target, library, episodes, prior=library[chosen], start=start, params=params,
-        transfer=transfer, seed=s_prql, policies=policies,
-    )  # fmt: skip
+    result = seeded(chosen) if early is None else early.result(chosen)
     return RBDistResult(errors, chosen, result)
