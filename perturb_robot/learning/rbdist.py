@@ -566,25 +566,34 @@ def fit_batched(
     for i in range(S):
         _actives(X[i], act0[i], cnt0[i])
     means = data.mean(axis=-2, dtype=np.float64)
-    return _fit_units(act0, cnt0, nv, means, n_hidden, params, rngs, threads=threads)
+    return _fit_units(
+        lambda i: (act0[i], cnt0[i], means[i]), S, nv, n_hidden, params, rngs, threads=threads
+    )
 
 
-def _unit_lists(units: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per source, its samples' active units (samples × units on, as from
-    :meth:`TeamMDP.transition_actives`) in :func:`_actives`' layout: a spare last column, and
-    the counts."""
-    S, (n, d) = len(units), units[0].shape
-    act = np.empty((S, n, d + 1), dtype=np.int32)
-    for i, u in enumerate(units):
-        act[i, :, :d] = u
-    return act, np.full((S, n), d, dtype=np.int64)
+def _unit_lists(units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Samples × units on (as from :meth:`TeamMDP.transition_actives`) in :func:`_actives`'
+    layout: a spare last column, and the counts."""
+    n, d = units.shape
+    act = np.empty((n, d + 1), dtype=np.int32)
+    act[:, :d] = units
+    return act, np.full(n, d, dtype=np.int64)
+
+
+#: One RBM's samples as :func:`_fit_units` reads them: their active units in :func:`_actives`'
+#: layout (act0[r, :cnt0[r]]: the units on in sample r), the counts, each unit's mean over them.
+UnitData = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _unit_data(units: np.ndarray, nv: int) -> UnitData:
+    """:data:`UnitData` of samples × units on (as from :meth:`TeamMDP.transition_actives`)."""
+    return *_unit_lists(units), np.bincount(units.ravel(), minlength=nv) / len(units)
 
 
 def _fit_units(
-    act0: np.ndarray,
-    cnt0: np.ndarray,
+    data: Callable[[int], UnitData],
+    S: int,
     nv: int,
-    means: np.ndarray,
     n_hidden: int,
     params: RBMParams,
     rngs: list[np.random.Generator],
@@ -592,23 +601,25 @@ def _fit_units(
     threads: int = 1,
     on_trained: Callable[[int, RBM], None] | None = None,
 ) -> list[RBM]:
-    """:func:`fit_batched` on samples given as active-unit lists (act0[i, r, :cnt0[i, r]]: the
-    units on in sample r of RBM i's ``nv``-unit data) and each unit's mean over them;
-    ``on_trained(i, rbm)`` as each is done, in the thread that trained it."""
-    S, n = cnt0.shape
+    """:func:`fit_batched` on ``S`` RBMs of ``nv`` visible units, RBM i's samples ``data(i)``
+    (:data:`UnitData`), called in the thread that trains it, as are its initial weights drawn
+    (RBMs at a time prepare their data at a time); ``on_trained(i, rbm)`` as each is done, in
+    that thread."""
     threads = min(check_positive_int("threads", threads), S)
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
     f32 = np.float32
-    W = np.stack([r.normal(0.0, params.init_scale, size=(nv, nh)) for r in rngs]).astype(f32)
-    b = _log_odds(means).astype(f32)  # (S, nv)
-    c = np.zeros((S, nh), dtype=f32)
-    vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
     mom, decay = f32(params.momentum), f32(params.learning_rate * params.weight_decay)
-    words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
+    out: list[RBM | None] = [None] * S
 
     def train(i: int) -> None:
         """RBM i's epochs (its generator read only here: the same whichever thread runs it)."""
         r = rngs[i]
+        act0, cnt0, means = data(i)
+        n = cnt0.shape[0]
+        W = r.normal(0.0, params.init_scale, size=(nv, nh)).astype(f32)
+        b, c = _log_odds(means).astype(f32), np.zeros(nh, dtype=f32)
+        vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
+        words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
         work = (
             np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32),
             *(np.zeros((bs + 1, nh), f32) for _ in range(2)),  # t₀, t: a last row of zeros
@@ -627,13 +638,14 @@ def _fit_units(
                 state[:] = full["state"]["state"]
             else:
                 pre = r.bit_generator.random_raw(words).view(np.uint32)
-            _fit_epoch(order, state, pre, act0[i], cnt0[i], W[i], b[i], c[i], vW[i], vb[i],
-                       vc[i], k, bs, mom, params.learning_rate, decay, work)  # fmt: skip
+            _fit_epoch(order, state, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom,
+                       params.learning_rate, decay, work)  # fmt: skip
             if sfc:
                 full["state"]["state"] = state.copy()
                 r.bit_generator.state = full
+        out[i] = rbm = RBM.from_arrays(W, b, c)
         if on_trained is not None:
-            on_trained(i, RBM.from_arrays(W[i], b[i], c[i]))
+            on_trained(i, rbm)
 
     if threads == 1:
         for i in range(S):
@@ -641,7 +653,7 @@ def _fit_units(
     else:
         with ThreadPoolExecutor(threads) as pool:  # the kernels release the GIL
             list(pool.map(train, range(S)))
-    return [RBM.from_arrays(W[i], b[i], c[i]) for i in range(S)]
+    return [rbm for rbm in out if rbm is not None]
 
 
 def transition_data(mdp: TeamMDP, n: int, *, start: str, horizon: int, seed: int) -> np.ndarray:
@@ -738,27 +750,28 @@ def train_source_rbms(
                 f"({len(sources)}), got {'none' if library is None else len(library)}"
             )
         qp = params if params is not None else QParams(horizon=horizon)
-        samples = [_trajectory_samples(mdp, library[i], n_samples, qp, int(seeds[2 * i]))
-                   for i, mdp in enumerate(sources)]  # fmt: skip
+
+        def draw(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return _trajectory_samples(sources[i], library[i], n_samples, qp, int(seeds[2 * i]))
     else:
-        samples = [
-            sample_transitions(mdp, n_samples, start="random", horizon=horizon, seed=int(x))
-            for mdp, x in zip(sources, seeds[::2], strict=True)
-        ]
+
+        def draw(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return sample_transitions(
+                sources[i], n_samples, start="random", horizon=horizon, seed=int(seeds[2 * i])
+            )
+
     # SFC64: numpy's fastest bit generator (measured ~8 % off the grid's 500-unit training)
     rngs = [np.random.Generator(np.random.SFC64(int(x))) for x in seeds[1::2]]
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
         if method == "batched":  # the samples as their active units, never as dense rows
-            units = [mdp.transition_actives(*x) for mdp, x in zip(sources, samples, strict=True)]
             nv = _one_encoding("RBDist's source tasks", [m.n_transition_features for m in sources])
-            means = np.stack([np.bincount(u.ravel(), minlength=nv) / n_samples for u in units])
-            act0, cnt0 = _unit_lists(units)
             return _fit_units(
-                act0, cnt0, nv, means, n_hidden, rbm, rngs, threads=threads, on_trained=on_trained
-            )
+                lambda i: _unit_data(sources[i].transition_actives(*draw(i)), nv),
+                len(sources), nv, n_hidden, rbm, rngs, threads=threads, on_trained=on_trained,
+            )  # fmt: skip
         out = []
-        for i, (mdp, x, r) in enumerate(zip(sources, samples, rngs, strict=True)):
-            data = mdp.transition_features(*x)
+        for i, (mdp, r) in enumerate(zip(sources, rngs, strict=True)):
+            data = mdp.transition_features(*draw(i))
             out.append(
                 RBM(mdp.n_transition_features, n_hidden, r, rbm.init_scale).fit(data, rbm, r)
             )
@@ -827,8 +840,8 @@ class _EarlyPRQL:
 def _unit_scorer(target: TeamMDP, sample: tuple) -> Callable[[RBM], float]:
     """A float32 RBM's mean reconstruction error of the target's samples ``sample`` (⟨s, a,
     s'⟩ arrays), from their active units."""
-    act, cnt = _unit_lists([target.transition_actives(*sample)])
-    return lambda rbm: _unit_error32(rbm, act[0], cnt[0])
+    act, cnt = _unit_lists(target.transition_actives(*sample))
+    return lambda rbm: _unit_error32(rbm, act, cnt)
 
 
 def rbdist_errors(
