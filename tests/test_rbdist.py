@@ -100,6 +100,13 @@ def test_trajectory_samples_train_the_source_rbms(sources):
 def test_trajectory_samples_need_the_library(sources):
     with pytest.raises(InvalidParameterError, match="needs library"):
         train_source_rbms(sources, 100, 2, source_samples="trajectories")
+    good = [np.zeros((m.n_states, m.n_joint)) for m in sources]
+    trained: list[int] = []
+    with pytest.raises(InvalidParameterError, match=r"library\[2\] has shape \(3, 3\)"):
+        train_source_rbms(sources, 100, 2, source_samples="trajectories",
+                          library=[*good[:2], np.zeros((3, 3))],
+                          on_trained=lambda i, _: trained.append(i))  # fmt: skip
+    assert trained == []  # refused before any RBM was trained
     with pytest.raises(InvalidParameterError, match="source_samples='replay'"):
         train_source_rbms(sources, 100, 2, source_samples="replay")
 

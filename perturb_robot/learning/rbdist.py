@@ -750,6 +750,8 @@ def train_source_rbms(
                 f"({len(sources)}), got {'none' if library is None else len(library)}"
             )
         qp = params if params is not None else QParams(horizon=horizon)
+        for i, mdp in enumerate(sources):  # refused before any RBM trains, not in its thread
+            check_q(mdp, library[i], f"library[{i}]")
 
         def draw(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return _trajectory_samples(sources[i], library[i], n_samples, qp, int(seeds[2 * i]))
