@@ -146,7 +146,7 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
                 act = np.empty((n, x.shape[1] + 1), dtype=np.int32)
                 cnt = np.empty(n, dtype=np.int64)
                 _actives(x, act, cnt)
-                lists = (act, cnt, np.arange(n))
+                lists = (act, cnt)
             cache[dt] = x, lists
         x, lists = cache[dt]
         if lists is not None and dt == np.float32:
@@ -156,8 +156,7 @@ def reconstruction_errors(rbms: list[RBM], data: np.ndarray) -> np.ndarray:
             ph = rbm.hidden_probs(x)
         else:
             ph = np.empty((x.shape[0], rbm.W.shape[1]), dtype=dt)
-            act, cnt, rows = lists
-            _half_sigmoid(_hidden_half(act, cnt, rows, 0, x.shape[0], rbm.W, rbm.c, ph))
+            _half_sigmoid(_hidden_half(lists[0], lists[1], rbm.W, rbm.c, ph))
         recon = ph @ rbm.W.T
         recon += rbm.b
         recon *= 0.5
@@ -231,20 +230,19 @@ def uniforms(rng: np.random.Generator, n: int) -> np.ndarray:
     return (_raw(rng, n) >> 8) * 2.0**-24
 
 
-@njit
-def _add_rows(A, idx, n, out, o, sign):
-    """out[o] += sign · Σ_{t < n} A[idx[t]], four rows per pass over the output row."""
-    nh = out.shape[1]
+@njit_vector
+def _sum_rows(A, idx, n, out):
+    """out += Σ_{t < n} A[idx[t]], four rows per pass over ``out``."""
     g = 0
     while g + 4 <= n:
         a, b, c, d = idx[g], idx[g + 1], idx[g + 2], idx[g + 3]
-        for q in range(nh):
-            out[o, q] += sign * ((A[a, q] + A[b, q]) + (A[c, q] + A[d, q]))
+        for q in range(out.shape[0]):
+            out[q] += (A[a, q] + A[b, q]) + (A[c, q] + A[d, q])
         g += 4
     while g < n:
         a = idx[g]
-        for q in range(nh):
-            out[o, q] += sign * A[a, q]
+        for q in range(out.shape[0]):
+            out[q] += A[a, q]
         g += 1
 
 
@@ -261,20 +259,15 @@ def _actives(V, act, cnt):
         cnt[i] = n
 
 
-@njit
-def _hidden_half(act, cnt, rows, r0, m, W, c, out):
-    """out[r] = (c + v @ W) / 2 (r < m) for the binary v whose active units are
-    act[i, :cnt[i]], i = rows[r0 + r]: the sum of the rows of W they select (one-hot data:
-    ~1/8 of a dense product)."""
-    nh = W.shape[1]
-    one = out.dtype.type(1.0)
-    for r in range(m):
-        i = rows[r0 + r]
-        for q in range(nh):
-            out[r, q] = c[q]
-        _add_rows(W, act[i], cnt[i], out, r, one)
-        for q in range(nh):
-            out[r, q] *= 0.5
+@njit_vector
+def _hidden_half(act, cnt, W, c, out):
+    """out[i] = (c + v_i @ W) / 2 for the binary rows v_i whose active units are
+    act[i, :cnt[i]]: the sum of the rows of W they select (one-hot data: ~1/8 of a dense
+    product)."""
+    for i in range(out.shape[0]):
+        out[i] = c
+        _sum_rows(W, act[i], cnt[i], out[i])
+        out[i] *= 0.5
     return out
 
 
@@ -370,21 +363,10 @@ def _tanh1(x):
 def _hidden_row(act, n, W, c, out):
     """out = tanh((c + v @ W) / 2) for the binary v whose active units are act[:n] (the sum of
     the rows of W they select), in float32."""
-    nh = W.shape[1]
-    for q in range(nh):
+    for q in range(W.shape[1]):
         out[q] = c[q]
-    g = 0
-    while g + 4 <= n:
-        a, b, d, e = act[g], act[g + 1], act[g + 2], act[g + 3]
-        for q in range(nh):
-            out[q] += (W[a, q] + W[b, q]) + (W[d, q] + W[e, q])
-        g += 4
-    while g < n:
-        a = act[g]
-        for q in range(nh):
-            out[q] += W[a, q]
-        g += 1
-    for q in range(nh):
+    _sum_rows(W, act, n, out)
+    for q in range(W.shape[1]):
         out[q] = _tanh1(out[q] * np.float32(0.5))
 
 
@@ -601,10 +583,10 @@ def _fit_units(
     threads: int = 1,
     on_trained: Callable[[int, RBM], None] | None = None,
 ) -> list[RBM]:
-    """:func:`fit_batched` on ``S`` RBMs of ``nv`` visible units, RBM i's samples ``data(i)``
-    (:data:`UnitData`), called in the thread that trains it, as are its initial weights drawn
-    (RBMs at a time prepare their data at a time); ``on_trained(i, rbm)`` as each is done, in
-    that thread."""
+    """:func:`fit_batched` on ``S`` RBMs of ``nv`` visible units, RBM i on the samples
+    ``data(i)`` (:data:`UnitData`). Its data are prepared and its initial weights drawn in the
+    thread that trains it, so RBMs trained at a time are also prepared at a time;
+    ``on_trained(i, rbm)`` as each is done, in that thread."""
     threads = min(check_positive_int("threads", threads), S)
     nh, bs, k = n_hidden, params.batch_size, params.cd_steps
     f32 = np.float32
