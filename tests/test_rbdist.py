@@ -11,6 +11,7 @@ import pytest
 from perturb_robot.domains import FireTask
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.learning import prql_rbdist
+from perturb_robot.learning.evaluation import sample_transitions
 from perturb_robot.learning.prql import prql
 from perturb_robot.learning.rbdist import (
     FEW_HIDDEN,
@@ -21,6 +22,8 @@ from perturb_robot.learning.rbdist import (
     _hidden_row,
     _sfc64_fill,
     _sigmoid,
+    _unit_error32,
+    _unit_lists,
     fit_batched,
     rbdist_errors,
     reconstruction_errors,
@@ -260,6 +263,21 @@ def test_reconstruction_error_of_binary_data_is_the_dense_one(sources):
     soft = data * 0.9  # not binary: the dense path
     dense = np.mean(np.sum((rbm.visible_probs(rbm.hidden_probs(soft)) - soft) ** 2, axis=1))
     assert rbm.reconstruction_error(soft) == pytest.approx(dense, rel=1e-12)
+
+
+def test_float32_scores_in_blocks_as_all_at_once(sources):
+    """Rows in blocks (7 at most, 100 at most: not 100, 100, 100 and 1 but four of 76 or fewer;
+    all at once) give the float32 error of the dense rows, whichever the block."""
+    rbm = train_source_rbms(sources[:1], 300, 8, seed=4)[0]
+    target = FireTask(7, 3)
+    sample = sample_transitions(target, 301, start="task", horizon=30, seed=2)
+    act, cnt = _unit_lists(target.transition_actives(*sample))
+    dense = transition_data(target, 301, start="task", horizon=30, seed=2).astype(np.float32)
+    p = 0.5 + 0.5 * np.tanh(0.5 * (dense @ rbm.W + rbm.c))
+    want = np.mean(np.sum((0.5 + 0.5 * np.tanh(0.5 * (p @ rbm.W.T + rbm.b)) - dense) ** 2, 1))
+    errors = [_unit_error32(rbm, act, cnt, 4 * 8 * rows) for rows in (7, 100, 301, 10**6)]
+    assert errors == pytest.approx([errors[0]] * 4, rel=1e-12)  # the same sums, in blocks
+    assert errors[0] == pytest.approx(want, rel=1e-5)
 
 
 def test_sources_as_active_units_train_and_score_as_the_dense_rows(sources):

@@ -186,13 +186,29 @@ def _check_width(rbms: list[RBM], nv: int) -> None:
         )
 
 
-def _unit_error32(rbm: RBM, act: np.ndarray, cnt: np.ndarray) -> float:
+#: Bytes of hidden probabilities a float32 score holds at a time: the rows scored in blocks that
+#: stay in a core's L2 (measured: 2 threads scoring 4 grid RBMs 35.6 → 32.8 ms; the same errors).
+SCORE_BLOCK_BYTES = 1 << 20
+
+
+def _unit_error32(
+    rbm: RBM, act: np.ndarray, cnt: np.ndarray, block_bytes: int = SCORE_BLOCK_BYTES
+) -> float:
     """A float32 RBM's mean reconstruction error of the binary rows whose active units are
-    act[i, :cnt[i]] (the dense rows never built)."""
-    ph = _hidden_probs32(
-        act, cnt, rbm.W, rbm.c, np.empty((act.shape[0], rbm.W.shape[1]), rbm.W.dtype)
-    )
-    return _squared_error32(ph @ rbm.W.T, rbm.b, act, cnt) / act.shape[0]
+    act[i, :cnt[i]] (the dense rows never built), in blocks of rows of as near one size as can
+    be (never a last block of one row: BLAS takes another path, rounded otherwise, for one)."""
+    n, (nv, nh) = act.shape[0], rbm.W.shape
+    blocks = -(-n // max(1, min(n, block_bytes // (4 * nh))))
+    rows = -(-n // blocks)
+    ph, x = np.empty((rows, nh), np.float32), np.empty((rows, nv), np.float32)
+    total = 0.0
+    for s in range(0, n, rows):
+        e = min(s + rows, n)
+        h, v = ph[: e - s], x[: e - s]
+        _hidden_probs32(act[s:e], cnt[s:e], rbm.W, rbm.c, h)
+        np.matmul(h, rbm.W.T, out=v)
+        total = _squared_error32(v, rbm.b, act[s:e], cnt[s:e], total)
+    return total / n
 
 
 def _half_sigmoid(t: np.ndarray) -> np.ndarray:
@@ -414,12 +430,11 @@ def _hidden_probs32(act, cnt, W, c, out):
 
 
 @njit_vector
-def _squared_error32(x, b, act, cnt):
-    """Σ_i Σ_j (σ(x_ij + b_j) − v_ij)² for the binary rows v_i given as active-unit lists, the
-    squares summed in float64 (``x`` overwritten)."""
+def _squared_error32(x, b, act, cnt, total):
+    """``total`` + Σ_i Σ_j (σ(x_ij + b_j) − v_ij)² for the binary rows v_i given as active-unit
+    lists, the squares summed in float64, row by row (``x`` overwritten)."""
     half = np.float32(0.5)
     one = np.float32(1.0)
-    total = 0.0
     for i in range(x.shape[0]):
         for j in range(x.shape[1]):
             x[i, j] = half + half * _tanh1(half * (x[i, j] + b[j]))
