@@ -36,7 +36,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from numba.cpython.unsafe.numbers import trailing_zeros
 from threadpoolctl import threadpool_limits
 
 from perturb_robot._jit import njit, njit_fma, njit_vector
@@ -396,26 +395,33 @@ def _sample_row(t, raw, base, value, out):
 
 
 @njit_vector
-def _visible_row(x, b, raw, base, act):
-    """The visible sample of one chain step from x = (h / 2) @ Wᵀ: t = tanh(x + b / 2) (in
-    place), a unit on where 2u − 1 < t; its active units into ``act``, their count returned
-    (the units on gathered as bits of 64-bit words, then read off lowest first)."""
+def _visible_rows(X, m, b, raw, base, act, cnt, hb, on):
+    """The visible samples of one chain step from X[:m] = (h / 2) @ Wᵀ: t = tanh(x + b / 2)
+    (in place), a unit on where 2u − 1 < t for the uniforms u of raw[base:] (row after row);
+    each row's active units into ``act``, their counts into ``cnt``. The minibatch's rows are
+    one contiguous block, taken as one flat loop with unsigned indices (numba then adds no
+    negative-index check, and the loops vectorise without a remainder per row); ``hb``, ``on``:
+    work space."""
+    nv = X.shape[1]
     half = np.float32(0.5)
-    nv = x.shape[0]
     for j in range(nv):
-        x[j] = _tanh1(x[j] + half * b[j])
-    n = 0
-    for j0 in range(0, nv, 64):
-        word = np.uint64(0)
-        for j in range(j0, min(j0 + 64, nv)):
-            u = np.float32(raw[base + j] >> np.uint32(8))
-            on = u * np.float32(2.0**-23) - np.float32(1.0) < x[j]
-            word |= np.uint64(on) << np.uint64(j - j0)
-        while word != 0:
-            act[n] = j0 + trailing_zeros(word)  # type: ignore[call-arg]
-            n += 1
-            word &= word - np.uint64(1)
-    return n
+        hb[j] = half * b[j]
+    for r in range(m):
+        row = X[r]
+        for j in range(nv):
+            row[j] = row[j] + hb[j]
+    x, n_all, u0 = X.ravel(), np.uint64(m * nv), np.uint64(base)
+    for i in range(n_all):
+        x[i] = _tanh1(x[i])
+    for i in range(n_all):
+        u = np.float32(raw[u0 + i] >> np.uint32(8))
+        on[i] = u * np.float32(2.0**-23) - np.float32(1.0) < x[i]
+    for r in range(m):
+        a, r0, n = act[r], np.uint64(r * nv), 0
+        for j in range(nv):
+            a[n] = j
+            n += on[r0 + np.uint64(j)]
+        cnt[r] = n
 
 
 @njit_vector
@@ -494,7 +500,7 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
     SFC64 state ``st``, or else the words ``pre`` drawn for the epoch), h₀, the chain, the
     momentum update. Hidden units as t = tanh(x / 2) and h / 2, so that (h / 2) @ Wᵀ is x / 2
     of the visible units (:func:`_sample_row`); that product on BLAS."""
-    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg, dsum, acc = work
+    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg, dsum, acc, hb, on = work
     n = order.shape[0]
     nv, nh = W.shape
     half = np.float32(0.5)
@@ -520,8 +526,7 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
                 _few_hidden_product(H, W, m, PV)
             else:
                 np.dot(H[:m], W.T, PV[:m])
-            for r in range(m):
-                cnt[r] = _visible_row(PV[r], b, raw, p + r * nv, act[r])  # v, as active units
+            _visible_rows(PV, m, b, raw, p, act, cnt, hb, on)  # v, as active units
             p += m * nv
             for r in range(m):
                 _hidden_row(act[r], cnt[r], W, c, T[r])
@@ -624,7 +629,8 @@ def _fit_units(
             np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
             *(np.empty((nv, bs + 4), dtype=np.int64) for _ in range(2)),
             *(np.empty(nv, dtype=np.int64) for _ in range(2)),
-            np.empty(nh, f32), np.empty(nh, f32),
+            np.empty(nh, f32), np.empty(nh, f32), np.empty(nv, f32),
+            np.empty(bs * nv, dtype=np.uint8),
         )  # fmt: skip
         sfc = isinstance(r.bit_generator, np.random.SFC64)
         state, pre = np.empty(4, dtype=np.uint64), np.empty(0, dtype=np.uint32)
