@@ -807,9 +807,8 @@ class _EarlyPRQL:
 
     def __init__(self, errors: np.ndarray, seeded: Callable[[int], PRQLResult]) -> None:
         self._errors, self._seeded = errors, seeded
-        self._lock, self._scored = threading.Lock(), list[int]()
-        self._guess, self._thread = -1, threading.Thread(target=self._run, daemon=True)
-        self._started = False
+        self._lock, self._scored, self._guess = threading.Lock(), list[int](), -1
+        self._thread: threading.Thread | None = None  # the early run, once started
         self._out: list[PRQLResult | BaseException] = []
 
     def scored(self, i: int) -> None:
@@ -819,7 +818,7 @@ class _EarlyPRQL:
             if len(self._scored) != len(self._errors) - 1:
                 return
             self._guess = min(self._scored, key=lambda j: (self._errors[j], j))  # np.argmin's
-        self._started = True
+        self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
@@ -830,7 +829,7 @@ class _EarlyPRQL:
 
     def result(self, chosen: int) -> PRQLResult:
         """PRQL seeded with source ``chosen``: the early run if it guessed right."""
-        if not self._started:
+        if self._thread is None:
             return self._seeded(chosen)
         if self._guess != chosen:
             out = self._seeded(chosen)
