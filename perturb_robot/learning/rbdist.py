@@ -395,21 +395,19 @@ def _sample_row(t, raw, base, value, out):
 
 
 @njit_vector
-def _visible_rows(X, m, b, raw, base, act, cnt, hb, on):
+def _visible_rows(X, m, b, raw, base, act, cnt, on):
     """The visible samples of one chain step from X[:m] = (h / 2) @ Wᵀ: t = tanh(x + b / 2)
     (in place), a unit on where 2u − 1 < t for the uniforms u of raw[base:] (row after row);
     each row's active units into ``act``, their counts into ``cnt``. The minibatch's rows are
     one contiguous block, taken as one flat loop with unsigned indices (numba then adds no
-    negative-index check, and the loops vectorise without a remainder per row); ``hb``, ``on``:
-    work space."""
+    negative-index check, and the loops vectorise without a remainder per row); ``on``: work
+    space."""
     nv = X.shape[1]
     half = np.float32(0.5)
-    for j in range(nv):
-        hb[j] = half * b[j]
     for r in range(m):
         row = X[r]
         for j in range(nv):
-            row[j] = row[j] + hb[j]
+            row[j] += half * b[j]
     x, n_all, u0 = X.ravel(), np.uint64(m * nv), np.uint64(base)
     for i in range(n_all):
         x[i] = _tanh1(x[i])
@@ -500,7 +498,7 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
     SFC64 state ``st``, or else the words ``pre`` drawn for the epoch), h₀, the chain, the
     momentum update. Hidden units as t = tanh(x / 2) and h / 2, so that (h / 2) @ Wᵀ is x / 2
     of the visible units (:func:`_sample_row`); that product on BLAS."""
-    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg, dsum, acc, hb, on = work
+    raw, T0, T, H, PV, act, cnt, pos, neg, n_pos, n_neg, dsum, acc, on = work
     n = order.shape[0]
     nv, nh = W.shape
     half = np.float32(0.5)
@@ -526,7 +524,7 @@ def _fit_epoch(order, st, pre, act0, cnt0, W, b, c, vW, vb, vc, k, bs, mom, lr, 
                 _few_hidden_product(H, W, m, PV)
             else:
                 np.dot(H[:m], W.T, PV[:m])
-            _visible_rows(PV, m, b, raw, p, act, cnt, hb, on)  # v, as active units
+            _visible_rows(PV, m, b, raw, p, act, cnt, on)  # v, as active units
             p += m * nv
             for r in range(m):
                 _hidden_row(act[r], cnt[r], W, c, T[r])
@@ -629,8 +627,7 @@ def _fit_units(
             np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
             *(np.empty((nv, bs + 4), dtype=np.int64) for _ in range(2)),
             *(np.empty(nv, dtype=np.int64) for _ in range(2)),
-            np.empty(nh, f32), np.empty(nh, f32), np.empty(nv, f32),
-            np.empty(bs * nv, dtype=np.uint8),
+            np.empty(nh, f32), np.empty(nh, f32), np.empty(bs * nv, dtype=np.uint8),
         )  # fmt: skip
         sfc = isinstance(r.bit_generator, np.random.SFC64)
         state, pre = np.empty(4, dtype=np.uint64), np.empty(0, dtype=np.uint32)
@@ -809,7 +806,7 @@ class _EarlyPRQL:
         self._errors, self._seeded = errors, seeded
         self._lock, self._scored, self._guess = threading.Lock(), list[int](), -1
         self._thread: threading.Thread | None = None  # the early run, once started
-        self._out: list[PRQLResult | BaseException] = []
+        self._out: PRQLResult | BaseException | None = None
 
     def scored(self, i: int) -> None:
         """RBM i's error is in: on the last but one, start PRQL with the lowest error so far."""
@@ -823,9 +820,9 @@ class _EarlyPRQL:
 
     def _run(self) -> None:
         try:
-            self._out.append(self._seeded(self._guess))
+            self._out = self._seeded(self._guess)
         except BaseException as exc:  # re-raised by result() if this run is the one kept
-            self._out.append(exc)
+            self._out = exc
 
     def result(self, chosen: int) -> PRQLResult:
         """PRQL seeded with source ``chosen``: the early run if it guessed right."""
@@ -836,9 +833,10 @@ class _EarlyPRQL:
             self._thread.join()
             return out
         self._thread.join()
-        if isinstance(self._out[0], BaseException):
-            raise self._out[0]
-        return self._out[0]
+        if isinstance(self._out, BaseException):
+            raise self._out
+        assert self._out is not None  # the thread ran to its end
+        return self._out
 
 
 def _unit_scorer(target: TeamMDP, sample: tuple) -> Callable[[RBM], float]:
