@@ -43,6 +43,10 @@ ACOUSTIC_MODEL_HELP = (
     "writes), or none for pocketsphinx's own, trained on recorded speech (default: adapted to "
     "the benchmark's tuning voices; hardware/speech/README.md)"
 )
+SECOND_OPINION_HELP = (
+    "moonshine (default): a command that Moonshine tiny-en, listening to the same audio, also "
+    "heard is believed at any confidence; none: pocketsphinx alone, faster"
+)
 
 
 def _partner(text: str) -> str:
@@ -425,7 +429,7 @@ def cmd_session(args: argparse.Namespace) -> int:
     embodiments: list = []
     if getattr(args, "video", None) and args.embodiment != "tabletop":
         raise PerturbRobotError("--video records the MuJoCo table: add --embodiment tabletop")
-    speech = [f for f in ("--vosk-model", "--acoustic-model", "--port")
+    speech = [f for f in ("--vosk-model", "--acoustic-model", "--second-opinion", "--port")
               if getattr(args, f[2:].replace("-", "_"), None) is not None]  # fmt: skip
     if args.io != "hardware" and speech:
         raise PerturbRobotError(
@@ -526,6 +530,7 @@ def _hardware_io(args: argparse.Namespace):
         ADAPTED_MODEL,
         acoustic_model_arg,
         make_recognizer,
+        second_opinion_arg,
     )
     from perturb_robot.hardware.speech.tts import Speaker
 
@@ -533,6 +538,7 @@ def _hardware_io(args: argparse.Namespace):
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
     acoustic = (ADAPTED_MODEL if args.acoustic_model is None
                 else acoustic_model_arg(args.acoustic_model))  # fmt: skip
+    second = True if args.second_opinion is None else second_opinion_arg(args.second_opinion)
     emulator = None
     url = args.port
     if url == "emulator":
@@ -542,7 +548,9 @@ def _hardware_io(args: argparse.Namespace):
         url = emulator.url
     link = BoardLink(url)
     link.open()
-    recognizer = make_recognizer("auto", args.vosk_model, acoustic_model=acoustic)
+    recognizer = make_recognizer(
+        "auto", args.vosk_model, acoustic_model=acoustic, second_opinion=second
+    )
     speaker = Speaker(play=not args.partner)
     if args.partner:
         from perturb_robot.team.partners import make_partner
@@ -711,6 +719,11 @@ def cmd_hear(args: argparse.Namespace) -> int:
 
         acoustic_model_arg(args.acoustic_model)
         argv += ["--acoustic-model", args.acoustic_model]
+    if args.second_opinion is not None:
+        from perturb_robot.hardware.speech.recognizer import second_opinion_arg
+
+        second_opinion_arg(args.second_opinion)
+        argv += ["--second-opinion", args.second_opinion]
     argv += ["--json", args.json] if args.json else []
     return hear_main(argv)
 
@@ -932,6 +945,7 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
     se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
     se.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
+    se.add_argument("--second-opinion", metavar="moonshine|none", help=SECOND_OPINION_HELP)
     se.add_argument(
         "--confirm",
         default="all",
@@ -1022,6 +1036,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
     he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
+    he.add_argument("--second-opinion", metavar="moonshine|none", help=SECOND_OPINION_HELP)
     _result_args(he, plot=False)
     he.set_defaults(func=cmd_hear)
 

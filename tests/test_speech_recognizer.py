@@ -73,26 +73,24 @@ def test_synthesized_nato_commands_are_heard_right(recognizer, text, expected, t
 
 
 @needs_flite
-@pytest.mark.parametrize(
-    "text, expected",
-    [
-        pytest.param(
-            *case,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the adapted model is less sure of flite slt's 'I will wait' (0.48 < "
-                "0.6; the model before flite's commands were said 4 times 0.03, pocketsphinx's "
-                "own 0.72): 55 espeak-ng speakers to 3 flite ones (README, adaptation)",
-            ),
-        )
-        if case[0] == "I will wait"
-        else case
-        for case in REPRESENTATIVE[::3]
-    ],
-)
+@pytest.mark.parametrize("text, expected", REPRESENTATIVE[::3])
 def test_flite_voice_is_heard_too(recognizer, text, expected):
     h = recognizer.recognize(tts.synthesize(text, "flite"))
     assert h.result == expected, h
+
+
+@needs_flite
+def test_flite_slts_i_will_wait_stands_on_the_second_opinion():
+    """The adapted model is less sure of flite slt's "I will wait" (0.48 < 0.6; pocketsphinx's
+    own 0.72): 55 espeak-ng speakers to 3 flite ones (README, adaptation). Moonshine heard the
+    same command, so it is believed; pocketsphinx alone asks again."""
+    audio = tts.synthesize("I will wait", "flite")
+    alone = PocketsphinxRecognizer(second_opinion=False).recognize(audio)
+    assert isinstance(alone.result, SayAgain) and "unsure" in alone.result.reason
+    assert alone.confidence is not None and alone.confidence < 0.6
+    h = PocketsphinxRecognizer().recognize(audio)
+    assert h.result == Command("update", WAIT) and h.second == "i will wait"
+    assert h.confidence == alone.confidence  # the same search, now believed
 
 
 @needs_espeak

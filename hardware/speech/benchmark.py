@@ -47,7 +47,14 @@ from perturb_robot.hardware.speech.commands import (
     say_letter,
 )
 from perturb_robot.hardware.speech.errors import SpeechError
-from perturb_robot.hardware.speech.recognizer import Recognizer, make_recognizer
+from perturb_robot.hardware.speech.recognizer import (
+    SECOND_OPINION_HELP,
+    SECOND_OPINIONS,
+    PocketsphinxRecognizer,
+    Recognizer,
+    make_recognizer,
+    second_opinion_arg,
+)
 
 SPEEDS = (0.8, 1.0, 1.2, 1.4)
 SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
@@ -410,6 +417,7 @@ def _item(it: Item) -> dict:
 
 def _record(it: Item, h) -> dict:
     got = h.command
+    second = getattr(h, "second", None)
     if it.expected is None:
         outcome = "refused" if got is None else "false_accept"
     else:
@@ -419,6 +427,8 @@ def _record(it: Item, h) -> dict:
         "heard": h.text,
         "command": h.result.to_dict(),
         "confidence": h.confidence,
+        "second_opinion": second,
+        "agrees": second is not None and got is not None and parse(second) == got,
         "reason": getattr(h.result, "reason", None),
         "outcome": outcome,
         "latency_ms": round(1000 * h.latency, 2),
@@ -468,13 +478,19 @@ def report(records: list[dict]) -> dict:
     return out
 
 
+def _believed(r: dict, threshold: float) -> bool:
+    """Whether record ``r``'s command stands at ``threshold``: no confidence, or one that
+    reaches it, or a second opinion that heard the same command."""
+    c = r.get("confidence")
+    return c is None or c >= threshold or bool(r.get("agrees"))
+
+
 def apply_threshold(records: list[dict], threshold: float) -> list[dict]:
     """The records of a run made with ``min_confidence=0`` as a run with ``threshold`` would
     have them (the threshold is the recognizer's last check, so this is exact)."""
     out = []
     for r in records:
-        c = r.get("confidence")
-        if r.get("command") is None or c is None or c >= threshold:
+        if r.get("command") is None or _believed(r, threshold):
             out.append(r)
             continue
         outcome = "refused" if r["expected"] is None else "say_again"
@@ -490,7 +506,7 @@ def tune(records: list[dict], target_refused: float = TARGETS["refused"]) -> dic
     cmds = [r for r in records if r["expected"] is not None and "confidence" in r]
 
     def accepted(r, th):
-        return r["command"] is not None and (r["confidence"] is None or r["confidence"] >= th)
+        return r["command"] is not None and _believed(r, th)
 
     rows = []
     for th in np.round(np.arange(0.0, 1.0001, 0.05), 2):
@@ -560,6 +576,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="acoustic parameter files in place of the adapted ones (none: pocketsphinx's own)",
     )
+    p.add_argument(
+        "--second-opinion", choices=SECOND_OPINIONS, default="moonshine", help=SECOND_OPINION_HELP
+    )
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", default=None)
@@ -568,12 +587,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    second = second_opinion_arg(args.second_opinion)
     try:
         if args.ps_option or args.mllr or args.model:
-            from perturb_robot.hardware.speech.recognizer import (
-                ADAPTED_MODEL,
-                PocketsphinxRecognizer,
-            )
+            from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
             options = {}
             for kv in args.ps_option:
@@ -585,12 +602,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 options=options,
                 mllr=args.mllr,
                 model=None if args.model == "none" else (args.model or ADAPTED_MODEL),
+                second_opinion=second,
             )
         else:
-            rec = make_recognizer(args.engine, args.vosk_model)
+            rec = make_recognizer(args.engine, args.vosk_model, second_opinion=second)
         if args.tune:
             rec.min_confidence = 0.0
-        elif args.min_confidence is not None:
+        if isinstance(rec, PocketsphinxRecognizer) and (
+            args.tune or args.min_confidence is not None
+        ):
+            rec.ask_always = True  # records for any threshold: every second opinion awaited
+        if args.min_confidence is not None and not args.tune:
             if not 0.0 <= args.min_confidence <= 1.0:
                 raise InvalidParameterError(
                     f"--min-confidence {args.min_confidence!r}: expected 0 to 1"

@@ -25,6 +25,8 @@ from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, Spee
 from perturb_robot.hardware.speech.recognizer import (
     ADAPTED_MODEL,
     ENGINES,
+    SECOND_OPINION_HELP,
+    SECOND_OPINIONS,
     Recognizer,
     acoustic_model_arg,
     make_recognizer,
@@ -111,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
         "pocketsphinx's own (default: adapted to the benchmark's tuning voices)",
     )
     p.add_argument(
+        "--second-opinion",
+        choices=SECOND_OPINIONS,
+        default="moonshine",
+        help=SECOND_OPINION_HELP,
+    )
+    p.add_argument(
         "--json",
         nargs="?",
         const="-",
@@ -135,7 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RecognizerFallbackWarning)
             recognizer = make_recognizer(
-                engine, args.vosk_model, acoustic_model=args.acoustic_model
+                engine,
+                args.vosk_model,
+                acoustic_model=args.acoustic_model,
+                second_opinion=args.second_opinion == "moonshine",
             )
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)

@@ -93,6 +93,7 @@ class Hypothesis:
     engine: str = ""
     start: float | None = None  # where the utterance began in a listened stream (seconds)
     latency: float = 0.0
+    second: str | None = None  # the second opinion's sentence (pocketsphinx with Moonshine)
 
     @property
     def command(self) -> Command | None:
@@ -108,6 +109,8 @@ class Hypothesis:
             "engine": self.engine,
             "command": self.result.to_dict(),
         }
+        if self.second is not None:
+            d["second_opinion"] = self.second
         if isinstance(self.result, SayAgain):
             d["say_again"] = self.result.reason
         return d
@@ -147,6 +150,8 @@ class Recognizer(ABC):
         self.min_confidence = float(min_confidence)
         self._open = False
         self._busy = 0.0
+        self._chunks: list[np.ndarray] = []
+        self._second: str | None = None  # a second opinion on the last utterance, if asked
 
     def describe(self) -> dict:
         """What a session log records of the recognizer."""
@@ -154,7 +159,6 @@ class Recognizer(ABC):
         if self.fallback_reason:
             out["fallback_reason"] = self.fallback_reason
         return out
-        self._chunks: list[np.ndarray] = []
 
     @abstractmethod
     def _start(self) -> None: ...
@@ -169,13 +173,20 @@ class Recognizer(ABC):
         """Where the words of the last utterance lie (seconds), if the engine tells."""
         return None
 
+    def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
+        """Why ``command``, heard as ``text`` with ``confidence``, is not believed (None: it
+        is): under ``min_confidence``."""
+        if confidence >= self.min_confidence:
+            return None
+        return f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g})"
+
     def start_utterance(self) -> None:
         """Begin an utterance (an unfinished one is dropped)."""
         t = time.perf_counter()
         if self._open:
             self._end()
         self._start()
-        self._open, self._chunks = True, []
+        self._open, self._chunks, self._second = True, [], None
         self._busy = time.perf_counter() - t
 
     def feed(self, chunk: np.ndarray) -> None:
@@ -210,11 +221,9 @@ class Recognizer(ABC):
                     text, f"heard only {text!r}: {missed:.2f} s of the speech matched no word"
                 )
         if isinstance(result, Command) and confidence is not None:
-            if confidence < self.min_confidence:
-                result = SayAgain(
-                    text,
-                    f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g})",
-                )
+            doubt = self._doubt(text, result, confidence)
+            if doubt is not None:
+                result = SayAgain(text, doubt)
         latency = time.perf_counter() - t
         return Hypothesis(
             text,
@@ -225,6 +234,7 @@ class Recognizer(ABC):
             self.engine,
             start,
             latency,
+            self._second,
         )
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
@@ -277,6 +287,8 @@ FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also m
 # the model adapted to the tuning speakers (adapt.py --map): files that replace pocketsphinx's
 ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
 PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
+# with the second opinion: a command it agrees with is believed at any confidence (README)
+PS_MIN_CONFIDENCE_SECOND = 0.75
 
 
 def _log_score(hyp) -> float:
@@ -309,14 +321,24 @@ class PocketsphinxRecognizer(Recognizer):
     the command decoder, set to that mean (blended with the prior for utterances under 1 s),
     searches the same floored audio. The latency after its end (``Hypothesis.latency``) is
     that search and the phone loop over the last 0.5 s. Nothing adapts across utterances, in
-    ``hear`` or in a live session."""
+    ``hear`` or in a live session.
+
+    ``second_opinion`` (default): at the utterance's end, while pocketsphinx searches, Moonshine
+    tiny-en decodes the same audio as it came, restricted to the command language
+    (:class:`~perturb_robot.hardware.speech.moonshine.MoonshineCommands`, in a thread of its own).
+    A command the two agree on is believed at any confidence; otherwise it needs
+    ``min_confidence`` (default :data:`PS_MIN_CONFIDENCE_SECOND`; without the second opinion
+    :data:`PS_MIN_CONFIDENCE`). Its answer is waited for only where it can change the result
+    (a command under ``min_confidence``), or always with ``ask_always`` (the benchmark's records
+    for other thresholds)."""
 
     engine = "pocketsphinx"
 
     def describe(self) -> dict:
         """The base's, and the acoustic model: pocketsphinx's own, or the files replacing it."""
         acoustic = sorted(set(self.acoustic.values())) or "pocketsphinx's own"
-        return {**super().describe(), "acoustic_model": acoustic}
+        second = "moonshine tiny-en" if self.second_opinion is not None else None
+        return {**super().describe(), "acoustic_model": acoustic, "second_opinion": second}
 
     def __init__(
         self,
@@ -329,10 +351,16 @@ class PocketsphinxRecognizer(Recognizer):
         mllr: str | os.PathLike | None = None,
         model: str | os.PathLike | None = ADAPTED_MODEL,
         denoise: bool = True,
+        second_opinion: bool = True,
     ):
-        super().__init__(
-            noise_gate, PS_MIN_CONFIDENCE if min_confidence is None else min_confidence
-        )
+        default = PS_MIN_CONFIDENCE_SECOND if second_opinion else PS_MIN_CONFIDENCE
+        super().__init__(noise_gate, default if min_confidence is None else min_confidence)
+        self.second_opinion = None
+        self.ask_always = False  # wait for the second opinion even where it changes nothing
+        if second_opinion:
+            from perturb_robot.hardware.speech.moonshine import shared
+
+            self.second_opinion = shared()
         self._phone_score: float | None = None
         self.floor_db = floor_db
         self.denoise = bool(denoise)
@@ -473,6 +501,19 @@ class PocketsphinxRecognizer(Recognizer):
         cmn = self._utterance_cmn()
         if not self._floored:
             return "", None
+        if self.second_opinion is None:
+            return self._search(cmn)
+        with self.second_opinion.lock:  # on the other core while pocketsphinx searches
+            key = self.second_opinion.send(self._raw)
+            text, confidence = self._search(cmn)
+            sure = confidence is None or confidence >= self.min_confidence
+            if self.ask_always or (not sure and isinstance(parse(text), Command)):
+                self._second = self.second_opinion.receive(key)
+            # else its answer would change nothing: not waited for (its reply is skipped)
+        return text, confidence
+
+    def _search(self, cmn: np.ndarray) -> tuple[str, float | None]:
+        """The command search over the floored audio, from the utterance's mean ``cmn``."""
         d = self._decoder
         _restart_stream(d)
         d.set_cmn(self._cmn_text(cmn))
@@ -485,6 +526,15 @@ class PocketsphinxRecognizer(Recognizer):
             return (hyp.hypstr if hyp is not None else ""), None
         margin = (_log_score(hyp) / n - self._phone_score) / CONFIDENCE_SCALE
         return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
+
+    def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
+        """The base's rule, but a command the second opinion heard too is believed."""
+        doubt = super()._doubt(text, command, confidence)
+        if doubt is None or self._second is None:
+            return doubt
+        if parse(self._second) == command:
+            return None
+        return f"{doubt[:-1]}; the second opinion heard {self._second!r})"
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
         fps = self._fps
@@ -593,6 +643,22 @@ VOSK_MODEL_HINT = (
 )
 
 
+SECOND_OPINIONS = ("moonshine", "none")
+SECOND_OPINION_HELP = (
+    "moonshine (default): believe a command Moonshine tiny-en also heard at any confidence, "
+    "others from a higher one; none: pocketsphinx alone (faster)"
+)
+
+
+def second_opinion_arg(text: str) -> bool:
+    """``--second-opinion moonshine|none`` as PocketsphinxRecognizer's flag."""
+    if text not in SECOND_OPINIONS:
+        raise InvalidParameterError(
+            f"--second-opinion {text!r}: expected one of {', '.join(SECOND_OPINIONS)}"
+        )
+    return text == "moonshine"
+
+
 def acoustic_model_arg(text: str) -> Path | None:
     """``--acoustic-model DIR|none``: pocketsphinx's parameter files from DIR (as written by
     adapt.py), or ``none`` for pocketsphinx's own model."""
@@ -645,11 +711,13 @@ def make_recognizer(
     *,
     letters: str = "both",
     acoustic_model: str | os.PathLike | None = ADAPTED_MODEL,
+    second_opinion: bool = True,
 ) -> Recognizer:
     """The recognizer for ``engine``: "pocketsphinx", "vosk" (model from ``vosk_model`` or
     ``$VOSK_MODEL_PATH``) or "auto" (vosk when a model is configured, else pocketsphinx).
     pocketsphinx loads ``acoustic_model`` (default: adapted to the benchmark's tuning speakers;
-    None: pocketsphinx's own, trained on recorded speech).
+    None: pocketsphinx's own, trained on recorded speech) and asks Moonshine for a second
+    opinion unless ``second_opinion`` is False.
 
     vosk asked for by name and not usable (no model configured, a missing or broken directory,
     not an English model, vosk not installed) raises
@@ -666,7 +734,9 @@ def make_recognizer(
         )
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
-        return PocketsphinxRecognizer(letters=letters, model=acoustic_model)
+        return PocketsphinxRecognizer(
+            letters=letters, model=acoustic_model, second_opinion=second_opinion
+        )
     if model is None:
         raise RecognizerError(
             f"--engine vosk needs a vosk model directory, none given: {VOSK_MODEL_HINT}"
@@ -679,6 +749,8 @@ def make_recognizer(
         reason = str(e)
     message = f"{reason}; falling back to pocketsphinx"
     warnings.warn(message, RecognizerFallbackWarning, stacklevel=2)
-    recognizer = PocketsphinxRecognizer(letters=letters, model=acoustic_model)
+    recognizer = PocketsphinxRecognizer(
+        letters=letters, model=acoustic_model, second_opinion=second_opinion
+    )
     recognizer.fallback_reason = message
     return recognizer
