@@ -45,7 +45,7 @@ ACOUSTIC_MODEL_HELP = (
 )
 SECOND_OPINION_HELP = (
     "moonshine (default): a command that Moonshine tiny-en, listening to the same audio, also "
-    "heard is believed at any confidence; none: pocketsphinx alone, faster"
+    "heard is believed at any confidence, others from 0.7; none: pocketsphinx alone, from 0.6"
 )
 
 

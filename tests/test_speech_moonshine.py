@@ -84,8 +84,42 @@ def test_silence_decodes_to_some_sentence_or_none_without_error():
 
 
 def test_a_folder_without_the_model_is_refused_in_one_line(tmp_path):
+    with pytest.raises(RecognizerError, match=r"has no encoder_model\.ort.*--second-opinion none"):
+        moonshine.MoonshineCommands(tmp_path)
+    (tmp_path / "encoder_model.ort").write_bytes(b"not a model")
+    (tmp_path / "decoder_model_merged.ort").write_bytes(b"not a model")
+    (tmp_path / "tokenizer.bin").write_bytes(b"")
     with pytest.raises(RecognizerError, match="moonshine model"):
         moonshine.MoonshineCommands(tmp_path)
+
+
+def test_a_fire_letter_is_written_upper_case_only():
+    """A lower-case "a" is the article: "I will take a nap" is no "I will take A"."""
+    d = _decoder()
+    assert d._spellings("a") == {d._tokenize(" A")} and d._spellings("i") == {d._tokenize(" I")}
+    assert d._spellings("bravo") == {d._tokenize(" bravo"), d._tokenize(" Bravo")}
+
+
+def test_the_worker_drops_unread_replies_and_is_replaced_when_it_stops(monkeypatch):
+    worker = moonshine.shared()
+    assert moonshine.shared() is worker and worker.alive
+    blip = np.zeros(1600, np.int16)
+    keys = [worker.send(blip) for _ in range(30)]  # nobody waits for these
+    assert worker.receive(keys[-1]) == moonshine.MoonshineCommands().decode(blip)
+    last = worker.send(blip)  # reads and drops whatever came back unasked
+    assert worker._buffer == b"" or b"\n" not in worker._buffer
+    worker.receive(last)
+    monkeypatch.setattr(moonshine.os, "getpid", lambda: -1)  # as in a forked child
+    child = moonshine.shared()
+    assert child is not worker and child.alive
+    monkeypatch.undo()
+    child._proc.kill()
+    child._proc.wait()
+    with pytest.raises(RecognizerError, match=r"stopped.*--second-opinion none"):
+        child.receive(child.send(blip))
+    fresh = moonshine.shared()
+    assert fresh is not child and fresh.alive
+    worker.close()
 
 
 def test_a_command_the_second_opinion_heard_too_is_believed_at_any_confidence():
@@ -109,7 +143,7 @@ def test_a_command_the_second_opinion_heard_too_is_believed_at_any_confidence():
     assert why is not None and "second opinion heard 'you take delta'" in why
     assert rec._doubt("you take bravo", cmd, 0.8) is None  # sure enough alone
     alone = PocketsphinxRecognizer(second_opinion=False)
-    assert alone.min_confidence == PS_MIN_CONFIDENCE and alone.second_opinion is None
+    assert alone.min_confidence == PS_MIN_CONFIDENCE and alone.second_opinion is False
     assert alone.describe()["second_opinion"] is None
 
 
@@ -140,6 +174,21 @@ def test_the_benchmark_re_thresholds_with_the_agreement():
     assert rows[0.95]["right"] == 1.0
 
 
+@needs_espeak
+def test_hear_writes_the_second_opinion_where_it_was_asked(tmp_path):
+    from perturb_robot.hardware.speech import hear
+    from perturb_robot.hardware.speech.audio import write_wav
+    from perturb_robot.hardware.speech.recognizer import PocketsphinxRecognizer
+
+    path = write_wav(tmp_path / "a.wav", tts.synthesize("you take bravo", "espeak-ng"))
+    rec = PocketsphinxRecognizer()
+    rec.ask_always = True
+    (entry,) = hear.hear_files([path], recognizer=rec)
+    assert parse(entry["second_opinion"]) == parse("you take bravo")
+    (alone,) = hear.hear_files([path], recognizer=PocketsphinxRecognizer(second_opinion=False))
+    assert "second_opinion" not in alone
+
+
 def test_a_bad_second_opinion_is_refused_in_one_line():
     from perturb_robot.hardware.speech.recognizer import second_opinion_arg
 
@@ -147,6 +196,7 @@ def test_a_bad_second_opinion_is_refused_in_one_line():
         second_opinion_arg("whisper")
     assert second_opinion_arg("none") is False and second_opinion_arg("moonshine") is True
     for argv in (["hear", "x.wav", "--second-opinion", "whisper"],
+                 ["hear", "x.wav", "--engine", "vosk", "--second-opinion", "none"],
                  ["session", "--second-opinion", "none"]):  # fmt: skip
         p = subprocess.run(
             [sys.executable, "-m", "perturb_robot.cli", *argv], capture_output=True, text=True

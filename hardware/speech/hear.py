@@ -2,11 +2,13 @@
 set-up and for tests.
 
     python -m perturb_robot.hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
-                                   [--vosk-model DIR] [--json [PATH]]
+        [--vosk-model DIR] [--acoustic-model DIR|none] [--second-opinion moonshine|none]
+        [--json [PATH]]
 
 Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
-"suggest|update|accept|reject", "human": "A-E|WAIT|null", "robot": "A-E|WAIT|null"}}``, with
-``"command": null`` when the robot would say "say again".
+"suggest|update|accept|reject", "human": "A-E|WAIT|null", "robot": "A-E|WAIT|null"},
+"confidence": ...}``, with the say-again's reason (``"say_again"``) when the robot would say
+"say again", and the second opinion's sentence (``"second_opinion"``) where it was asked.
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ def hear_files(
         h = rec.recognize(source.samples)
         entry = {"file": str(path), "text": h.text, "command": h.result.to_dict(),
                  "confidence": h.confidence}  # fmt: skip
+        if h.second is not None:
+            entry["second_opinion"] = h.second
         if isinstance(h.result, SayAgain):
             entry["say_again"] = h.result.reason  # why: a microphone check needs it
         out.append(entry)
@@ -115,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--second-opinion",
         choices=SECOND_OPINIONS,
-        default="moonshine",
+        default=None,
         help=SECOND_OPINION_HELP,
     )
     p.add_argument(
@@ -138,6 +142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"hear: {e}", file=sys.stderr)
             return 2
     engine = args.engine or "auto"
+    if engine == "vosk" and args.second_opinion is not None:
+        print("hear: --second-opinion is pocketsphinx's: leave it out with --engine vosk",
+              file=sys.stderr)  # fmt: skip
+        return 2
     try:
         sources = read_wavs(args.files)  # a bad file costs no model loading
         with warnings.catch_warnings(record=True) as caught:
@@ -146,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 engine,
                 args.vosk_model,
                 acoustic_model=args.acoustic_model,
-                second_opinion=args.second_opinion == "moonshine",
+                second_opinion=args.second_opinion != "none",
             )
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)

@@ -7,14 +7,15 @@ sentences), so its answer is always a command: a beam search over those continua
 hypotheses a step), each finished sentence scored by its log-probability per token (a length
 bias otherwise favours "okay" and "no"); the search stops when no hypothesis left scores as well
 per token as the best finished one. Words are written as the model writes them: with a
-leading space, lower-case or capitalized, a single letter also upper-case, "I" for "i" and
+leading space, lower-case or capitalized, a fire letter upper-case only, "I" for "i" and
 "I'll" for "i will"; a sentence may end with a full stop.
 
 It is a second opinion, not an engine of its own: alone it hears the synthetic voices worse than
-the adapted pocketsphinx model (the tuning folds, no threshold: 45.7 / 53.0 % of commands right
-against 73.3 / 73.3 %), but where the two agree they are rarely wrong (of 105 / 107 agreements
-3 / 1 wrong commands and 4 / 5 non-commands; ``hardware/speech/README.md``). The weights are the tiny-en files that moonshine-voice 0.1.0
-ships in its wheel (later releases download them); :func:`model_dir` finds them.
+the adapted pocketsphinx model (the tuning folds, no threshold: 49.6 / 55.6 % of commands right
+against 73.3 / 73.3 %), but where the two agree they are rarely wrong (of 115 / 110 agreements
+4 / 0 wrong commands and 4 / 4 non-commands; ``hardware/speech/README.md``). The weights are
+the tiny-en files that moonshine-voice 0.1.0 ships in its wheel (later releases download them);
+:func:`model_dir` finds them.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import select
 import struct
 import subprocess
 import sys
@@ -35,7 +37,10 @@ from perturb_robot.hardware.speech.commands import FORMS, RULES, Alt, Opt, Ref, 
 from perturb_robot.hardware.speech.errors import RecognizerError
 
 MODEL_FILES = ("encoder_model.ort", "decoder_model_merged.ort", "tokenizer.bin")
-MOONSHINE_HINT = "pip install 'moonshine-voice==0.1.0' onnxruntime (0.1.0 carries the weights)"
+MOONSHINE_HINT = (
+    "pip install 'moonshine-voice==0.1.0' onnxruntime (0.1.0 carries the weights), "
+    "or --second-opinion none for pocketsphinx alone"
+)
 BEAM = 3  # hypotheses kept per decoder step (tuning half: 2, 3, 4 and 8 tried)
 MAX_TOKENS = 40  # the longest sentence is 20 tokens with its end
 BOS, EOS = 1, 2  # the decoder's start and end tokens
@@ -49,12 +54,14 @@ def model_dir() -> Path:
     spec = importlib.util.find_spec("moonshine_voice")
     if spec is None or not spec.submodule_search_locations:
         raise RecognizerError(f"moonshine-voice is not installed: {MOONSHINE_HINT}")
-    folder = Path(next(iter(spec.submodule_search_locations))) / "assets" / "tiny-en"
+    return _check_folder(Path(next(iter(spec.submodule_search_locations))) / "assets" / "tiny-en")
+
+
+def _check_folder(folder: Path) -> Path:
     missing = [f for f in MODEL_FILES if not (folder / f).is_file()]
     if missing:
         raise RecognizerError(
-            f"moonshine-voice at {folder.parent.parent} has no tiny-en {', '.join(missing)}: "
-            f"{MOONSHINE_HINT}"
+            f"moonshine model folder {str(folder)!r} has no {', '.join(missing)}: {MOONSHINE_HINT}"
         )
     return folder
 
@@ -110,7 +117,7 @@ class MoonshineCommands:
             import onnxruntime as ort
         except ImportError as e:
             raise RecognizerError(f"onnxruntime is missing ({e}): {MOONSHINE_HINT}") from e
-        self.folder = Path(folder) if folder is not None else model_dir()
+        self.folder = _check_folder(Path(folder)) if folder is not None else model_dir()
         self.beam = beam
         options = ort.SessionOptions()
         options.intra_op_num_threads = options.inter_op_num_threads = 1
@@ -137,9 +144,10 @@ class MoonshineCommands:
         return tuple(out)
 
     def _spellings(self, word: str) -> set[tuple[int, ...]]:
-        forms = {"I"} if word == "i" else {word, word.capitalize()}
-        if len(word) == 1 and word != "i":
-            forms.add(word.upper())
+        if len(word) == 1:  # "I"; a fire letter upper-case only ("take a nap" is no fire A)
+            forms = {word.upper()}
+        else:
+            forms = {word, word.capitalize()}
         return {self._tokenize(" " + f) for f in forms}
 
     def _next(self, node: dict) -> list:
@@ -259,7 +267,8 @@ class MoonshineProcess:
     """:class:`MoonshineCommands` in a process of its own, so that it runs beside pocketsphinx
     without sharing the interpreter lock (in a thread the two took as long as both in turn:
     each decoder step waited for the lock). :meth:`send` an utterance, then :meth:`receive`
-    its words; ``lock`` keeps one caller's pair together."""
+    its words, or leave them: replies nobody waits for are read and dropped at the next
+    :meth:`send`. ``lock`` keeps one caller's pair together."""
 
     def __init__(self, beam: int = BEAM) -> None:
         self._proc = subprocess.Popen(
@@ -267,36 +276,58 @@ class MoonshineProcess:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
+            bufsize=0,
         )
         self.lock = threading.Lock()
         self._sent = 0
-        reply = self._recv()
-        if "error" in reply:
-            raise RecognizerError(reply["error"])
+        self._buffer = b""
+        reply = self._recv(block=True)
+        if reply is None or "error" in reply:
+            raise RecognizerError(reply["error"] if reply else "the moonshine process stopped")
 
-    def _recv(self) -> dict:
+    @property
+    def alive(self) -> bool:
+        return self._proc.poll() is None
+
+    def _stopped(self, why: object = None) -> RecognizerError:
+        code = self._proc.poll()
+        detail = f"exit {code}" if why is None else f"{why}; exit {code}"
+        return RecognizerError(f"the moonshine process stopped ({detail}): {MOONSHINE_HINT}")
+
+    def _recv(self, block: bool) -> dict | None:
+        """The next reply line (None: none has come, when not ``block``)."""
         assert self._proc.stdout is not None
-        line = self._proc.stdout.readline()
-        if not line:
-            raise RecognizerError(f"the moonshine process stopped (exit {self._proc.poll()})")
+        fd = self._proc.stdout.fileno()
+        while b"\n" not in self._buffer:
+            if not block and not select.select([fd], [], [], 0)[0]:
+                return None
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                raise self._stopped()
+            self._buffer += chunk
+        line, self._buffer = self._buffer.split(b"\n", 1)
         return json.loads(line)
 
     def send(self, audio: np.ndarray) -> int:
         """Start decoding ``audio`` (16 kHz int16); returns the key to :meth:`receive` with."""
         assert self._proc.stdin is not None
+        while self._recv(block=False) is not None:  # answers nobody waited for
+            pass
         a = np.ascontiguousarray(audio, dtype="<i2")
         self._sent += 1
+        data = memoryview(struct.pack("<QI", self._sent, len(a)) + a.tobytes())
         try:
-            self._proc.stdin.write(struct.pack("<QI", self._sent, len(a)) + a.tobytes())
-            self._proc.stdin.flush()
+            while data:
+                data = data[self._proc.stdin.write(data) or 0 :]
         except OSError as e:
-            raise RecognizerError(f"the moonshine process stopped ({e})") from e
+            raise self._stopped(e) from e
         return self._sent
 
     def receive(self, key: int) -> str:
         """The words for request ``key`` (replies to earlier, abandoned requests skipped)."""
         while True:
-            reply = self._recv()
+            reply = self._recv(block=True)
+            assert reply is not None
             if reply.get("key") == key:
                 if "error" in reply:
                     raise RecognizerError(reply["error"])
@@ -313,11 +344,12 @@ _SHARED_LOCK = threading.Lock()
 
 
 def shared() -> MoonshineProcess:
-    """One worker per process, shared by its recognizers (a forked child gets its own: the
-    parent's pipes are not its to use)."""
+    """One worker per process, shared by its recognizers, who ask for it at each use: a forked
+    child gets its own (the parent's pipes are not its to use), and a worker that stopped is
+    replaced."""
     pid = os.getpid()
     with _SHARED_LOCK:
-        if pid not in _SHARED:
+        if pid not in _SHARED or not _SHARED[pid].alive:  # a stopped worker is started again
             _SHARED.clear()
             _SHARED[pid] = MoonshineProcess()
         return _SHARED[pid]

@@ -205,8 +205,10 @@ class Recognizer(ABC):
         if not self._open:
             self.start_utterance()
         t = time.perf_counter()
-        text, confidence = self._end()
-        self._open = False
+        try:
+            text, confidence = self._end()
+        finally:  # closed even if the engine failed: the next utterance starts afresh
+            self._open = False
         audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
         self._chunks = []
         result = parse(text)
@@ -288,7 +290,7 @@ FLOOR_LOOKAHEAD = 5  # blocks of audio after a block that its floor level also m
 ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
 PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
 # with the second opinion: a command it agrees with is believed at any confidence (README)
-PS_MIN_CONFIDENCE_SECOND = 0.75
+PS_MIN_CONFIDENCE_SECOND = 0.7
 
 
 def _log_score(hyp) -> float:
@@ -325,7 +327,8 @@ class PocketsphinxRecognizer(Recognizer):
 
     ``second_opinion`` (default): at the utterance's end, while pocketsphinx searches, Moonshine
     tiny-en decodes the same audio as it came, restricted to the command language
-    (:class:`~perturb_robot.hardware.speech.moonshine.MoonshineCommands`, in a thread of its own).
+    (:class:`~perturb_robot.hardware.speech.moonshine.MoonshineCommands`, in a worker process:
+    :func:`~perturb_robot.hardware.speech.moonshine.shared`).
     A command the two agree on is believed at any confidence; otherwise it needs
     ``min_confidence`` (default :data:`PS_MIN_CONFIDENCE_SECOND`; without the second opinion
     :data:`PS_MIN_CONFIDENCE`). Its answer is waited for only where it can change the result
@@ -337,7 +340,7 @@ class PocketsphinxRecognizer(Recognizer):
     def describe(self) -> dict:
         """The base's, and the acoustic model: pocketsphinx's own, or the files replacing it."""
         acoustic = sorted(set(self.acoustic.values())) or "pocketsphinx's own"
-        second = "moonshine tiny-en" if self.second_opinion is not None else None
+        second = "moonshine tiny-en" if self.second_opinion else None
         return {**super().describe(), "acoustic_model": acoustic, "second_opinion": second}
 
     def __init__(
@@ -355,12 +358,12 @@ class PocketsphinxRecognizer(Recognizer):
     ):
         default = PS_MIN_CONFIDENCE_SECOND if second_opinion else PS_MIN_CONFIDENCE
         super().__init__(noise_gate, default if min_confidence is None else min_confidence)
-        self.second_opinion = None
+        self.second_opinion = bool(second_opinion)
         self.ask_always = False  # wait for the second opinion even where it changes nothing
-        if second_opinion:
+        if self.second_opinion:
             from perturb_robot.hardware.speech.moonshine import shared
 
-            self.second_opinion = shared()
+            shared()  # started now: a missing model is refused before any audio
         self._phone_score: float | None = None
         self.floor_db = floor_db
         self.denoise = bool(denoise)
@@ -501,15 +504,18 @@ class PocketsphinxRecognizer(Recognizer):
         cmn = self._utterance_cmn()
         if not self._floored:
             return "", None
-        if self.second_opinion is None:
+        if not self.second_opinion:
             return self._search(cmn)
-        with self.second_opinion.lock:  # on the other core while pocketsphinx searches
-            key = self.second_opinion.send(self._raw)
+        from perturb_robot.hardware.speech.moonshine import shared
+
+        worker = shared()  # this process's (a forked child's own; restarted if it stopped)
+        with worker.lock:  # on the other core while pocketsphinx searches
+            key = worker.send(self._raw)
             text, confidence = self._search(cmn)
             sure = confidence is None or confidence >= self.min_confidence
             if self.ask_always or (not sure and isinstance(parse(text), Command)):
-                self._second = self.second_opinion.receive(key)
-            # else its answer would change nothing: not waited for (its reply is skipped)
+                self._second = worker.receive(key)
+            # else its answer would change nothing: not waited for (dropped at the next send)
         return text, confidence
 
     def _search(self, cmn: np.ndarray) -> tuple[str, float | None]:
@@ -646,7 +652,7 @@ VOSK_MODEL_HINT = (
 SECOND_OPINIONS = ("moonshine", "none")
 SECOND_OPINION_HELP = (
     "moonshine (default): believe a command Moonshine tiny-en also heard at any confidence, "
-    "others from a higher one; none: pocketsphinx alone (faster)"
+    "others from 0.7; none: pocketsphinx alone, others from 0.6 (a little faster)"
 )
 
 
