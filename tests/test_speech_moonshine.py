@@ -3,6 +3,7 @@ speech, and how pocketsphinx's result uses it."""
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 
@@ -25,13 +26,9 @@ needs_espeak = pytest.mark.skipif(
 )
 
 
-_DECODER: list = []
-
-
+@functools.cache
 def _decoder():
-    if not _DECODER:
-        _DECODER.append(moonshine.MoonshineCommands())
-    return _DECODER[0]
+    return moonshine.MoonshineCommands()
 
 
 def _sentences(node: dict, prefix: tuple = ()) -> set[str]:

@@ -416,8 +416,7 @@ def _item(it: Item) -> dict:
 
 
 def _record(it: Item, h) -> dict:
-    got = h.command
-    second = getattr(h, "second", None)
+    got, second = h.command, h.second
     if it.expected is None:
         outcome = "refused" if got is None else "false_accept"
     else:

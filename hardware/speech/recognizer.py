@@ -71,6 +71,7 @@ from perturb_robot.hardware.speech.model_files import (
     check_model_files,
     model_entries,
 )
+from perturb_robot.hardware.speech.moonshine import shared
 
 ENGINES = ("pocketsphinx", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
@@ -361,8 +362,6 @@ class PocketsphinxRecognizer(Recognizer):
         self.second_opinion = bool(second_opinion)
         self.ask_always = False  # wait for the second opinion even where it changes nothing
         if self.second_opinion:
-            from perturb_robot.hardware.speech.moonshine import shared
-
             shared()  # started now: a missing model is refused before any audio
         self._phone_score: float | None = None
         self.floor_db = floor_db
@@ -506,8 +505,6 @@ class PocketsphinxRecognizer(Recognizer):
             return "", None
         if not self.second_opinion:
             return self._search(cmn)
-        from perturb_robot.hardware.speech.moonshine import shared
-
         worker = shared()  # this process's (a forked child's own; restarted if it stopped)
         with worker.lock:  # on the other core while pocketsphinx searches
             key = worker.send(self._raw)
