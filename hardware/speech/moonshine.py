@@ -190,25 +190,27 @@ class MoonshineCommands:
         empty = np.zeros((0, HEADS, 1, HEAD_DIM), np.float32)
         past = {f"past_key_values.{n}.{part}.{kv}": empty for n in range(LAYERS)
                 for part in ("decoder", "encoder") for kv in ("key", "value")}  # fmt: skip
-        cross: dict[int, dict] = {}  # the cross-attention cache, one copy per hypothesis
+        one: dict = {}  # the cross-attention cache of one hypothesis (from the first step)
+        cross: dict[int, dict] = {}  # ... repeated for as many hypotheses, as they are needed
         root, dot_end = sentence_trie(), {END: True}
         # a hypothesis: score, trie node, words, the spellings it is inside (or None), last token
         hyps: list[tuple] = [(0.0, root, (), None, BOS)]
-        done: list[tuple[float, tuple]] = []
+        best: tuple[float, tuple] | None = None  # the best finished: score per token, words
         for n in range(1, MAX_TOKENS + 1):
             ids = np.array([[h[4]] for h in hyps], dtype=np.int64)
-            logp, new = self._step(hidden, mask, ids, past, cross.get(len(ids)) if n > 1 else None)
+            if n > 1 and len(ids) not in cross:
+                cross[len(ids)] = {k: np.repeat(v, len(ids), axis=0) for k, v in one.items()}
+            logp, new = self._step(hidden, mask, ids, past, cross[len(ids)] if n > 1 else None)
             if n == 1:
                 one = {k: v for k, v in new.items() if ".encoder." in k}
-                cross = {b: {k: np.repeat(v, b, axis=0) for k, v in one.items()}
-                         for b in range(1, self.beam + 1)}  # fmt: skip
             past = {k: v for k, v in new.items() if ".decoder." in k}
             grown: list[tuple] = []
             for k, (score, node, words, inside, _) in enumerate(hyps):
                 row = logp[k]
                 if inside is None:
                     if END in node:
-                        done.append(((score + row[EOS]) / n, words))
+                        finished = ((score + row[EOS]) / n, words)
+                        best = finished if best is None else max(best, finished)
                         if node is not dot_end:
                             grown.append(
                                 (score + row[self._dot], dot_end, words, None, self._dot, k)
@@ -228,12 +230,12 @@ class MoonshineCommands:
                 break
             grown.sort(key=lambda g: -g[0])
             grown = grown[: self.beam]
-            if done and grown[0][0] / (n + 1) < max(done)[0]:
+            if best is not None and grown[0][0] / (n + 1) < best[0]:
                 break  # no hypothesis left scores as well per token as a finished one
             keep = np.array([g[5] for g in grown])
             past = {k: v[keep] for k, v in past.items()}  # the self-attention cache
             hyps = [g[:5] for g in grown]
-        return " ".join(max(done)[1]) if done else ""
+        return " ".join(best[1]) if best is not None else ""
 
 
 def _reply(out, message: dict) -> None:

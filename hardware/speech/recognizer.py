@@ -177,9 +177,10 @@ class Recognizer(ABC):
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
         """Why ``command``, heard as ``text`` with ``confidence``, is not believed (None: it
         is): under ``min_confidence``."""
-        if confidence >= self.min_confidence:
-            return None
-        return f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g})"
+        return None if confidence >= self.min_confidence else self._unsure(text, confidence)
+
+    def _unsure(self, text: str, confidence: float, also: str = "") -> str:
+        return f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g}{also})"
 
     def start_utterance(self) -> None:
         """Begin an utterance (an unfinished one is dropped)."""
@@ -532,12 +533,13 @@ class PocketsphinxRecognizer(Recognizer):
 
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
         """The base's rule, but a command the second opinion heard too is believed."""
-        doubt = super()._doubt(text, command, confidence)
-        if doubt is None or self._second is None:
-            return doubt
+        if confidence >= self.min_confidence:
+            return None
+        if self._second is None:
+            return self._unsure(text, confidence)
         if parse(self._second) == command:
             return None
-        return f"{doubt[:-1]}; the second opinion heard {self._second!r})"
+        return self._unsure(text, confidence, f"; the second opinion heard {self._second!r}")
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
         fps = self._fps
@@ -649,7 +651,8 @@ VOSK_MODEL_HINT = (
 SECOND_OPINIONS = ("moonshine", "none")
 SECOND_OPINION_HELP = (
     "moonshine (default): believe a command Moonshine tiny-en also heard at any confidence, "
-    "others from 0.7; none: pocketsphinx alone, others from 0.6 (a little faster)"
+    f"others from {PS_MIN_CONFIDENCE_SECOND:g}; none: pocketsphinx alone, others from "
+    f"{PS_MIN_CONFIDENCE:g} (a little faster)"
 )
 
 
