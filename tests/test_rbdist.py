@@ -243,6 +243,26 @@ def test_compiled_sfc64_is_numpys_stream():
     np.testing.assert_array_equal(state, bg.state["state"]["state"])
 
 
+@pytest.mark.parametrize("n", range(21))
+def test_hidden_row_adds_as_pass_after_pass(n):
+    """One pass (up to 15 units) or pass after pass (more): c, then the selected rows four at
+    a time, then one at a time, the same float32 sums, bit for bit."""
+    rng = np.random.default_rng(n)
+    W = rng.normal(0.0, 3.0, size=(30, 37)).astype(np.float32)
+    c = rng.normal(0.0, 1.0, size=37).astype(np.float32)
+    act = np.full(31, 29, dtype=np.int32)  # the spare entries: rows that must not be added
+    act[:n] = rng.choice(29, size=n, replace=False)
+    x = c.copy()
+    for g in range(0, n - n % 4, 4):
+        x += (W[act[g]] + W[act[g + 1]]) + (W[act[g + 2]] + W[act[g + 3]])
+    for g in range(n - n % 4, n):
+        x += W[act[g]]
+    want, got = np.empty_like(c), np.empty_like(c)
+    _hidden_row(np.zeros(1, np.int32), 0, np.zeros((1, 37), np.float32), x, want)  # tanh(x/2)
+    _hidden_row(act, n, W, c, got)
+    np.testing.assert_array_equal(got, want)
+
+
 def test_compiled_tanh_is_within_a_few_float32_steps():
     x = np.linspace(-12, 12, 200_001, dtype=np.float32)
     t = np.empty_like(x)  # tanh((c + nothing) / 2) with c = 2x: tanh(x)

@@ -377,20 +377,50 @@ def _tanh1(x):
 @njit_vector
 def _hidden_row(act, n, W, c, out):
     """out = tanh((c + v @ W) / 2) for the binary v whose active units are act[:n] (the sum of
-    the rows of W they select), in float32."""
+    the rows of W they select, as :func:`_sum_rows` adds them: four at a time, then one at a
+    time), in float32. Up to 15 units in one pass over ``out``: the sums a shorter list lacks
+    are made from any row and not added, the same arithmetic as pass after pass (measured: one
+    RBM of the grid's 500-unit training 366 → 323 ms)."""
+    half = np.float32(0.5)
+    if n > 15:
+        for q in range(W.shape[1]):
+            out[q] = c[q]
+        _sum_rows(W, act, n, out)
+        for q in range(W.shape[1]):
+            out[q] = _tanh1(out[q] * half)
+        return
+    G, S = n // 4, n % 4
+    z = act[0] if n > 0 else 0  # any row of W: read, not added
+    a0, a1, a2, a3 = (act[0], act[1], act[2], act[3]) if G >= 1 else (z, z, z, z)
+    a4, a5, a6, a7 = (act[4], act[5], act[6], act[7]) if G >= 2 else (z, z, z, z)
+    a8, a9, a10, a11 = (act[8], act[9], act[10], act[11]) if G >= 3 else (z, z, z, z)
+    s0 = act[4 * G] if S >= 1 else z
+    s1 = act[4 * G + 1] if S >= 2 else z
+    s2 = act[4 * G + 2] if S >= 3 else z
+    g1, g2, g3, u1, u2, u3 = G >= 1, G >= 2, G >= 3, S >= 1, S >= 2, S >= 3
     for q in range(W.shape[1]):
-        out[q] = c[q]
-    _sum_rows(W, act, n, out)
-    for q in range(W.shape[1]):
-        out[q] = _tanh1(out[q] * np.float32(0.5))
+        x = c[q]
+        y = (W[a0, q] + W[a1, q]) + (W[a2, q] + W[a3, q])
+        x = x + y if g1 else x
+        y = (W[a4, q] + W[a5, q]) + (W[a6, q] + W[a7, q])
+        x = x + y if g2 else x
+        y = (W[a8, q] + W[a9, q]) + (W[a10, q] + W[a11, q])
+        x = x + y if g3 else x
+        x = x + W[s0, q] if u1 else x
+        x = x + W[s1, q] if u2 else x
+        x = x + W[s2, q] if u3 else x
+        out[q] = _tanh1(x * half)
 
 
 @njit_vector
 def _sample_row(t, raw, base, value, out):
     """out = value where u < p else 0, for p = (1 + t) / 2 given as t and the 24-bit uniforms
-    u of raw[base:]: u < p ⇔ 2u − 1 < t (exact in float32)."""
-    for q in range(t.shape[0]):
-        u = np.float32(raw[base + q] >> np.uint32(8))
+    u of raw[base:]: u < p ⇔ 2u − 1 < t (exact in float32). Unsigned indices: numba then adds
+    no negative-index check, and the loop vectorises (measured 9.3 → 4.5 µs for a minibatch of
+    50 rows of 500)."""
+    b0 = np.uint64(base)
+    for q in range(np.uint64(t.shape[0])):
+        u = np.float32(raw[b0 + q] >> np.uint32(8))
         out[q] = value if u * np.float32(2.0**-23) - np.float32(1.0) < t[q] else np.float32(0.0)
 
 
@@ -457,17 +487,17 @@ def _squared_error32(x, b, act, cnt, total):
 def _sfc64_fill(st, out, n):
     """out[:n] ← the next ⌈n/2⌉ 64-bit outputs of the SFC64 state ``st`` (numpy's algorithm,
     advancing ``st``), as 32-bit words low half first — what ``random_raw`` gives, viewed as
-    uint32 (``out`` holds an even count)."""
+    uint32 (``out``: an even count of contiguous words, each output stored whole through a
+    64-bit view, as ``random_raw``'s own array is viewed)."""
     a, b, c, d = st[0], st[1], st[2], st[3]
-    lo = np.uint64(0xFFFFFFFF)
+    out64 = out.view(np.uint64)
     for w in range((n + 1) // 2):
         tmp = a + b + d
         d += np.uint64(1)
         a = b ^ (b >> np.uint64(11))
         b = c + (c << np.uint64(3))
         c = ((c << np.uint64(24)) | (c >> np.uint64(40))) + tmp
-        out[2 * w] = np.uint32(tmp & lo)
-        out[2 * w + 1] = np.uint32(tmp >> np.uint64(32))
+        out64[w] = tmp
     st[0], st[1], st[2], st[3] = a, b, c, d
 
 
@@ -621,7 +651,7 @@ def _fit_units(
         vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
         words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
         work = (
-            np.empty(minibatch_draws(bs, nv, nh, k) + 1, dtype=np.uint32),
+            np.empty(2 * ((minibatch_draws(bs, nv, nh, k) + 1) // 2), dtype=np.uint32),
             *(np.zeros((bs + 1, nh), f32) for _ in range(2)),  # t₀, t: a last row of zeros
             np.empty((bs, nh), f32), np.empty((bs, nv), f32),
             np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
