@@ -44,7 +44,6 @@ MOONSHINE_HINT = (
 BEAM = 3  # hypotheses kept per decoder step (tuning half: 2, 3, 4 and 8 tried)
 MAX_TOKENS = 40  # the longest sentence is 20 tokens with its end
 BOS, EOS = 1, 2  # the decoder's start and end tokens
-LAYERS, HEADS, HEAD_DIM = 6, 8, 36  # tiny-en's decoder
 SPACE = "\u2581"  # the tokenizer's word-start mark
 END = "$"  # a trie key: a sentence may end here
 
@@ -129,6 +128,11 @@ class MoonshineCommands:
             raise RecognizerError(f"moonshine model {str(self.folder)!r}: {e}") from e
         self._outputs = [o.name.replace("present", "past_key_values") for o in
                          self._decoder.get_outputs()[1:]]  # fmt: skip
+        inputs = {i.name: i.shape for i in self._decoder.get_inputs()}
+        # the caches' shapes (batch, heads, length, head size) and the masks, as the model has them
+        self._past = {k: v for k, v in inputs.items() if k.startswith("past_key_values.")}
+        self._masks = ("attention_mask" in {i.name for i in self._encoder.get_inputs()},
+                       "encoder_attention_mask" in inputs)  # fmt: skip
         tokens = read_tokens(self.folder / MODEL_FILES[2])
         self._ids = {t: k for k, t in enumerate(tokens)}
         self._dot = self._ids[b"."]
@@ -171,11 +175,12 @@ class MoonshineCommands:
         feed = {  # the audio's states once: after the first step only the caches read them
             "input_ids": ids,
             "encoder_hidden_states": hidden,
-            "encoder_attention_mask": mask,
             "use_cache_branch": np.array([cross is not None]),
             **past,
             **(cross or {}),
         }
+        if self._masks[1]:
+            feed["encoder_attention_mask"] = mask
         logits, *present = self._decoder.run(None, feed)
         new = dict(zip(self._outputs, present, strict=True))
         z = logits[:, -1, :]
@@ -186,10 +191,13 @@ class MoonshineCommands:
         """The words of the best command sentence for ``audio`` ("" for none)."""
         x = (np.asarray(audio, dtype=np.float32) / 32768.0)[None, :]
         mask = np.ones(x.shape, dtype=np.int64)
-        hidden = self._encoder.run(None, {"input_values": x, "attention_mask": mask})[0]
-        empty = np.zeros((0, HEADS, 1, HEAD_DIM), np.float32)
-        past = {f"past_key_values.{n}.{part}.{kv}": empty for n in range(LAYERS)
-                for part in ("decoder", "encoder") for kv in ("key", "value")}  # fmt: skip
+        audio_in = (
+            {"input_values": x, "attention_mask": mask} if self._masks[0] else {"input_values": x}
+        )
+        hidden = self._encoder.run(None, audio_in)[0]
+        past = {
+            k: np.zeros((0, shape[1], 1, shape[3]), np.float32) for k, shape in self._past.items()
+        }
         one: dict = {}  # the cross-attention cache of one hypothesis (from the first step)
         cross: dict[int, dict] = {}  # ... repeated for as many hypotheses, as they are needed
         root, dot_end = sentence_trie(), {END: True}
