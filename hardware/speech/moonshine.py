@@ -129,10 +129,11 @@ class MoonshineCommands:
         self._outputs = [o.name.replace("present", "past_key_values") for o in
                          self._decoder.get_outputs()[1:]]  # fmt: skip
         inputs = {i.name: i.shape for i in self._decoder.get_inputs()}
-        # the caches' shapes (batch, heads, length, head size) and the masks, as the model has them
+        # as the model has them (tiny-en and base-en differ): the caches' shapes (hypotheses,
+        # heads, length, head size), and whether the encoder and the decoder take the mask
         self._past = {k: v for k, v in inputs.items() if k.startswith("past_key_values.")}
-        self._masks = ("attention_mask" in {i.name for i in self._encoder.get_inputs()},
-                       "encoder_attention_mask" in inputs)  # fmt: skip
+        self._encoder_mask = "attention_mask" in {i.name for i in self._encoder.get_inputs()}
+        self._decoder_mask = "encoder_attention_mask" in inputs
         tokens = read_tokens(self.folder / MODEL_FILES[2])
         self._ids = {t: k for k, t in enumerate(tokens)}
         self._dot = self._ids[b"."]
@@ -179,7 +180,7 @@ class MoonshineCommands:
             **past,
             **(cross or {}),
         }
-        if self._masks[1]:
+        if self._decoder_mask:
             feed["encoder_attention_mask"] = mask
         logits, *present = self._decoder.run(None, feed)
         new = dict(zip(self._outputs, present, strict=True))
@@ -191,9 +192,7 @@ class MoonshineCommands:
         """The words of the best command sentence for ``audio`` ("" for none)."""
         x = (np.asarray(audio, dtype=np.float32) / 32768.0)[None, :]
         mask = np.ones(x.shape, dtype=np.int64)
-        audio_in = (
-            {"input_values": x, "attention_mask": mask} if self._masks[0] else {"input_values": x}
-        )
+        audio_in = {"input_values": x, **({"attention_mask": mask} if self._encoder_mask else {})}
         hidden = self._encoder.run(None, audio_in)[0]
         past = {
             k: np.zeros((0, shape[1], 1, shape[3]), np.float32) for k, shape in self._past.items()

@@ -651,7 +651,7 @@ def _fit_units(
         vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
         words = sum((minibatch_draws(min(bs, n - s), nv, nh, k) + 1) // 2 for s in range(0, n, bs))
         work = (
-            np.empty(2 * ((minibatch_draws(bs, nv, nh, k) + 1) // 2), dtype=np.uint32),
+            np.empty(2 * ((minibatch_draws(bs, nv, nh, k) + 1) // 2), np.uint32),  # words in pairs
             *(np.zeros((bs + 1, nh), f32) for _ in range(2)),  # t₀, t: a last row of zeros
             np.empty((bs, nh), f32), np.empty((bs, nv), f32),
             np.empty((bs, nv + 1), dtype=np.int32), np.empty(bs, dtype=np.int64),
