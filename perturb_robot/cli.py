@@ -889,7 +889,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="speed beside the paper's figures")
     b.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
-    b.add_argument("--repeats", type=int, default=5, help="timings per measure (the best counts)")
+    b.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="timings per measure that has no count of its own (the median is reported)",
+    )
     b.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile measure")
     b.add_argument("--scaling", action="store_true", help="cost growth: AdaPT vs N, K; RBDist "
                    "vs samples, hidden units; fitted log-log exponents")  # fmt: skip

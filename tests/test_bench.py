@@ -35,6 +35,7 @@ def test_run_bench_json(tmp_path):
                 "bench",
                 "--only",
                 "decision_fire_1500",
+                "decision_fire_1500",  # named twice, measured once
                 "--repeats",
                 "2",
                 "--no-compile",

@@ -483,3 +483,28 @@ def test_prql_rbdist_on_the_sources_trajectories(sources, library):
 def test_one_q_per_source_is_required(sources, library):
     with pytest.raises(InvalidParameterError, match="one Q per source"):
         prql_rbdist(sources[0], sources, library[:2], 5, n_samples=100, n_hidden=2)
+
+
+def test_a_qlibrary_in_place_of_its_q_is_refused_before_any_training(sources, library):
+    from perturb_robot.learning import adapt
+    from perturb_robot.learning.library import QLibrary
+
+    lib = QLibrary("fire", sources, library)
+    for run in (
+        lambda: prql_rbdist(sources[0], sources, lib, 5, n_samples=100, n_hidden=2),
+        lambda: prql(sources[0], lib, 5),
+        lambda: adapt(sources[0], lib, 5),
+    ):
+        with pytest.raises(InvalidParameterError, match=r"library is a QLibrary: pass its \.Q"):
+            run()
+    with pytest.raises(InvalidParameterError, match=r"library has shape \(3, 2\)"):
+        prql_rbdist(sources[0], sources, np.zeros((3, 2)), 5, n_samples=100, n_hidden=2)
+
+
+def test_a_minibatch_larger_than_the_samples_is_one_minibatch_of_them_all(sources):
+    """The same RBM as a batch of exactly the samples, its work space sized by them."""
+    n = 60
+    whole = train_source_rbms(sources[:1], n, 5, rbm=RBMParams(batch_size=n), seed=2)[0]
+    huge = train_source_rbms(sources[:1], n, 5, rbm=RBMParams(batch_size=10**12), seed=2)[0]
+    for a, b in zip((whole.W, whole.b, whole.c), (huge.W, huge.b, huge.c), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -90,6 +90,30 @@ def test_a_folder_without_the_model_is_refused_in_one_line(tmp_path):
         moonshine.MoonshineCommands(tmp_path)
 
 
+def test_a_model_that_is_not_moonshines_is_refused_in_one_line(tmp_path):
+    import shutil
+
+    for name in moonshine.MODEL_FILES:
+        shutil.copy(moonshine.model_dir() / name, tmp_path / name)
+    (tmp_path / "tokenizer.bin").write_bytes(b"junk")
+    with pytest.raises(RecognizerError, match=r"tokenizer\.bin holds 1 tokens and no '\.'"):
+        moonshine.MoonshineCommands(tmp_path)
+    shutil.copy(moonshine.model_dir() / "tokenizer.bin", tmp_path / "tokenizer.bin")
+    shutil.copy(tmp_path / "encoder_model.ort", tmp_path / "decoder_model_merged.ort")
+    with pytest.raises(RecognizerError, match=r"and its decoder .*expected Moonshine's"):
+        moonshine.MoonshineCommands(tmp_path)
+    with pytest.raises(InvalidParameterError, match="beam"):
+        moonshine.MoonshineCommands(beam=0)
+
+
+def test_audio_shorter_than_the_encoder_takes_holds_no_sentence():
+    d = _decoder()
+    assert d.decode(np.zeros(moonshine.MIN_SAMPLES - 1, np.int16)) == ""
+    assert d.decode(np.zeros(0, np.int16)) == ""
+    words = d.decode(np.zeros(moonshine.MIN_SAMPLES, np.int16))  # the shortest it takes
+    assert words == "" or isinstance(parse(words), Command)
+
+
 def test_a_fire_letter_is_written_upper_case_only():
     """A lower-case "a" is the article: "I will take a nap" is no "I will take A"."""
     d = _decoder()

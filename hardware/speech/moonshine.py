@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perturb_robot.errors import check_positive_int
 from perturb_robot.hardware.speech.commands import FORMS, RULES, Alt, Opt, Ref, Seq, Slot, Word
 from perturb_robot.hardware.speech.errors import RecognizerError
 
@@ -44,6 +45,10 @@ MOONSHINE_HINT = (
 BEAM = 3  # hypotheses kept per decoder step (tuning half: 2, 3, 4 and 8 tried)
 MAX_TOKENS = 40  # the longest sentence is 20 tokens with its end
 BOS, EOS = 1, 2  # the decoder's start and end tokens
+#: The shortest audio the encoder takes: its convolutions (kernel 127 stride 64, 7 stride 3,
+#: 3 stride 2) need 127 + 12 · 64 samples (56 ms); shorter audio holds no sentence.
+MIN_SAMPLES = 895
+DECODER_INPUTS = ("input_ids", "encoder_hidden_states", "use_cache_branch")
 SPACE = "\u2581"  # the tokenizer's word-start mark
 END = "$"  # a trie key: a sentence may end here
 
@@ -117,7 +122,7 @@ class MoonshineCommands:
         except ImportError as e:
             raise RecognizerError(f"onnxruntime is missing ({e}): {MOONSHINE_HINT}") from e
         self.folder = _check_folder(Path(folder)) if folder is not None else model_dir()
-        self.beam = beam
+        self.beam = check_positive_int("beam", beam)
         options = ort.SessionOptions()
         options.intra_op_num_threads = options.inter_op_num_threads = 1
         options.log_severity_level = 3
@@ -132,10 +137,28 @@ class MoonshineCommands:
         # as the model has them (tiny-en and base-en differ): the caches' shapes (hypotheses,
         # heads, length, head size), and whether the encoder and the decoder take the mask
         self._past = {k: v for k, v in inputs.items() if k.startswith("past_key_values.")}
-        self._encoder_mask = "attention_mask" in {i.name for i in self._encoder.get_inputs()}
+        encoder_inputs = {i.name for i in self._encoder.get_inputs()}
+        if (
+            "input_values" not in encoder_inputs
+            or any(k not in inputs for k in DECODER_INPUTS)
+            or not self._past
+            or not all(isinstance(v[1], int) and isinstance(v[3], int) for v in self._past.values())
+        ):
+            raise RecognizerError(
+                f"moonshine model {str(self.folder)!r}: its encoder takes "
+                f"{', '.join(sorted(encoder_inputs))} and its decoder {', '.join(sorted(inputs))}:"
+                f" expected Moonshine's (input_values; {', '.join(DECODER_INPUTS)} and caches "
+                "past_key_values.N.* of fixed heads and head size)"
+            )
+        self._encoder_mask = "attention_mask" in encoder_inputs
         self._decoder_mask = "encoder_attention_mask" in inputs
         tokens = read_tokens(self.folder / MODEL_FILES[2])
         self._ids = {t: k for k, t in enumerate(tokens)}
+        if b"." not in self._ids or len(tokens) <= max(BOS, EOS):
+            raise RecognizerError(
+                f"moonshine model {str(self.folder)!r}: {MODEL_FILES[2]} holds {len(tokens)} "
+                "tokens and no '.': expected Moonshine's tokenizer"
+            )
         self._dot = self._ids[b"."]
         self._options: dict[int, list] = {}
 
@@ -189,7 +212,10 @@ class MoonshineCommands:
         return z - np.log(np.exp(z).sum(axis=1, keepdims=True)), new
 
     def decode(self, audio: np.ndarray) -> str:
-        """The words of the best command sentence for ``audio`` ("" for none)."""
+        """The words of the best command sentence for ``audio`` ("" for none, and for audio
+        shorter than :data:`MIN_SAMPLES`)."""
+        if np.size(audio) < MIN_SAMPLES:
+            return ""
         x = (np.asarray(audio, dtype=np.float32) / 32768.0)[None, :]
         mask = np.ones(x.shape, dtype=np.int64)
         audio_in = {"input_values": x, **({"attention_mask": mask} if self._encoder_mask else {})}

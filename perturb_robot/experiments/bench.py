@@ -312,7 +312,7 @@ def run_bench(
     from perturb_robot.learning.warmup import warm_up
 
     repeats = check_positive_int("repeats", repeats)
-    names = list(CASES) if names is None else list(names)
+    names = list(CASES) if names is None else list(dict.fromkeys(names))  # each once
     unknown = [n for n in names if n not in CASES]
     if unknown:
         raise InvalidParameterError(

@@ -34,6 +34,7 @@ from perturb_robot.learning.kernels import (
     softmax_choice,
 )
 from perturb_robot.learning.params import QParams, TransferParams
+from perturb_robot.learning.q_learning import check_library
 from perturb_robot.resources import episode_buffer
 
 
@@ -130,11 +131,7 @@ def adapt(
     the test-phase episodes start (``"task"``: the task's initial state; ``"random"``).
     """
     episodes = check_positive_int("episodes", episodes, allow_zero=True)
-    Qs = np.array(library, dtype=np.float64, order="C", copy=True)
-    if Qs.ndim != 3 or Qs.shape[1:] != (mdp.n_states, mdp.n_joint) or Qs.shape[0] < 1:
-        raise InvalidParameterError(
-            f"library has shape {Qs.shape}: expected (N >= 1, {mdp.n_states}, {mdp.n_joint})"
-        )
+    Qs = np.array(check_library(mdp, library, least=1), dtype=np.float64, order="C", copy=True)
     if library_local is not None:
         Qrs = np.array(library_local, dtype=np.float64, order="C", copy=True)
         if Qrs.shape != (Qs.shape[0], mdp.n_states, mdp.n_actions):

@@ -27,7 +27,7 @@ from perturb_robot.learning.kernels import (
     softmax_choice,
 )
 from perturb_robot.learning.params import QParams, TransferParams
-from perturb_robot.learning.q_learning import check_q, new_q
+from perturb_robot.learning.q_learning import check_library, check_q, new_q
 from perturb_robot.resources import episode_buffer
 
 
@@ -116,11 +116,7 @@ def prql(
     has it already.
     """
     episodes = check_positive_int("episodes", episodes, allow_zero=True)
-    library = np.asarray(library)
-    if library.ndim != 3 or library.shape[1:] != (mdp.n_states, mdp.n_joint):
-        raise InvalidParameterError(
-            f"library has shape {library.shape}: expected (N, {mdp.n_states}, {mdp.n_joint})"
-        )
+    library = check_library(mdp, library)
     if library.shape[0] == 0 and not include_omega:
         raise InvalidParameterError("PRQL needs at least one policy: an empty library and no Π_Ω")
     Q = new_q(mdp) if prior is None else check_q(mdp, prior, "prior").copy()

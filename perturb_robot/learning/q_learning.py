@@ -83,6 +83,22 @@ def check_q(mdp: TeamMDP, Q: np.ndarray, what: str = "Q") -> np.ndarray:
     return np.ascontiguousarray(Q, dtype=np.float64)
 
 
+def check_library(mdp: TeamMDP, library: np.ndarray, *, least: int = 0) -> np.ndarray:
+    """A library of joint Q's, (N, n_states, n_joint) with N >= ``least``, as an array, or a
+    clear error (a ``QLibrary`` is named as such: its ``.Q`` is that array)."""
+    if hasattr(library, "Q") and hasattr(library, "tasks"):
+        raise InvalidParameterError(
+            f"library is a {type(library).__name__}: pass its .Q, the source tasks' joint Q's"
+        )
+    out = np.asarray(library)
+    if out.ndim != 3 or out.shape[1:] != (mdp.n_states, mdp.n_joint) or out.shape[0] < least:
+        n = f"N >= {least}" if least else "N"
+        raise InvalidParameterError(
+            f"library has shape {out.shape}: expected ({n}, {mdp.n_states}, {mdp.n_joint})"
+        )
+    return out
+
+
 def q_learning(
     mdp: TeamMDP,
     episodes: int,

@@ -46,7 +46,7 @@ from perturb_robot.learning.kernels import WORK_SIZE, env_reset, env_step, epsil
 from perturb_robot.learning.params import SOURCE_SAMPLES as SOURCE_SAMPLES
 from perturb_robot.learning.params import QParams, RBMParams, TransferParams
 from perturb_robot.learning.prql import PRQLResult, prql
-from perturb_robot.learning.q_learning import check_q
+from perturb_robot.learning.q_learning import check_library, check_q
 
 METHODS = ("batched", "reference")
 #: BLAS threads for RBDist: its products are small (a 50-row minibatch), so a second thread only
@@ -636,7 +636,7 @@ def _fit_units(
     thread that trains it, so RBMs trained at a time are also prepared at a time;
     ``on_trained(i, rbm)`` as each is done, in that thread."""
     threads = min(check_positive_int("threads", threads), S)
-    nh, bs, k = n_hidden, params.batch_size, params.cd_steps
+    nh, k = n_hidden, params.cd_steps
     f32 = np.float32
     mom, decay = f32(params.momentum), f32(params.learning_rate * params.weight_decay)
     out: list[RBM | None] = [None] * S
@@ -646,6 +646,7 @@ def _fit_units(
         r = rngs[i]
         act0, cnt0, means = data(i)
         n = cnt0.shape[0]
+        bs = max(1, min(params.batch_size, n))  # the same minibatches; space for no more rows
         W = r.normal(0.0, params.init_scale, size=(nv, nh)).astype(f32)
         b, c = _log_odds(means).astype(f32), np.zeros(nh, dtype=f32)
         vW, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
@@ -928,6 +929,10 @@ def prql_rbdist(
     scored, PRQL seeded with the winner (``threads``: RBMs trained and scored at a time;
     ``policies``: see :func:`prql`)."""
     check_source_samples(source_samples)
+    if rbms is None:  # RBMs of the sources' samples score the target's: one encoding
+        widths = {mdp.n_transition_features for mdp in [target, *sources]}
+        _one_encoding("the target and source tasks", sorted(widths))
+    library = check_library(target, library)
     if len(sources) != len(library):
         raise InvalidParameterError(
             f"{len(sources)} source tasks but {len(library)} library Q's: one Q per source"
@@ -943,8 +948,6 @@ def prql_rbdist(
     early = None
     if rbms is None and check_method(method) == "batched":
         # each RBM scored as soon as it is trained, in its thread (no core waits for the last)
-        widths = {mdp.n_transition_features for mdp in [target, *sources]}
-        _one_encoding("the target and source tasks", sorted(widths))
         sample = sample_transitions(
             target, n_samples, start=start, horizon=params.horizon, seed=s_target
         )
