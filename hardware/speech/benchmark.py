@@ -52,6 +52,7 @@ from perturb_robot.hardware.speech.recognizer import (
     SECOND_OPINIONS,
     PocketsphinxRecognizer,
     Recognizer,
+    agrees,
     make_recognizer,
     second_opinion_arg,
 )
@@ -427,7 +428,7 @@ def _record(it: Item, h) -> dict:
         "command": h.result.to_dict(),
         "confidence": h.confidence,
         "second_opinion": second,
-        "agrees": second is not None and got is not None and parse(second) == got,
+        "agrees": agrees(second, got),
         "reason": getattr(h.result, "reason", None),
         "outcome": outcome,
         "latency_ms": round(1000 * h.latency, 2),

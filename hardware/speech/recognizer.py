@@ -174,10 +174,14 @@ class Recognizer(ABC):
         """Where the words of the last utterance lie (seconds), if the engine tells."""
         return None
 
+    def _sure(self, confidence: float | None) -> bool:
+        """Whether ``confidence`` (None: the engine gives none) reaches ``min_confidence``."""
+        return confidence is None or confidence >= self.min_confidence
+
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
         """Why ``command``, heard as ``text`` with ``confidence``, is not believed (None: it
         is): under ``min_confidence``."""
-        return None if confidence >= self.min_confidence else self._unsure(text, confidence)
+        return None if self._sure(confidence) else self._unsure(text, confidence)
 
     def _unsure(self, text: str, confidence: float, also: str = "") -> str:
         return f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g}{also})"
@@ -293,6 +297,12 @@ ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
 PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
 # with the second opinion: a command it agrees with is believed at any confidence (README)
 PS_MIN_CONFIDENCE_SECOND = 0.7
+
+
+def agrees(second: str | None, command: Command | None) -> bool:
+    """Whether the second opinion's sentence is ``command`` ("robot take fire bravo" is "you
+    take bravo": the parsed commands are compared)."""
+    return second is not None and command is not None and parse(second) == command
 
 
 def _log_score(hyp) -> float:
@@ -510,8 +520,7 @@ class PocketsphinxRecognizer(Recognizer):
         with worker.lock:  # on the other core while pocketsphinx searches
             key = worker.send(self._raw)
             text, confidence = self._search(cmn)
-            sure = confidence is None or confidence >= self.min_confidence
-            if self.ask_always or (not sure and isinstance(parse(text), Command)):
+            if self.ask_always or (not self._sure(confidence) and isinstance(parse(text), Command)):
                 self._second = worker.receive(key)
             # else its answer would change nothing: not waited for (dropped at the next send)
         return text, confidence
@@ -533,11 +542,10 @@ class PocketsphinxRecognizer(Recognizer):
 
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
         """The base's rule, but a command the second opinion heard too is believed."""
-        if confidence >= self.min_confidence:
-            return None
-        if self._second is None:
-            return self._unsure(text, confidence)
-        if parse(self._second) == command:
+        doubt = super()._doubt(text, command, confidence)
+        if doubt is None or self._second is None:
+            return doubt
+        if agrees(self._second, command):
             return None
         return self._unsure(text, confidence, f"; the second opinion heard {self._second!r}")
 
