@@ -45,7 +45,9 @@ ACOUSTIC_MODEL_HELP = (
 )
 SECOND_OPINION_HELP = (
     "moonshine (default): a command that Moonshine tiny-en, listening to the same audio, also "
-    "heard is believed at any confidence, others from 0.7; none: pocketsphinx alone, from 0.6"
+    "heard is believed at any confidence, others from 0.7; moonshine+net: the command network's "
+    "too, others from 0.95, and one the two agree on where pocketsphinx is not believed "
+    "(measured, not better); none: pocketsphinx alone, from 0.6"
 )
 
 
@@ -538,7 +540,7 @@ def _hardware_io(args: argparse.Namespace):
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
     acoustic = (ADAPTED_MODEL if args.acoustic_model is None
                 else acoustic_model_arg(args.acoustic_model))  # fmt: skip
-    second = True if args.second_opinion is None else second_opinion_arg(args.second_opinion)
+    second, net = second_opinion_arg(args.second_opinion or "moonshine")
     emulator = None
     url = args.port
     if url == "emulator":
@@ -549,7 +551,7 @@ def _hardware_io(args: argparse.Namespace):
     link = BoardLink(url)
     link.open()
     recognizer = make_recognizer(
-        "auto", args.vosk_model, acoustic_model=acoustic, second_opinion=second
+        "auto", args.vosk_model, acoustic_model=acoustic, second_opinion=second, net_opinion=net
     )
     speaker = Speaker(play=not args.partner)
     if args.partner:
@@ -950,7 +952,9 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
     se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
     se.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
-    se.add_argument("--second-opinion", metavar="moonshine|none", help=SECOND_OPINION_HELP)
+    se.add_argument(
+        "--second-opinion", metavar="moonshine|moonshine+net|none", help=SECOND_OPINION_HELP
+    )
     se.add_argument(
         "--confirm",
         default="all",
@@ -1041,7 +1045,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
     he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
-    he.add_argument("--second-opinion", metavar="moonshine|none", help=SECOND_OPINION_HELP)
+    he.add_argument(
+        "--second-opinion", metavar="moonshine|moonshine+net|none", help=SECOND_OPINION_HELP
+    )
     _result_args(he, plot=False)
     he.set_defaults(func=cmd_hear)
 

@@ -159,3 +159,23 @@ def test_the_benchmark_runs_vosk_with_the_same_grammar():
     rep = res["report"]
     assert rep["commands"]["right"] == 0 and rep["commands"]["wrong"] == 0
     assert rep["refused"]["out_of_grammar"]["share"] == 1.0
+
+
+def test_records_rethresholded_with_the_network_and_moonshine():
+    """A command the network agreed with stands at any threshold; under it, a command the
+    network and Moonshine agreed on instead is what counts."""
+    b = {"kind": "suggest", "human": None, "robot": "B"}
+    d = {"kind": "suggest", "human": None, "robot": "D"}
+    base = {"confidence": 0.5, "agrees": False, "net_agrees": False, "instead": None}
+    records = [
+        {**base, "expected": b, "command": b, "outcome": "right", "net_agrees": True},
+        {**base, "expected": d, "command": b, "outcome": "wrong", "instead": d},
+        {**base, "expected": None, "command": b, "outcome": "false_accept", "instead": d},
+        {**base, "expected": b, "command": b, "outcome": "right"},
+    ]
+    at = bench.apply_threshold(records, 0.95)
+    assert [r["outcome"] for r in at] == ["right", "right", "false_accept", "say_again"]
+    assert at[1]["command"] == d
+    assert [r["outcome"] for r in bench.apply_threshold(records, 0.4)] == [
+        r["outcome"] for r in records
+    ]

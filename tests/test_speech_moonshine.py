@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from perturb_robot.errors import InvalidParameterError
-from perturb_robot.hardware.speech import benchmark, tts
+from perturb_robot.hardware.speech import benchmark, commands, tts
 from perturb_robot.hardware.speech.commands import Command, SayAgain, normalize, parse, utterances
 from perturb_robot.hardware.speech.errors import RecognizerError
 
@@ -32,15 +32,15 @@ def _decoder():
 
 
 def _sentences(node: dict, prefix: tuple = ()) -> set[str]:
-    out = {" ".join(prefix)} if moonshine.END in node else set()
+    out = {" ".join(prefix)} if commands.END in node else set()
     for w, child in node.items():
-        if w != moonshine.END:
+        if w != commands.END:
             out |= _sentences(child, (*prefix, w))
     return out
 
 
 def test_the_trie_holds_exactly_the_languages_sentences():
-    sentences = _sentences(moonshine.sentence_trie())
+    sentences = _sentences(commands.sentence_trie())
     assert len(sentences) == 81849
     for letters in ("nato", "plain"):
         for text, command in utterances(letters):
@@ -213,9 +213,11 @@ def test_hear_writes_the_second_opinion_where_it_was_asked(tmp_path):
 def test_a_bad_second_opinion_is_refused_in_one_line():
     from perturb_robot.hardware.speech.recognizer import second_opinion_arg
 
-    with pytest.raises(InvalidParameterError, match="expected one of moonshine, none"):
+    with pytest.raises(InvalidParameterError, match=r"one of moonshine, moonshine\+net, none"):
         second_opinion_arg("whisper")
-    assert second_opinion_arg("none") is False and second_opinion_arg("moonshine") is True
+    assert second_opinion_arg("none") == (False, False)
+    assert second_opinion_arg("moonshine") == (True, False)
+    assert second_opinion_arg("moonshine+net") == (True, True)
     for argv in (["hear", "x.wav", "--second-opinion", "whisper"],
                  ["hear", "x.wav", "--engine", "vosk", "--second-opinion", "none"],
                  ["session", "--second-opinion", "none"]):  # fmt: skip

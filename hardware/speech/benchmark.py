@@ -53,6 +53,7 @@ from perturb_robot.hardware.speech.recognizer import (
     PocketsphinxRecognizer,
     Recognizer,
     agrees,
+    instead,
     make_recognizer,
     second_opinion_arg,
 )
@@ -397,6 +398,7 @@ def run(
         "engine": rec.engine,
         "min_confidence": rec.min_confidence,
         "acoustic": dict(getattr(rec, "acoustic", {})),
+        "recognizer": rec.describe(),
         "split_seed": SPLIT_SEED,
         "python": platform.python_version(),
     }
@@ -416,12 +418,16 @@ def _item(it: Item) -> dict:
     }
 
 
+def _outcome(it_expected: Command | dict | None, got: Command | dict | None) -> str:
+    if it_expected is None:
+        return "refused" if got is None else "false_accept"
+    return "right" if got == it_expected else ("say_again" if got is None else "wrong")
+
+
 def _record(it: Item, h) -> dict:
     got, second = h.command, h.second
-    if it.expected is None:
-        outcome = "refused" if got is None else "false_accept"
-    else:
-        outcome = "right" if got == it.expected else ("say_again" if got is None else "wrong")
+    outcome = _outcome(it.expected, got)
+    other = instead(second, h.third, h.third_gap)  # believed where pocketsphinx is not
     return {
         **_item(it),
         "heard": h.text,
@@ -429,6 +435,10 @@ def _record(it: Item, h) -> dict:
         "confidence": h.confidence,
         "second_opinion": second,
         "agrees": agrees(second, got),
+        "third_opinion": h.third,
+        "third_gap": h.third_gap,
+        "net_agrees": agrees(h.third, got),
+        "instead": other.to_dict() if other is not None and other != got else None,
         "reason": getattr(h.result, "reason", None),
         "outcome": outcome,
         "latency_ms": round(1000 * h.latency, 2),
@@ -480,9 +490,9 @@ def report(records: list[dict]) -> dict:
 
 def _believed(r: dict, threshold: float) -> bool:
     """Whether record ``r``'s command stands at ``threshold``: no confidence, or one that
-    reaches it, or a second opinion that heard the same command."""
+    reaches it, or a second opinion or the network that heard the same command."""
     c = r.get("confidence")
-    return c is None or c >= threshold or bool(r.get("agrees"))
+    return c is None or c >= threshold or bool(r.get("agrees")) or bool(r.get("net_agrees"))
 
 
 def apply_threshold(records: list[dict], threshold: float) -> list[dict]:
@@ -492,6 +502,10 @@ def apply_threshold(records: list[dict], threshold: float) -> list[dict]:
     for r in records:
         if r.get("command") is None or _believed(r, threshold):
             out.append(r)
+            continue
+        instead = r.get("instead")
+        if instead is not None:  # the network and Moonshine agreed on another command
+            out.append({**r, "command": instead, "outcome": _outcome(r["expected"], instead)})
             continue
         outcome = "refused" if r["expected"] is None else "say_again"
         out.append({**r, "command": None, "outcome": outcome, "reason": "unsure"})
@@ -505,14 +519,13 @@ def tune(records: list[dict], target_refused: float = TARGETS["refused"]) -> dic
     others = [r for r in records if r["expected"] is None and "confidence" in r]
     cmds = [r for r in records if r["expected"] is not None and "confidence" in r]
 
-    def accepted(r, th):
-        return r["command"] is not None and _believed(r, th)
-
     rows = []
     for th in np.round(np.arange(0.0, 1.0001, 0.05), 2):
-        refused = sum(not accepted(r, th) for r in others) / max(1, len(others))
-        right = sum(accepted(r, th) and r["outcome"] == "right" for r in cmds) / max(1, len(cmds))
-        wrong = sum(accepted(r, th) and r["outcome"] == "wrong" for r in cmds) / max(1, len(cmds))
+        at_th = apply_threshold(others + cmds, float(th))
+        o, c = at_th[: len(others)], at_th[len(others) :]
+        refused = sum(r["outcome"] == "refused" for r in o) / max(1, len(o))
+        right = sum(r["outcome"] == "right" for r in c) / max(1, len(c))
+        wrong = sum(r["outcome"] == "wrong" for r in c) / max(1, len(c))
         rows.append({"threshold": float(th), "refused": refused, "right": right, "wrong": wrong})
     ok = [r for r in rows if r["refused"] >= target_refused]
     return {"chosen": ok[0]["threshold"] if ok else None, "rows": rows}
@@ -577,7 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="acoustic parameter files in place of the adapted ones (none: pocketsphinx's own)",
     )
     p.add_argument(
-        "--second-opinion", choices=SECOND_OPINIONS, default="moonshine", help=SECOND_OPINION_HELP
+        "--second-opinion",
+        choices=SECOND_OPINIONS,
+        default=SECOND_OPINIONS[0],
+        help=SECOND_OPINION_HELP,
     )
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
     p.add_argument("--seed", type=int, default=0)
@@ -587,7 +603,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    second = second_opinion_arg(args.second_opinion)
+    second, net = second_opinion_arg(args.second_opinion)
     try:
         if args.ps_option or args.mllr or args.model:
             from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
@@ -603,9 +619,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 mllr=args.mllr,
                 model=None if args.model == "none" else (args.model or ADAPTED_MODEL),
                 second_opinion=second,
+                net_opinion=net,
             )
         else:
-            rec = make_recognizer(args.engine, args.vosk_model, second_opinion=second)
+            rec = make_recognizer(
+                args.engine, args.vosk_model, second_opinion=second, net_opinion=net
+            )
         if args.tune:
             rec.min_confidence = 0.0
         if isinstance(rec, PocketsphinxRecognizer) and (

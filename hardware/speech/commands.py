@@ -276,6 +276,42 @@ def letter_rule(letters: str = "both") -> Alt:
     return {"both": both, "nato": NATO_LETTERS, "plain": PLAIN_LETTERS}[letters]
 
 
+END = "$"  # a trie key: a sentence may end here
+
+
+def sentences(element) -> list[list[str]]:
+    """Every sentence of a language element, as lists of words."""
+    if isinstance(element, Word):
+        return [[element.text]]
+    if isinstance(element, Seq):
+        out: list[list[str]] = [[]]
+        for item in element.items:
+            out = [a + b for a in out for b in sentences(item)]
+        return out
+    if isinstance(element, Alt):
+        return [s for o in element.options for s in sentences(o)]
+    if isinstance(element, Opt):
+        return [[], *sentences(element.item)]
+    if isinstance(element, Ref):
+        return sentences(RULES[element.rule])
+    if isinstance(element, Slot):
+        return sentences(element.item)
+    raise TypeError(f"not a language element: {element!r}")
+
+
+@cache
+def sentence_trie() -> dict:
+    """Every sentence of the language as a trie of words (:data:`END` where one may end)."""
+    root: dict = {}
+    for form in FORMS:
+        for words in sentences(form.element):
+            node = root
+            for w in words:
+                node = node.setdefault(w, {})
+            node[END] = True
+    return root
+
+
 # -- the parser -------------------------------------------------------------------------------
 
 FILLERS = frozenset("um umm uh uhh er erm ah hmm mm oh hey please the so well now then".split())

@@ -2,8 +2,8 @@
 set-up and for tests.
 
     python -m perturb_robot.hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
-        [--vosk-model DIR] [--acoustic-model DIR|none] [--second-opinion moonshine|none]
-        [--json [PATH]]
+        [--vosk-model DIR] [--acoustic-model DIR|none]
+        [--second-opinion moonshine|moonshine+net|none] [--json [PATH]]
 
 Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
 "suggest|update|accept|reject", "human": "A-E|WAIT|null", "robot": "A-E|WAIT|null"},
@@ -32,6 +32,7 @@ from perturb_robot.hardware.speech.recognizer import (
     Recognizer,
     acoustic_model_arg,
     make_recognizer,
+    second_opinion_arg,
 )
 from perturb_robot.outputs import check_output, write_json
 
@@ -146,6 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("hear: --second-opinion is pocketsphinx's: leave it out with --engine vosk",
               file=sys.stderr)  # fmt: skip
         return 2
+    second, net = second_opinion_arg(args.second_opinion or SECOND_OPINIONS[0])
     try:
         sources = read_wavs(args.files)  # a bad file costs no model loading
         with warnings.catch_warnings(record=True) as caught:
@@ -154,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 engine,
                 args.vosk_model,
                 acoustic_model=args.acoustic_model,
-                second_opinion=args.second_opinion != "none",
+                second_opinion=second,
+                net_opinion=net,
             )
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)

@@ -28,13 +28,12 @@ import struct
 import subprocess
 import sys
 import threading
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from perturb_robot.errors import check_positive_int
-from perturb_robot.hardware.speech.commands import FORMS, RULES, Alt, Opt, Ref, Seq, Slot, Word
+from perturb_robot.hardware.speech.commands import END, sentence_trie
 from perturb_robot.hardware.speech.errors import RecognizerError
 
 MODEL_FILES = ("encoder_model.ort", "decoder_model_merged.ort", "tokenizer.bin")
@@ -50,7 +49,6 @@ BOS, EOS = 1, 2  # the decoder's start and end tokens
 MIN_SAMPLES = 895
 DECODER_INPUTS = ("input_ids", "encoder_hidden_states", "use_cache_branch")
 SPACE = "\u2581"  # the tokenizer's word-start mark
-END = "$"  # a trie key: a sentence may end here
 
 
 def model_dir() -> Path:
@@ -78,38 +76,6 @@ def read_tokens(path: Path) -> list[bytes]:
         out.append(data[i + 1 : i + 1 + n])
         i += 1 + n
     return out
-
-
-def _sentences(element) -> list[list[str]]:
-    if isinstance(element, Word):
-        return [[element.text]]
-    if isinstance(element, Seq):
-        out: list[list[str]] = [[]]
-        for item in element.items:
-            out = [a + b for a in out for b in _sentences(item)]
-        return out
-    if isinstance(element, Alt):
-        return [s for o in element.options for s in _sentences(o)]
-    if isinstance(element, Opt):
-        return [[], *_sentences(element.item)]
-    if isinstance(element, Ref):
-        return _sentences(RULES[element.rule])
-    if isinstance(element, Slot):
-        return _sentences(element.item)
-    raise TypeError(f"not a language element: {element!r}")
-
-
-@lru_cache(maxsize=1)
-def sentence_trie() -> dict:
-    """Every sentence of the language as a trie of words (:data:`END` where one may end)."""
-    root: dict = {}
-    for form in FORMS:
-        for words in _sentences(form.element):
-            node = root
-            for w in words:
-                node = node.setdefault(w, {})
-            node[END] = True
-    return root
 
 
 class MoonshineCommands:

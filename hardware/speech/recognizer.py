@@ -63,6 +63,7 @@ from perturb_robot.hardware.speech.audio import (
     uncovered_speech,
     with_noise_floor,
 )
+from perturb_robot.hardware.speech.commandnet import shared_net
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
 from perturb_robot.hardware.speech.grammar import jsgf, phrases
@@ -95,6 +96,8 @@ class Hypothesis:
     start: float | None = None  # where the utterance began in a listened stream (seconds)
     latency: float = 0.0
     second: str | None = None  # the second opinion's sentence (pocketsphinx with Moonshine)
+    third: str | None = None  # the command network's sentence (pocketsphinx with it)
+    third_gap: float | None = None  # ... and its gap (nats, commandnet.Heard.gap)
 
     @property
     def command(self) -> Command | None:
@@ -112,6 +115,9 @@ class Hypothesis:
         }
         if self.second is not None:
             d["second_opinion"] = self.second
+        if self.third is not None:
+            d["third_opinion"] = self.third
+            d["third_gap"] = self.third_gap
         if isinstance(self.result, SayAgain):
             d["say_again"] = self.result.reason
         return d
@@ -153,6 +159,8 @@ class Recognizer(ABC):
         self._busy = 0.0
         self._chunks: list[np.ndarray] = []
         self._second: str | None = None  # a second opinion on the last utterance, if asked
+        self._third: str | None = None  # the command network's, if asked
+        self._third_gap: float | None = None
 
     def describe(self) -> dict:
         """What a session log records of the recognizer."""
@@ -183,6 +191,11 @@ class Recognizer(ABC):
         is): under ``min_confidence``."""
         return None if self._sure(confidence) else self._unsure(text, confidence)
 
+    def _instead(self, command: Command) -> Command | None:
+        """A command to believe in place of ``command``, which is not believed (None:
+        none)."""
+        return None
+
     def _unsure(self, text: str, confidence: float, also: str = "") -> str:
         return f"unsure of {text!r} (confidence {confidence:.2f} < {self.min_confidence:g}{also})"
 
@@ -193,6 +206,7 @@ class Recognizer(ABC):
             self._end()
         self._start()
         self._open, self._chunks, self._second = True, [], None
+        self._third = self._third_gap = None
         self._busy = time.perf_counter() - t
 
     def feed(self, chunk: np.ndarray) -> None:
@@ -231,7 +245,7 @@ class Recognizer(ABC):
         if isinstance(result, Command) and confidence is not None:
             doubt = self._doubt(text, result, confidence)
             if doubt is not None:
-                result = SayAgain(text, doubt)
+                result = self._instead(result) or SayAgain(text, doubt)
         latency = time.perf_counter() - t
         return Hypothesis(
             text,
@@ -243,6 +257,8 @@ class Recognizer(ABC):
             start,
             latency,
             self._second,
+            self._third,
+            self._third_gap,
         )
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
@@ -297,12 +313,26 @@ ADAPTED_MODEL = Path(__file__).with_name("en-us-synthetic")
 PS_MIN_CONFIDENCE = 0.6  # refuses >= 90 % of non-commands on both tuning folds (README)
 # with the second opinion: a command it agrees with is believed at any confidence (README)
 PS_MIN_CONFIDENCE_SECOND = 0.7
+# with the command network too: a command it or Moonshine heard is believed at any confidence,
+# others from PS_MIN_CONFIDENCE_NET; under it, a command the network (within NET_MAX_GAP nats)
+# and Moonshine agree on is believed instead (chosen on the tuning half's check speakers, README)
+PS_MIN_CONFIDENCE_NET = 0.95
+NET_MAX_GAP = 1.0
 
 
 def agrees(second: str | None, command: Command | None) -> bool:
     """Whether the second opinion's sentence is ``command`` ("robot take fire bravo" is "you
     take bravo": the parsed commands are compared)."""
     return second is not None and command is not None and parse(second) == command
+
+
+def instead(second: str | None, third: str | None, gap: float | None) -> Command | None:
+    """The command Moonshine (``second``) and the command network (``third``, with its
+    ``gap``) agree on, where the network is within :data:`NET_MAX_GAP` (None: none)."""
+    if third is None or gap is None or gap > NET_MAX_GAP:
+        return None
+    command = parse(third)
+    return command if isinstance(command, Command) and agrees(second, command) else None
 
 
 def _log_score(hyp) -> float:
@@ -353,7 +383,13 @@ class PocketsphinxRecognizer(Recognizer):
         """The base's, and the acoustic model: pocketsphinx's own, or the files replacing it."""
         acoustic = sorted(set(self.acoustic.values())) or "pocketsphinx's own"
         second = "moonshine tiny-en" if self.second_opinion else None
-        return {**super().describe(), "acoustic_model": acoustic, "second_opinion": second}
+        net = str(self._net.path) if self._net is not None else None
+        return {
+            **super().describe(),
+            "acoustic_model": acoustic,
+            "second_opinion": second,
+            "command_network": net,
+        }
 
     def __init__(
         self,
@@ -367,13 +403,26 @@ class PocketsphinxRecognizer(Recognizer):
         model: str | os.PathLike | None = ADAPTED_MODEL,
         denoise: bool = True,
         second_opinion: bool = True,
+        net_opinion: bool = False,
     ):
-        default = PS_MIN_CONFIDENCE_SECOND if second_opinion else PS_MIN_CONFIDENCE
+        default = (
+            PS_MIN_CONFIDENCE_NET
+            if net_opinion
+            else PS_MIN_CONFIDENCE_SECOND
+            if second_opinion
+            else PS_MIN_CONFIDENCE
+        )
         super().__init__(noise_gate, default if min_confidence is None else min_confidence)
         self.second_opinion = bool(second_opinion)
         self.ask_always = False  # wait for the second opinion even where it changes nothing
         if self.second_opinion:
             shared()  # started now: a missing model is refused before any audio
+        if net_opinion and not second_opinion:
+            raise InvalidParameterError(
+                "net_opinion=True needs second_opinion=True: the network's own command is "
+                "believed only where Moonshine heard it too"
+            )
+        self._net = shared_net() if net_opinion else None
         self._phone_score: float | None = None
         self.floor_db = floor_db
         self.denoise = bool(denoise)
@@ -515,15 +564,27 @@ class PocketsphinxRecognizer(Recognizer):
         if not self._floored:
             return "", None
         if not self.second_opinion:
-            return self._search(cmn)
+            text, confidence = self._search(cmn)
+            self._hear_net(text, confidence)
+            return text, confidence
         worker = shared()  # this process's (a forked child's own; restarted if it stopped)
         with worker.lock:  # on the other core while pocketsphinx searches
             key = worker.send(self._raw)
             text, confidence = self._search(cmn)
-            if self.ask_always or (not self._sure(confidence) and isinstance(parse(text), Command)):
+            if self._asks(text, confidence):
                 self._second = worker.receive(key)
             # else its answer would change nothing: not waited for (dropped at the next send)
+        self._hear_net(text, confidence)
         return text, confidence
+
+    def _asks(self, text: str, confidence: float | None) -> bool:
+        """Whether the other opinions can change the result (or ``ask_always``)."""
+        return self.ask_always or (not self._sure(confidence) and isinstance(parse(text), Command))
+
+    def _hear_net(self, text: str, confidence: float | None) -> None:
+        if self._net is not None and self._asks(text, confidence):
+            heard = self._net.hear(self._raw)
+            self._third, self._third_gap = " ".join(heard.words), heard.gap
 
     def _search(self, cmn: np.ndarray) -> tuple[str, float | None]:
         """The command search over the floored audio, from the utterance's mean ``cmn``."""
@@ -541,13 +602,21 @@ class PocketsphinxRecognizer(Recognizer):
         return hyp.hypstr, float(1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, margin)))))
 
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
-        """The base's rule, but a command the second opinion heard too is believed."""
+        """The base's rule, but a command the second opinion or the network heard too is
+        believed."""
         doubt = super()._doubt(text, command, confidence)
-        if doubt is None or self._second is None:
+        if doubt is None or (self._second is None and self._third is None):
             return doubt
-        if agrees(self._second, command):
+        if agrees(self._second, command) or agrees(self._third, command):
             return None
-        return self._unsure(text, confidence, f"; the second opinion heard {self._second!r}")
+        others = (("the second opinion", self._second), ("the network", self._third))
+        heard = [f"{who} heard {x!r}" for who, x in others if x]
+        return self._unsure(text, confidence, "; " + ", ".join(heard))
+
+    def _instead(self, command: Command) -> Command | None:
+        """The command the network (its gap within :data:`NET_MAX_GAP`) and Moonshine both
+        heard, if they agree."""
+        return instead(self._second, self._third, self._third_gap)
 
     def _word_spans(self) -> list[tuple[float, float]] | None:
         fps = self._fps
@@ -656,21 +725,24 @@ VOSK_MODEL_HINT = (
 )
 
 
-SECOND_OPINIONS = ("moonshine", "none")
+SECOND_OPINIONS = ("moonshine", "moonshine+net", "none")
 SECOND_OPINION_HELP = (
     "moonshine (default): believe a command Moonshine tiny-en also heard at any confidence, "
-    f"others from {PS_MIN_CONFIDENCE_SECOND:g}; none: pocketsphinx alone, others from "
-    f"{PS_MIN_CONFIDENCE:g} (a little faster)"
+    f"others from {PS_MIN_CONFIDENCE_SECOND:g}; moonshine+net: the command network's too, others "
+    f"from {PS_MIN_CONFIDENCE_NET:g}, and a command the two agree on where pocketsphinx is not "
+    f"believed (measured, not better: hardware/speech/README.md); none: pocketsphinx alone, "
+    f"others from {PS_MIN_CONFIDENCE:g} (a little faster)"
 )
 
 
-def second_opinion_arg(text: str) -> bool:
-    """``--second-opinion moonshine|none`` as PocketsphinxRecognizer's flag."""
+def second_opinion_arg(text: str) -> tuple[bool, bool]:
+    """``--second-opinion moonshine|moonshine+net|none`` as PocketsphinxRecognizer's flags
+    (``second_opinion``, ``net_opinion``)."""
     if text not in SECOND_OPINIONS:
         raise InvalidParameterError(
             f"--second-opinion {text!r}: expected one of {', '.join(SECOND_OPINIONS)}"
         )
-    return text == "moonshine"
+    return text != "none", text == "moonshine+net"
 
 
 def acoustic_model_arg(text: str) -> Path | None:
@@ -726,12 +798,14 @@ def make_recognizer(
     letters: str = "both",
     acoustic_model: str | os.PathLike | None = ADAPTED_MODEL,
     second_opinion: bool = True,
+    net_opinion: bool = False,
 ) -> Recognizer:
     """The recognizer for ``engine``: "pocketsphinx", "vosk" (model from ``vosk_model`` or
     ``$VOSK_MODEL_PATH``) or "auto" (vosk when a model is configured, else pocketsphinx).
     pocketsphinx loads ``acoustic_model`` (default: adapted to the benchmark's tuning speakers;
     None: pocketsphinx's own, trained on recorded speech) and asks Moonshine for a second
-    opinion unless ``second_opinion`` is False.
+    opinion unless ``second_opinion`` is False, and the command network for a third where
+    ``net_opinion``.
 
     vosk asked for by name and not usable (no model configured, a missing or broken directory,
     not an English model, vosk not installed) raises
@@ -749,7 +823,10 @@ def make_recognizer(
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(
-            letters=letters, model=acoustic_model, second_opinion=second_opinion
+            letters=letters,
+            model=acoustic_model,
+            second_opinion=second_opinion,
+            net_opinion=net_opinion,
         )
     if model is None:
         raise RecognizerError(
@@ -764,7 +841,10 @@ def make_recognizer(
     message = f"{reason}; falling back to pocketsphinx"
     warnings.warn(message, RecognizerFallbackWarning, stacklevel=2)
     recognizer = PocketsphinxRecognizer(
-        letters=letters, model=acoustic_model, second_opinion=second_opinion
+        letters=letters,
+        model=acoustic_model,
+        second_opinion=second_opinion,
+        net_opinion=net_opinion,
     )
     recognizer.fallback_reason = message
     return recognizer

@@ -1,0 +1,351 @@
+"""Train the command network (:mod:`~perturb_robot.hardware.speech.commandnet`) on the tuning
+half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [--epochs N]
+[--repeats R] [--seed S] [--check-speakers]``.
+
+Speakers: the benchmark's tuning half, less every fourth speaker of each program (the **check
+speakers**, on which the threshold is chosen; nothing of the held-out half is used). Each
+training speaker says every phrasing of the benchmark in both letter styles ``repeats`` times
+(letters and speed drawn, speed 0.75–1.5) and :data:`OTHER_SENTENCES` (everyday sentences and
+near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
+sentences, and none uses their words outside the language). Every epoch hears each utterance
+with a fresh background: clean (a quarter), or fan noise or babble (other speakers' everyday
+sentences) at 0–25 dB SNR, 0.1–0.5 s of it before and after, some band-limited to 4 kHz (an
+8 kHz voice), with time and band masks. CTC loss (optax), Adam, in JAX on the CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import random
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import scipy.signal
+
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import benchmark as bm
+from perturb_robot.hardware.speech import commandnet as cn
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.adapt import EVERYDAY
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
+from perturb_robot.hardware.speech.commands import LETTER_STYLES
+from perturb_robot.hardware.speech.errors import SpeechError
+
+TRAIN_SEED = 7
+CHANNELS = 160
+CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
+# said by the training speakers besides the commands: everyday sentences and sentences near the
+# language (its words around words outside it); none is a benchmark out-of-grammar sentence, and
+# they share only common words with those (the, is, in, for ...)
+OTHER_SENTENCES = (
+    *EVERYDAY,
+    "take fire golf",
+    "you take fire hotel",
+    "I will take fire kilo",
+    "take a seat",
+    "I will take a shower",
+    "you take the green cup",
+    "robot, sing a song",
+    "robot, stop moving",
+    "I take the train home",
+    "we both like music",
+    "no idea",
+    "yes, of course, later",
+    "okay, one more time",
+    "both doors are open",
+    "I will be right back",
+    "you are standing in my way",
+    "echo is an old story",
+    "alpha and omega",
+    "I accept your apology tomorrow",
+    "reject the old plan",
+    "wait for me at the door",
+    "fire the engine up",
+    "extinguish the candles on the cake",
+    "charlie went to the market",
+    "I suggest we have lunch",
+    "take it easy",
+)
+
+
+def check_speakers(tuning: Sequence[bm.Speaker]) -> list[bm.Speaker]:
+    """Every :data:`CHECK_EVERY`-th tuning speaker of each program (sorted)."""
+    out = []
+    for voice in sorted({s.voice for s in tuning}):
+        group = sorted(s for s in tuning if s.voice == voice)
+        out += group[CHECK_EVERY - 1 :: CHECK_EVERY]
+    return sorted(out)
+
+
+def training_speakers() -> list[bm.Speaker]:
+    tuning = bm.split(bm.speakers())["tuning"]
+    held = set(check_speakers(tuning))
+    return [s for s in tuning if s not in held]
+
+
+def _said(speakers: Sequence[bm.Speaker], repeats: int, seed: int) -> list[tuple]:
+    out = []
+    for sp in speakers:
+        rng = random.Random(f"{seed}:{sp.name}")
+        for _ in range(repeats):
+            for p in bm.PHRASINGS:
+                for lt in LETTER_STYLES if bm._lettered(p) else ("nato",):
+                    text, _ = bm.fill(p, lt, rng)
+                    out.append((sp.voice, sp.variant, text, round(rng.uniform(0.75, 1.5), 2)))
+        for text in OTHER_SENTENCES:
+            out.append((sp.voice, sp.variant, text, round(rng.uniform(0.75, 1.5), 2)))
+    return out
+
+
+def _synth(job: tuple) -> tuple[str, np.ndarray | None]:
+    voice, variant, text, speed = job
+    try:
+        return text, tts.synthesize(text, voice, speed, variant)
+    except SpeechError:
+        return text, None
+
+
+def synthesize_all(jobs: list[tuple], workers: int = 2) -> list[tuple[str, np.ndarray]]:
+    out = []
+    with ProcessPoolExecutor(workers) as pool:
+        for k, (text, audio) in enumerate(pool.map(_synth, jobs, chunksize=16)):
+            if audio is not None and len(audio) > cn.FRAME * 4:
+                out.append((text, audio))
+            if (k + 1) % 500 == 0:
+                print(f"synthesized {k + 1}/{len(jobs)}", file=sys.stderr, flush=True)
+    return out
+
+
+# -- what each epoch hears --------------------------------------------------------------------
+
+
+def augment(speech: np.ndarray, rng: np.random.Generator, bank: Sequence[np.ndarray]) -> np.ndarray:
+    """``speech`` as one epoch hears it (module docstring)."""
+    x = speech.astype(np.float64) * rng.uniform(0.3, 1.5)
+    if rng.random() < 0.15:  # an 8 kHz voice
+        x = scipy.signal.resample_poly(scipy.signal.resample_poly(x, 1, 2), 2, 1)[: len(x)]
+    pads = [int(rng.uniform(0.1, 0.5) * SAMPLE_RATE) for _ in range(2)]
+    x = np.concatenate([np.zeros(pads[0]), x, np.zeros(pads[1])])
+    if rng.random() >= 0.25:
+        snr = rng.uniform(0.0, 25.0)
+        n = bm.fan_noise(len(x), rng) if rng.random() < 0.5 else bm.babble(len(x), bank, rng)
+        x = x + n * np.sqrt(active_power(speech) / 10 ** (snr / 10))
+    return np.clip(np.round(x), -32768, 32767).astype(np.int16)
+
+
+def masked(f: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    f = f.copy()
+    w = int(rng.integers(0, 7))
+    b = int(rng.integers(0, cn.N_MELS - w + 1))
+    f[:, b : b + w] = 0.0
+    for _ in range(2):
+        w = int(rng.integers(0, 11))
+        t = int(rng.integers(0, max(1, len(f) - w)))
+        f[t : t + w] = 0.0
+    return f
+
+
+def epoch_inputs(
+    data: list[tuple[str, np.ndarray]], rng: np.random.Generator, bank, scale: float | None
+):
+    xs = [cn.stack(masked(cn.features(augment(a, rng, bank)), rng)) for _, a in data]
+    if scale is None:
+        scale = float(np.sqrt(np.mean(np.concatenate(xs) ** 2)))
+    return [x / scale for x in xs], scale
+
+
+_EPOCH: dict = {}  # what the worker that prepares the next epoch's inputs was forked with
+
+
+def _epoch_job(seed: int):
+    data, bank, scale = _EPOCH["data"], _EPOCH["bank"], _EPOCH["scale"]
+    return epoch_inputs(data, np.random.default_rng(seed), bank, scale)[0]
+
+
+# -- the network in JAX (the same arithmetic as commandnet.forward) ---------------------------
+
+
+def init_params(key, n_in: int, n_out: int, channels: int = CHANNELS) -> dict:
+    import jax
+
+    keys = iter(jax.random.split(key, 4 + 2 * len(cn.BLOCKS)))
+    p = {
+        "in_w": jax.random.normal(next(keys), (n_in, channels)) / math.sqrt(n_in),
+        "in_b": np.zeros(channels, np.float32),
+    }
+    for i, _ in enumerate(cn.BLOCKS):
+        p[f"ln{i}_g"] = np.ones(channels, np.float32)
+        p[f"ln{i}_b"] = np.zeros(channels, np.float32)
+        scale = 0.5 / math.sqrt(cn.KERNEL * channels)
+        p[f"conv{i}_w"] = jax.random.normal(next(keys), (cn.KERNEL, channels, channels)) * scale
+        p[f"conv{i}_b"] = np.zeros(channels, np.float32)
+    p["out_ln_g"] = np.ones(channels, np.float32)
+    p["out_ln_b"] = np.zeros(channels, np.float32)
+    p["out_w"] = jax.random.normal(next(keys), (channels, n_out)) / math.sqrt(channels)
+    p["out_b"] = np.zeros(n_out, np.float32)
+    return p
+
+
+def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0):
+    """Logits for a batch ``x`` (B, T, F); ``valid`` (B, T) marks real steps (padding is
+    zeroed before every convolution, as numpy's 'same' padding sees it)."""
+    import jax
+    import jax.numpy as jnp
+
+    def ln(h, g, b):
+        m = h.mean(-1, keepdims=True)
+        v = ((h - m) ** 2).mean(-1, keepdims=True)
+        return (h - m) / jnp.sqrt(v + 1e-5) * g + b
+
+    mask = valid[..., None]
+    h = x @ p["in_w"] + p["in_b"]
+    for i, d in enumerate(cn.BLOCKS):
+        y = jax.nn.relu(ln(h, p[f"ln{i}_g"], p[f"ln{i}_b"])) * mask
+        pad = d * (cn.KERNEL // 2)
+        yp = jnp.pad(y, ((0, 0), (pad, pad), (0, 0)))
+        t = y.shape[1]
+        out = p[f"conv{i}_b"] + sum(
+            yp[:, j * d : j * d + t] @ p[f"conv{i}_w"][j] for j in range(cn.KERNEL)
+        )
+        if dropout_key is not None and rate > 0:
+            dropout_key, sub = jax.random.split(dropout_key)
+            out = out * jax.random.bernoulli(sub, 1 - rate, out.shape) / (1 - rate)
+        h = h + out
+    h = ln(h, p["out_ln_g"], p["out_ln_b"])
+    return h @ p["out_w"] + p["out_b"]
+
+
+def batches(xs, labels, size: int, rng: np.random.Generator):
+    """Padded batches of similar lengths (lengths rounded up to 16 steps: few shapes)."""
+    order = np.argsort([len(x) + rng.uniform(0, 8) for x in xs])
+    groups = [order[i : i + size] for i in range(0, len(order), size)]
+    rng.shuffle(groups)
+    max_label = max(len(y) for y in labels)
+    for g in groups:
+        t = int(math.ceil(max(len(xs[i]) for i in g) / 16) * 16)
+        x = np.zeros((size, t, xs[0].shape[1]), np.float32)
+        valid = np.zeros((size, t), np.float32)
+        y = np.zeros((size, max_label), np.int32)
+        ypad = np.ones((size, max_label), np.float32)
+        for r, i in enumerate(g):
+            x[r, : len(xs[i])] = xs[i]
+            valid[r, : len(xs[i])] = 1
+            y[r, : len(labels[i])] = labels[i]
+            ypad[r, : len(labels[i])] = 0
+        yield x, valid, y, ypad, len(g)
+
+
+def train(
+    out: Path,
+    epochs: int = 40,
+    repeats: int = 4,
+    seed: int = TRAIN_SEED,
+    batch_size: int = 32,
+    lr: float = 2e-3,
+) -> dict:
+    t0 = time.time()
+    speakers = training_speakers()
+    jobs = _said(speakers, repeats, seed)
+    data = synthesize_all(jobs)
+    index = {w: k for k, w in enumerate(cn.vocabulary())}
+    labels = [np.array([index[w] for w in cn.label_words(t)], np.int32) for t, _ in data]
+    brng = random.Random(seed)
+    bank = [a for t, a in data if t in EVERYDAY]
+    bank = brng.sample(bank, min(64, len(bank)))
+    print(f"{len(data)} utterances of {len(speakers)} speakers in {time.time() - t0:.0f} s",
+          file=sys.stderr, flush=True)  # fmt: skip
+    rng = np.random.default_rng(seed)
+    xs, scale = epoch_inputs(data, rng, bank, None)
+    # the next epoch's inputs are prepared in a worker while this one trains (forked before
+    # JAX starts its threads)
+    _EPOCH.update(data=data, bank=bank, scale=scale)
+    pool = multiprocessing.get_context("fork").Pool(1)
+    pending = pool.apply_async(_epoch_job, (seed * 1000 + 1,))
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    params = init_params(jax.random.PRNGKey(seed), xs[0].shape[1], len(cn.vocabulary()))
+    steps = epochs * math.ceil(len(xs) / batch_size)
+    schedule = optax.warmup_cosine_decay_schedule(0.0, lr, min(300, steps // 10), steps, lr / 50)
+    opt = optax.chain(optax.clip_by_global_norm(5.0), optax.adam(schedule))
+    state = opt.init(params)
+
+    def loss_fn(p, x, valid, y, ypad, key):
+        logits = jax_logits(p, x, valid, key, 0.1)
+        per = optax.ctc_loss(logits, 1.0 - valid, y, ypad, blank_id=0)
+        real = (valid.sum(1) > 0).astype(jnp.float32)
+        return (per * real).sum() / jnp.maximum(real.sum(), 1.0)
+
+    @jax.jit
+    def step(p, s, x, valid, y, ypad, key):
+        loss, grads = jax.value_and_grad(loss_fn)(p, x, valid, y, ypad, key)
+        updates, s = opt.update(grads, s, p)
+        return optax.apply_updates(p, updates), s, loss
+
+    key = jax.random.PRNGKey(seed + 1)
+    history = []
+    for epoch in range(epochs):
+        if epoch:
+            xs = pending.get()
+            pending = pool.apply_async(_epoch_job, (seed * 1000 + epoch + 1,))
+        losses = []
+        for x, valid, y, ypad, _n in batches(xs, labels, batch_size, rng):
+            key, sub = jax.random.split(key)
+            params, state, loss = step(params, state, x, valid, y, ypad, sub)
+            losses.append(float(loss))
+        history.append(float(np.mean(losses)))
+        print(f"epoch {epoch + 1}/{epochs}: loss {history[-1]:.3f}, {time.time() - t0:.0f} s",
+              file=sys.stderr, flush=True)  # fmt: skip
+    pool.terminate()
+    meta = {
+        "vocabulary": list(cn.vocabulary()),
+        "feature_scale": scale,
+        "channels": CHANNELS,
+        "blocks": list(cn.BLOCKS),
+        "epochs": epochs,
+        "repeats": repeats,
+        "seed": seed,
+        "utterances": len(data),
+        "speakers": [s.name for s in speakers],
+        "loss": history,
+        "seconds": round(time.time() - t0, 1),
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {k: np.asarray(v, np.float32) for k, v in params.items()}
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    np.savez_compressed(out, allow_pickle=False, **arrays)
+    return meta
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m perturb_robot.hardware.speech.train_commandnet",
+        description="Train the command network on the benchmark's tuning half.",
+    )
+    p.add_argument("--out", type=Path, default=cn.WEIGHTS, help="weights file (.npz)")
+    p.add_argument("--epochs", type=int, default=40)
+    p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said")
+    p.add_argument("--seed", type=int, default=TRAIN_SEED)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("epochs", "repeats"):
+        if getattr(args, name) < 1:
+            raise InvalidParameterError(f"--{name}={getattr(args, name)}: expected >= 1")
+    meta = train(args.out, args.epochs, args.repeats, args.seed)
+    print(json.dumps({k: meta[k] for k in ("utterances", "epochs", "seconds")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

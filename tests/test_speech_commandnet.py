@@ -1,0 +1,203 @@
+"""The command network: its language graph, the exact constrained decoding, features, and the
+trained weights heard on synthetic speech."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+
+from perturb_robot.hardware.speech import commandnet as cn
+from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.commands import FORMS, parse, sentence_trie, sentences
+from perturb_robot.hardware.speech.errors import RecognizerError
+
+ALL = [s for f in FORMS for s in sentences(f.element)]
+
+
+def _graph_sentences(limit_words: int = 24) -> set[tuple[str, ...]]:
+    g = cn.word_graph()
+    out: set[tuple[str, ...]] = set()
+
+    def walk(state: int, prefix: tuple[str, ...]) -> None:
+        if g.final[state]:
+            out.add(prefix)
+        if len(prefix) >= limit_words:
+            return
+        for k in np.flatnonzero(g.src == state):
+            walk(int(g.dst[k]), (*prefix, g.words[g.word[k]]))
+
+    walk(0, ())
+    return out
+
+
+def test_the_word_graph_holds_exactly_the_languages_sentences():
+    assert _graph_sentences() == {tuple(s) for s in ALL}
+    assert len(cn.word_graph().final) < 100  # the trie's equal subtrees merged
+    assert sentence_trie() is sentence_trie()
+
+
+def test_vocabulary_and_labels():
+    v = cn.vocabulary()
+    assert v[0] == cn.BLANK and v[-1] == cn.OTHER and len(set(v)) == len(v)
+    assert cn.label_words("I'll extinguish fire A") == ["i", "will", "extinguish", "fire", "a"]
+    assert cn.label_words("I will take a nap") == ["i", "will", "take", cn.OTHER]
+    assert cn.label_words("the weather is nice today") == [cn.OTHER]
+    assert cn.label_words("I suggest: you take fire bravo, I take fire D")[:3] == [
+        "i",
+        "suggest",
+        "you",
+    ]
+
+
+def _ctc_path_score(logp: np.ndarray, labels: list[int]) -> float:
+    """The best CTC path of one label sequence (the textbook recursion)."""
+    ext = [0]
+    for lab in labels:
+        ext += [lab, 0]
+    a = np.full(len(ext), -np.inf)
+    a[0] = logp[0, 0]
+    a[1] = logp[0, ext[1]]
+    for t in range(1, len(logp)):
+        b = a.copy()
+        b[1:] = np.maximum(b[1:], a[:-1])
+        for s in range(2, len(ext)):
+            if ext[s] != 0 and ext[s] != ext[s - 2]:
+                b[s] = max(b[s], a[s - 2])
+        a = b + logp[t, ext]
+    return float(max(a[-1], a[-2]))
+
+
+@pytest.mark.parametrize("trial", range(12))
+def test_best_sentence_is_the_exact_best_path(trial):
+    rng = np.random.default_rng(trial)
+    idx = {w: k for k, w in enumerate(cn.vocabulary())}
+    meant = random.Random(trial).choice(ALL)
+    steps = int(rng.integers(len(meant), 3 * len(meant) + 4))
+    logp = rng.normal(0, 2, (steps, len(idx)))
+    for i, w in enumerate(meant):
+        logp[int(i * steps / len(meant)), idx[w]] += 3
+    logp -= np.log(np.exp(logp).sum(axis=1, keepdims=True))
+    words, score = cn.best_sentence(logp)
+    assert words in ALL
+    assert score == pytest.approx(_ctc_path_score(logp, [idx[w] for w in words]), abs=1e-9)
+    others = [*random.Random(-trial).sample(ALL, 200), meant]
+    assert all(_ctc_path_score(logp, [idx[w] for w in s]) <= score + 1e-9 for s in others)
+    _free_words, free = cn.free_path(logp)
+    assert free >= score
+
+
+def test_a_path_too_short_for_any_sentence():
+    logp = np.log(np.full((1, len(cn.vocabulary())), 1 / len(cn.vocabulary())))
+    words, score = cn.best_sentence(logp)  # one step: a one-word sentence ("yes", "no" ...)
+    assert len(words) == 1 and np.isfinite(score)
+    assert cn.best_sentence(np.zeros((0, len(cn.vocabulary())))) == ([], -np.inf)
+
+
+def test_features():
+    assert cn.features(np.zeros(100, np.int16)).shape == (0, cn.N_MELS)
+    x = (np.sin(np.arange(16000) * 0.3) * 3000).astype(np.int16)
+    f = cn.features(x)
+    assert f.shape == (1 + (16000 - cn.FRAME) // cn.HOP, cn.N_MELS)
+    assert np.allclose(f.mean(axis=0), 0, atol=1e-4)  # each band less its mean
+    assert cn.stack(f).shape == (len(f) // 2, 2 * cn.N_MELS)
+
+
+def test_a_bad_weights_file_is_refused(tmp_path):
+    with pytest.raises(RecognizerError, match="command network"):
+        cn.CommandNet(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(RecognizerError, match="command network"):
+        cn.CommandNet(bad)
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_the_shipped_network_hears_commands_and_doubts_other_speech():
+    net = cn.CommandNet()
+    for text in ("you take fire bravo and I take fire delta", "I will wait", "accept"):
+        heard = net.hear(tts.synthesize(text, "espeak-ng", 1.0, "en-us+m3"))
+        assert parse(" ".join(heard.words)) == parse(text), (text, heard)
+    nap = net.hear(tts.synthesize("I will take a nap", "espeak-ng", 1.0, "en-us+m3"))
+    assert nap.gap > net.hear(tts.synthesize("I will take fire alpha")).gap
+
+
+jax = pytest.importorskip("jax")
+
+
+def test_training_pieces_match_the_numpy_network():
+    """What training optimizes is what inference computes: JAX's logits on a padded batch
+    equal numpy's forward pass on each utterance alone; one Adam step lowers the CTC loss."""
+    import optax
+
+    from perturb_robot.hardware.speech import benchmark as bm
+    from perturb_robot.hardware.speech import train_commandnet as tc
+
+    rng = np.random.default_rng(0)
+    n_in, vocab = 2 * cn.N_MELS, cn.vocabulary()
+    params = tc.init_params(jax.random.PRNGKey(0), n_in, len(vocab), channels=32)
+    xs = [rng.normal(0, 1, (t, n_in)).astype(np.float32) for t in (7, 19, 12)]
+    index = {w: k for k, w in enumerate(vocab)}
+    labels = [np.array([index[w] for w in cn.label_words(s)], np.int32)
+              for s in ("take fire B", "I will wait", "yes")]  # fmt: skip
+    x, valid, y, ypad, n = next(tc.batches(xs, labels, 4, rng))
+    logits = np.asarray(jax.nn.log_softmax(tc.jax_logits(params, x, valid)))
+    numpy_params = {k: np.asarray(v) for k, v in params.items()}
+    for row in range(n):
+        t = int(valid[row].sum())
+        mine = xs[[len(u) for u in xs].index(t)]
+        assert np.abs(logits[row, :t] - cn.forward(numpy_params, mine)).max() < 1e-4
+
+    def loss(p):
+        return optax.ctc_loss(tc.jax_logits(p, x, valid), 1 - valid, y, ypad).mean()
+
+    opt = optax.adam(1e-2)
+    state = opt.init(params)
+    before, grads = jax.value_and_grad(loss)(params)
+    updates, state = opt.update(grads, state, params)
+    assert float(loss(optax.apply_updates(params, updates))) < float(before)
+    # what an epoch hears: padded, noisy, as int16; masks zero some frames and bands
+    speech = (np.sin(np.arange(8000) * 0.2) * 4000).astype(np.int16)
+    bank = [speech]
+    heard = tc.augment(speech, np.random.default_rng(1), bank)
+    assert heard.dtype == np.int16 and len(heard) > len(speech)
+    f = tc.masked(np.ones((50, cn.N_MELS), np.float32), np.random.default_rng(2))
+    assert f.shape == (50, cn.N_MELS) and f.min() == 0.0
+    assert not set(tc.OTHER_SENTENCES) & set(bm.OUT_OF_GRAMMAR)
+    check = tc.check_speakers(bm.split(bm.speakers())["tuning"])
+    assert check and not set(check) & set(tc.training_speakers())
+
+
+def test_the_network_and_moonshine_agreeing_instead():
+    from perturb_robot.hardware.speech.commands import Command
+    from perturb_robot.hardware.speech.recognizer import NET_MAX_GAP, instead
+
+    d = Command("suggest", None, "D")
+    assert instead("you take delta", "robot take fire d", NET_MAX_GAP) == d
+    assert instead("you take delta", "robot take fire d", NET_MAX_GAP + 0.01) is None
+    assert instead("you take bravo", "robot take fire d", 0.0) is None
+    assert instead(None, "robot take fire d", 0.0) is None
+    assert instead("you take delta", None, None) is None
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_pocketsphinx_with_the_network_opinion():
+    from perturb_robot.errors import InvalidParameterError
+    from perturb_robot.hardware.speech.recognizer import (
+        PS_MIN_CONFIDENCE_NET,
+        PocketsphinxRecognizer,
+        make_recognizer,
+    )
+
+    with pytest.raises(InvalidParameterError, match="needs second_opinion=True"):
+        PocketsphinxRecognizer(second_opinion=False, net_opinion=True)
+    rec = make_recognizer("pocketsphinx", net_opinion=True)
+    assert rec.min_confidence == PS_MIN_CONFIDENCE_NET
+    assert rec.describe()["command_network"] == str(cn.WEIGHTS)
+    rec.ask_always = True
+    audio = tts.synthesize("you take fire bravo", "espeak-ng", 1.0, "en-us+m3")
+    h = rec.recognize(np.concatenate([np.zeros(4000, np.int16), audio, np.zeros(4000, np.int16)]))
+    assert parse(h.third) == parse("you take fire bravo") and h.third_gap is not None
+    assert h.to_dict()["third_opinion"] == h.third
+    assert make_recognizer("pocketsphinx").describe()["command_network"] is None
