@@ -3,7 +3,10 @@ trained weights heard on synthetic speech."""
 
 from __future__ import annotations
 
+import importlib.util
 import random
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -123,12 +126,10 @@ def test_the_shipped_network_hears_commands_and_doubts_other_speech():
     assert nap.gap > net.hear(tts.synthesize("I will take fire alpha")).gap
 
 
-jax = pytest.importorskip("jax")
-
-
-def test_training_pieces_match_the_numpy_network():
+def training_pieces() -> None:
     """What training optimizes is what inference computes: JAX's logits on a padded batch
     equal numpy's forward pass on each utterance alone; one Adam step lowers the CTC loss."""
+    import jax
     import optax
 
     from perturb_robot.hardware.speech import benchmark as bm
@@ -169,6 +170,16 @@ def test_training_pieces_match_the_numpy_network():
     assert check and not set(check) & set(tc.training_speakers())
 
 
+@pytest.mark.skipif(importlib.util.find_spec("jax") is None, reason="jax is not installed")
+def test_training_pieces_match_the_numpy_network():
+    """In a process of its own: JAX's threads would make every later fork of this test process
+    warn."""
+    done = subprocess.run(
+        [sys.executable, __file__, "training-pieces"], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
 def test_the_network_and_moonshine_agreeing_instead():
     from perturb_robot.hardware.speech.commands import Command
     from perturb_robot.hardware.speech.recognizer import NET_MAX_GAP, instead
@@ -201,3 +212,8 @@ def test_pocketsphinx_with_the_network_opinion():
     assert parse(h.third) == parse("you take fire bravo") and h.third_gap is not None
     assert h.to_dict()["third_opinion"] == h.third
     assert make_recognizer("pocketsphinx").describe()["command_network"] is None
+
+
+if __name__ == "__main__":
+    assert sys.argv[1:] == ["training-pieces"], sys.argv
+    training_pieces()
