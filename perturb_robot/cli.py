@@ -540,7 +540,8 @@ def _hardware_io(args: argparse.Namespace):
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
     acoustic = (ADAPTED_MODEL if args.acoustic_model is None
                 else acoustic_model_arg(args.acoustic_model))  # fmt: skip
-    second, net = second_opinion_arg(args.second_opinion or "moonshine")
+    chosen = "moonshine" if args.second_opinion is None else args.second_opinion
+    second, net = second_opinion_arg(chosen)
     emulator = None
     url = args.port
     if url == "emulator":

@@ -137,6 +137,7 @@ OUTPUT_KINDS: dict[str, tuple[str, Callable[[bytes, Path], bool]]] = {
         lambda h, p: h.startswith(_IMAGE_MAGIC) or (h[:4] == b"RIFF" and h[8:12] == b"WEBP"),
     ),
     "library": ("a Q library", lambda h, p: _is_zip_with(p, {"Q.npy", "meta.npy"})),
+    "network": ("a command network", lambda h, p: _is_zip_with(p, {"in_w.npy", "meta.npy"})),
     "video": ("a video", lambda h, p: h[4:8] == b"ftyp"),
     "text": ("a text file", lambda h, p: b"\0" not in h),
 }

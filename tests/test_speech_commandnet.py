@@ -4,6 +4,7 @@ trained weights heard on synthetic speech."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import random
 import subprocess
 import sys
@@ -217,3 +218,43 @@ def test_pocketsphinx_with_the_network_opinion():
 if __name__ == "__main__":
     assert sys.argv[1:] == ["training-pieces"], sys.argv
     training_pieces()
+
+
+def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsys):
+    from perturb_robot.errors import InvalidParameterError
+    from perturb_robot.hardware.speech import benchmark as bm
+    from perturb_robot.hardware.speech import train_commandnet as tc
+
+    good = np.load(cn.WEIGHTS)
+    arrays = {k: good[k] for k in good.files}
+
+    def saved(name, **change):
+        path = tmp_path / name
+        np.savez(path, **{k: v for k, v in (arrays | change).items() if v is not None})
+        return path
+
+    truncated = tmp_path / "cut.npz"
+    truncated.write_bytes(cn.WEIGHTS.read_bytes()[:5000])
+    meta = json.loads(bytes(arrays["meta"]).decode())
+    no_scale = np.frombuffer(json.dumps({**meta, "feature_scale": 0}).encode(), np.uint8)
+    for path, match in [
+        (truncated, "command network"),
+        (saved("noscale.npz", meta=no_scale), "feature_scale 0"),
+        (saved("missing.npz", conv3_w=None), "conv3_w missing"),
+        (saved("shape.npz", out_w=arrays["out_w"][:, :5]), "out_w"),
+    ]:
+        with pytest.raises(RecognizerError, match=match):
+            cn.CommandNet(path)
+    with pytest.raises(InvalidParameterError, match="expected \\(steps, 30\\)"):
+        cn.best_sentence(np.zeros((10, 1)))
+    with pytest.raises(InvalidParameterError, match="expected 1-D int16"):
+        cn.CommandNet().hear(np.zeros((100, 2), np.int16))
+    assert cn.label_words("I\u2019ll take b") == ["i", "will", "take", "b"]
+    assert cn.CommandNet().hear(np.zeros(4000, np.int16)).gap >= 0.0
+    log = tmp_path / "log.txt"
+    log.write_text("participant data\n")
+    for argv in (["--epochs", "0"], ["--seed", "-1"], ["--out", str(log)]):
+        assert tc.main(argv) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert bm.main(["--json", str(log)]) == 2 and log.read_text() == "participant data\n"
+    assert bm.main(["--engine", "vosk", "--second-opinion", "none"]) == 2

@@ -175,6 +175,17 @@ def spectral_subtract(raw: np.ndarray, start: int, end: int, noise: np.ndarray) 
     return np.clip(np.round(out), -32768, 32767).astype(np.int16)
 
 
+def check_audio(audio: np.ndarray) -> np.ndarray:
+    """``audio`` as an array, refused unless 1-D int16 (16 kHz mono)."""
+    a = np.asarray(audio)
+    if a.dtype != np.int16 or a.ndim != 1:
+        raise InvalidParameterError(
+            f"audio of {a.dtype} {a.shape}: expected 1-D int16 samples at {SAMPLE_RATE} Hz "
+            "(see perturb_robot.hardware.speech.audio.to_mono16k)"
+        )
+    return a
+
+
 def check_chunk(chunk_samples: int) -> int:
     if isinstance(chunk_samples, bool) or not isinstance(chunk_samples, int) or chunk_samples < 1:
         raise InvalidParameterError(f"chunk_samples={chunk_samples!r}: expected an integer >= 1")

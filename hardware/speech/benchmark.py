@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import (
@@ -57,6 +57,7 @@ from perturb_robot.hardware.speech.recognizer import (
     make_recognizer,
     second_opinion_arg,
 )
+from perturb_robot.outputs import check_output
 
 SPEEDS = (0.8, 1.0, 1.2, 1.4)
 SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
@@ -592,7 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--second-opinion",
         choices=SECOND_OPINIONS,
-        default=SECOND_OPINIONS[0],
+        default=None,
         help=SECOND_OPINION_HELP,
     )
     p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
@@ -603,8 +604,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    second, net = second_opinion_arg(args.second_opinion)
+    chosen = SECOND_OPINIONS[0] if args.second_opinion is None else args.second_opinion
+    second, net = second_opinion_arg(chosen)
     try:
+        if args.json:  # checked before the run: never onto data, never lost at its end
+            check_output(args.json, what="--json", kind="json")
+        if args.engine == "vosk" and args.second_opinion is not None:
+            raise InvalidParameterError(
+                "--second-opinion is pocketsphinx's: leave it out with --engine vosk"
+            )
         if args.ps_option or args.mllr or args.model:
             from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 
@@ -647,7 +655,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             first_speaker=args.first_speaker,
             progress=lambda k, n: k % 50 or print(f"{k}/{n}", file=sys.stderr, flush=True),
         )
-    except (SpeechError, InvalidParameterError) as e:
+    except (SpeechError, PerturbRobotError) as e:
         print(f"benchmark: {e}", file=sys.stderr)
         return 2
     print(file=sys.stderr)

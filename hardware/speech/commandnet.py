@@ -18,6 +18,8 @@ is how much the best command costs against whatever the network heard; the confi
 from __future__ import annotations
 
 import json
+import re
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -25,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from perturb_robot._jit import njit
-from perturb_robot.hardware.speech.audio import SAMPLE_RATE
+from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, check_audio
 from perturb_robot.hardware.speech.commands import (
     CONTRACTIONS,
     END,
@@ -59,11 +62,9 @@ def label_words(text: str) -> list[str]:
     """The words of a sentence as the network is taught them: contractions expanded, a
     lower-case "a" (the article) and every word outside the language :data:`OTHER`, runs of
     :data:`OTHER` merged."""
-    import re
-
     vocab = set(vocabulary())
     out: list[str] = []
-    for raw in re.findall(r"[A-Za-z']+", text):
+    for raw in re.findall(r"[A-Za-z']+", text.replace("\u2019", "'")):
         low = raw.lower()
         words = CONTRACTIONS.get(low, low).split()
         for w in words:
@@ -247,10 +248,15 @@ def best_sentence(logp: np.ndarray) -> tuple[list[str], float]:
     """The exact best CTC path through :func:`word_graph` for (steps, vocabulary)
     log-probabilities: its words and its log-probability (−inf for no steps)."""
     g = word_graph()
+    logp = np.asarray(logp, dtype=np.float64)
+    if logp.ndim != 2 or logp.shape[1] != len(g.words):
+        raise InvalidParameterError(
+            f"log-probabilities of shape {logp.shape}: expected (steps, {len(g.words)})"
+        )
     if len(logp) == 0:
         return [], -np.inf
     where, at, score, back_blank, back_emit = _viterbi(
-        np.ascontiguousarray(logp, np.float64), g.src, g.dst, g.word, g.final
+        np.ascontiguousarray(logp), g.src, g.dst, g.word, g.final
     )
     if at < 0:
         return [], -np.inf
@@ -285,7 +291,8 @@ class Heard:
 
     @property
     def gap(self) -> float:
-        return self.free - self.score
+        """(≥ 0: the free path is the best path; rounding below 0 is taken as 0)"""
+        return max(0.0, self.free - self.score)
 
     @property
     def confidence(self) -> float:
@@ -306,23 +313,46 @@ class CommandNet:
 
     def __init__(self, path: str | Path | None = None) -> None:
         self.path = Path(path) if path is not None else WEIGHTS
+        where = f"command network {str(self.path)!r}"
         try:
             with np.load(self.path, allow_pickle=False) as z:
                 self.params = {k: z[k].astype(np.float32) for k in z.files if k != "meta"}
                 meta = json.loads(bytes(z["meta"]).decode())
-        except (OSError, ValueError, KeyError) as e:
-            raise RecognizerError(f"command network {str(self.path)!r}: {e}") from e
-        if tuple(meta.get("vocabulary", ())) != vocabulary():
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            raise RecognizerError(f"{where}: {e} (expected an .npz train_commandnet wrote)") from e
+        if not isinstance(meta, dict) or tuple(meta.get("vocabulary", ())) != vocabulary():
             raise RecognizerError(
-                f"command network {str(self.path)!r} was trained on another vocabulary than "
-                "the command language's: train it again (python -m "
-                "perturb_robot.hardware.speech.train_commandnet)"
+                f"{where} was trained on another vocabulary than the command language's: train "
+                "it again (python -m perturb_robot.hardware.speech.train_commandnet)"
+            )
+        scale = meta.get("feature_scale")
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale < 1e6:
+            raise RecognizerError(f"{where}: feature_scale {scale!r}: expected a positive number")
+        wrong = [f"{k} {self.params[k].shape if k in self.params else 'missing'} (expected {s})"
+                 for k, s in self.shapes().items()
+                 if k not in self.params or self.params[k].shape != s]  # fmt: skip
+        wrong += [f"{k} (not a parameter)" for k in self.params if k not in self.shapes()]
+        if wrong or not all(np.isfinite(v).all() for v in self.params.values()):
+            raise RecognizerError(
+                f"{where}: {', '.join(wrong[:3]) or 'non-finite weights'}: expected the "
+                f"parameters of this network ({len(BLOCKS)} blocks, dilations {list(BLOCKS)})"
             )
         self.meta = meta
-        self.scale = np.float32(meta["feature_scale"])
+        self.scale = np.float32(scale)
+
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Every parameter's shape, for the channels of the file's input layer."""
+        c = self.params["in_w"].shape[-1] if "in_w" in self.params else 0
+        v = len(vocabulary())
+        out: dict[str, tuple[int, ...]] = {"in_w": (STACK * N_MELS, c), "in_b": (c,)}
+        for i, _ in enumerate(BLOCKS):
+            out |= {f"ln{i}_g": (c,), f"ln{i}_b": (c,), f"conv{i}_w": (KERNEL, c, c),
+                    f"conv{i}_b": (c,)}  # fmt: skip
+        return out | {"out_ln_g": (c,), "out_ln_b": (c,), "out_w": (c, v), "out_b": (v,)}
 
     def log_probs(self, audio: np.ndarray) -> np.ndarray:
-        return forward(self.params, stack(features(audio)) / self.scale)
+        """(steps, vocabulary) log-probabilities for 16 kHz mono int16 ``audio``."""
+        return forward(self.params, stack(features(check_audio(audio))) / self.scale)
 
     def hear(self, audio: np.ndarray) -> Heard:
         logp = self.log_probs(audio)

@@ -8,7 +8,8 @@ set-up and for tests.
 Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
 "suggest|update|accept|reject", "human": "A-E|WAIT|null", "robot": "A-E|WAIT|null"},
 "confidence": ...}``, with the say-again's reason (``"say_again"``) when the robot would say
-"say again", and the second opinion's sentence (``"second_opinion"``) where it was asked.
+"say again", and the second opinion's sentence (``"second_opinion"``) and the command network's
+(``"third_opinion"``, with its ``"third_gap"``) where they were asked.
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ def hear_files(
                  "confidence": h.confidence}  # fmt: skip
         if h.second is not None:
             entry["second_opinion"] = h.second
+        if h.third is not None:
+            entry["third_opinion"] = h.third
+            entry["third_gap"] = h.third_gap
         if isinstance(h.result, SayAgain):
             entry["say_again"] = h.result.reason  # why: a microphone check needs it
         out.append(entry)

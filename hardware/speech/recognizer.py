@@ -56,6 +56,7 @@ from perturb_robot.hardware.speech.audio import (
     SAMPLE_RATE,
     AudioSource,
     UtteranceSplitter,
+    check_audio,
     check_chunk,
     check_speech,
     lead_noise,
@@ -121,16 +122,6 @@ class Hypothesis:
         if isinstance(self.result, SayAgain):
             d["say_again"] = self.result.reason
         return d
-
-
-def check_audio(audio: np.ndarray) -> np.ndarray:
-    a = np.asarray(audio)
-    if a.dtype != np.int16 or a.ndim != 1:
-        raise InvalidParameterError(
-            f"audio of {a.dtype} {a.shape}: expected 1-D int16 samples at {SAMPLE_RATE} Hz "
-            "(see perturb_robot.hardware.speech.audio.to_mono16k)"
-        )
-    return a
 
 
 class Recognizer(ABC):
@@ -584,7 +575,8 @@ class PocketsphinxRecognizer(Recognizer):
     def _hear_net(self, text: str, confidence: float | None) -> None:
         if self._net is not None and self._asks(text, confidence):
             heard = self._net.hear(self._raw)
-            self._third, self._third_gap = " ".join(heard.words), heard.gap
+            if heard.words:  # none for audio too short for any sentence
+                self._third, self._third_gap = " ".join(heard.words), heard.gap
 
     def _search(self, cmn: np.ndarray) -> tuple[str, float | None]:
         """The command search over the floored audio, from the utterance's mean ``cmn``."""

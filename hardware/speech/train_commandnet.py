@@ -1,6 +1,6 @@
 """Train the command network (:mod:`~perturb_robot.hardware.speech.commandnet`) on the tuning
 half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [--epochs N]
-[--repeats R] [--seed S] [--check-speakers]``.
+[--repeats R] [--seed S]``.
 
 Speakers: the benchmark's tuning half, less every fourth speaker of each program (the **check
 speakers**, on which the threshold is chosen; nothing of the held-out half is used). Each
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
-from perturb_robot.errors import InvalidParameterError
+from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech import benchmark as bm
 from perturb_robot.hardware.speech import commandnet as cn
 from perturb_robot.hardware.speech import tts
@@ -37,6 +37,7 @@ from perturb_robot.hardware.speech.adapt import EVERYDAY
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import LETTER_STYLES
 from perturb_robot.hardware.speech.errors import SpeechError
+from perturb_robot.outputs import check_output
 
 TRAIN_SEED = 7
 CHANNELS = 160
@@ -330,18 +331,34 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m perturb_robot.hardware.speech.train_commandnet",
         description="Train the command network on the benchmark's tuning half.",
     )
-    p.add_argument("--out", type=Path, default=cn.WEIGHTS, help="weights file (.npz)")
-    p.add_argument("--epochs", type=int, default=40)
-    p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said")
-    p.add_argument("--seed", type=int, default=TRAIN_SEED)
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=cn.WEIGHTS,
+        help="weights file, .npz (default: the shipped one, which the recognizer loads)",
+    )
+    p.add_argument("--epochs", type=int, default=40, help="passes over the data (default 40)")
+    p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said (default 4)")
+    p.add_argument("--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    for name in ("epochs", "repeats"):
-        if getattr(args, name) < 1:
-            raise InvalidParameterError(f"--{name}={getattr(args, name)}: expected >= 1")
+    try:  # everything checked before the first utterance is synthesized
+        for name in ("epochs", "repeats"):
+            if getattr(args, name) < 1:
+                raise InvalidParameterError(f"--{name} {getattr(args, name)}: expected >= 1")
+        if not 0 <= args.seed < 2**31:
+            raise InvalidParameterError(f"--seed {args.seed}: expected 0 to {2**31 - 1}")
+        if args.out.suffix != ".npz":
+            raise InvalidParameterError(
+                f"--out {str(args.out)!r}: expected a file name ending .npz"
+            )
+        check_output(args.out, what="--out", kind="network")
+    except PerturbRobotError as e:
+        print(f"train_commandnet: {e}", file=sys.stderr)
+        return 2
     meta = train(args.out, args.epochs, args.repeats, args.seed)
     print(json.dumps({k: meta[k] for k in ("utterances", "epochs", "seconds")}))
     return 0
