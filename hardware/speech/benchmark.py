@@ -419,10 +419,11 @@ def _item(it: Item) -> dict:
     }
 
 
-def _outcome(it_expected: Command | dict | None, got: Command | dict | None) -> str:
-    if it_expected is None:
+def _outcome(expected: Command | dict | None, got: Command | dict | None) -> str:
+    """What a command (or none) ``got`` for an utterance that meant ``expected`` counts as."""
+    if expected is None:
         return "refused" if got is None else "false_accept"
-    return "right" if got == it_expected else ("say_again" if got is None else "wrong")
+    return "right" if got == expected else ("say_again" if got is None else "wrong")
 
 
 def _record(it: Item, h) -> dict:

@@ -11,8 +11,8 @@ tuning half only (a model of *these* synthesizers, not of people).
 Decoding is held to the language: the exact best CTC path (Viterbi) through the language's
 word graph (:func:`word_graph`: the sentence trie with equal subtrees merged) against the best
 path with no constraint at all. Their difference over the utterance, the **gap** (nats, ≥ 0),
-is how much the best command costs against whatever the network heard; the confidence is
-``exp(-gap / GAP_SCALE)``. Inference is numpy only (a few ms per utterance).
+is how much the best command costs against whatever the network heard (the recognizer's rule
+reads it: ``recognizer.NET_MAX_GAP``). Inference is numpy only (a few ms per utterance).
 """
 
 from __future__ import annotations
@@ -47,7 +47,6 @@ BLOCKS = (1, 2, 4, 8, 1, 2)  # the dilations of the residual blocks
 KERNEL = 5
 BLANK = "<blank>"
 OTHER = "<other>"  # any word outside the language
-GAP_SCALE = 10.0  # nats of gap that bring the confidence down by e
 WEIGHTS = Path(__file__).with_name("commandnet") / "weights.npz"
 
 
@@ -91,6 +90,11 @@ def _mel_filters() -> np.ndarray:
     return fb.astype(np.float32)
 
 
+@lru_cache(maxsize=1)
+def _window() -> np.ndarray:
+    return np.hanning(FRAME).astype(np.float32)
+
+
 def features(audio: np.ndarray) -> np.ndarray:
     """(frames, :data:`N_MELS`) log-mel energies of 16 kHz int16 ``audio``, each band less its
     mean over the utterance (empty for audio shorter than one window)."""
@@ -99,7 +103,7 @@ def features(audio: np.ndarray) -> np.ndarray:
     if n == 0:
         return np.zeros((0, N_MELS), np.float32)
     idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
-    frames = x[idx] * np.hanning(FRAME).astype(np.float32)
+    frames = x[idx] * _window()
     power = np.abs(np.fft.rfft(frames, N_FFT)) ** 2
     logmel = np.log(power @ _mel_filters().T + 1.0)
     return (logmel - logmel.mean(axis=0, keepdims=True)).astype(np.float32)
@@ -294,10 +298,6 @@ class Heard:
         """(≥ 0: the free path is the best path; rounding below 0 is taken as 0)"""
         return max(0.0, self.free - self.score)
 
-    @property
-    def confidence(self) -> float:
-        return float(np.exp(-self.gap / GAP_SCALE)) if np.isfinite(self.score) else 0.0
-
 
 def free_path(logp: np.ndarray) -> tuple[list[str], float]:
     """The best path with no constraint: its collapsed words and log-probability."""
@@ -309,7 +309,7 @@ def free_path(logp: np.ndarray) -> tuple[list[str], float]:
 
 class CommandNet:
     """The trained network: :meth:`hear` gives the best command sentence for 16 kHz int16
-    audio, with its gap and confidence."""
+    audio, with its gap."""
 
     def __init__(self, path: str | Path | None = None) -> None:
         self.path = Path(path) if path is not None else WEIGHTS

@@ -366,7 +366,14 @@ class PocketsphinxRecognizer(Recognizer):
     ``min_confidence`` (default :data:`PS_MIN_CONFIDENCE_SECOND`; without the second opinion
     :data:`PS_MIN_CONFIDENCE`). Its answer is waited for only where it can change the result
     (a command under ``min_confidence``), or always with ``ask_always`` (the benchmark's records
-    for other thresholds)."""
+    for other thresholds).
+
+    ``net_opinion`` (opt-in, with the second opinion; measured and not better on the held-out
+    half, README): the command network
+    (:class:`~perturb_robot.hardware.speech.commandnet.CommandNet`) hears the same audio where
+    Moonshine is asked; a command either heard is believed at any confidence, others from
+    :data:`PS_MIN_CONFIDENCE_NET`, and under it a command the network (within
+    :data:`NET_MAX_GAP`) and Moonshine agree on is believed instead (:func:`instead`)."""
 
     engine = "pocketsphinx"
 
@@ -404,15 +411,15 @@ class PocketsphinxRecognizer(Recognizer):
             else PS_MIN_CONFIDENCE
         )
         super().__init__(noise_gate, default if min_confidence is None else min_confidence)
-        self.second_opinion = bool(second_opinion)
-        self.ask_always = False  # wait for the second opinion even where it changes nothing
-        if self.second_opinion:
-            shared()  # started now: a missing model is refused before any audio
         if net_opinion and not second_opinion:
             raise InvalidParameterError(
                 "net_opinion=True needs second_opinion=True: the network's own command is "
                 "believed only where Moonshine heard it too"
             )
+        self.second_opinion = bool(second_opinion)
+        self.ask_always = False  # wait for the second opinion even where it changes nothing
+        if self.second_opinion:
+            shared()  # started now: a missing model is refused before any audio
         self._net = shared_net() if net_opinion else None
         self._phone_score: float | None = None
         self.floor_db = floor_db
@@ -554,10 +561,8 @@ class PocketsphinxRecognizer(Recognizer):
         cmn = self._utterance_cmn()
         if not self._floored:
             return "", None
-        if not self.second_opinion:
-            text, confidence = self._search(cmn)
-            self._hear_net(text, confidence)
-            return text, confidence
+        if not self.second_opinion:  # and so no network either
+            return self._search(cmn)
         worker = shared()  # this process's (a forked child's own; restarted if it stopped)
         with worker.lock:  # on the other core while pocketsphinx searches
             key = worker.send(self._raw)
