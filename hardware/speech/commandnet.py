@@ -28,14 +28,9 @@ import numpy as np
 
 from perturb_robot._jit import njit
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import grammar
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, check_audio
-from perturb_robot.hardware.speech.commands import (
-    CONTRACTIONS,
-    END,
-    FORMS,
-    sentence_trie,
-    sentences,
-)
+from perturb_robot.hardware.speech.commands import CONTRACTIONS, END, sentence_trie
 from perturb_robot.hardware.speech.errors import RecognizerError
 
 N_MELS = 40
@@ -53,8 +48,7 @@ WEIGHTS = Path(__file__).with_name("commandnet") / "weights.npz"
 @lru_cache(maxsize=1)
 def vocabulary() -> tuple[str, ...]:
     """The network's outputs: blank, the language's words (sorted), :data:`OTHER`."""
-    words = {w for f in FORMS for s in sentences(f.element) for w in s}
-    return (BLANK, *sorted(words), OTHER)
+    return (BLANK, *grammar.vocabulary(), OTHER)
 
 
 def label_words(text: str) -> list[str]:
@@ -67,7 +61,7 @@ def label_words(text: str) -> list[str]:
         low = raw.lower()
         words = CONTRACTIONS.get(low, low).split()
         for w in words:
-            w = OTHER if (raw == "a" or w not in vocab or w in (BLANK, OTHER)) else w
+            w = OTHER if (raw == "a" or w not in vocab) else w
             if not (w == OTHER and out and out[-1] == OTHER):
                 out.append(w)
     return out
@@ -328,10 +322,11 @@ class CommandNet:
         scale = meta.get("feature_scale")
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale < 1e6:
             raise RecognizerError(f"{where}: feature_scale {scale!r}: expected a positive number")
+        shapes = self.shapes()
         wrong = [f"{k} {self.params[k].shape if k in self.params else 'missing'} (expected {s})"
-                 for k, s in self.shapes().items()
+                 for k, s in shapes.items()
                  if k not in self.params or self.params[k].shape != s]  # fmt: skip
-        wrong += [f"{k} (not a parameter)" for k in self.params if k not in self.shapes()]
+        wrong += [f"{k} (not a parameter)" for k in self.params if k not in shapes]
         if wrong or not all(np.isfinite(v).all() for v in self.params.values()):
             raise RecognizerError(
                 f"{where}: {', '.join(wrong[:3]) or 'non-finite weights'}: expected the "

@@ -567,21 +567,17 @@ class PocketsphinxRecognizer(Recognizer):
         with worker.lock:  # on the other core while pocketsphinx searches
             key = worker.send(self._raw)
             text, confidence = self._search(cmn)
-            if self._asks(text, confidence):
+            asks = self.ask_always or (
+                not self._sure(confidence) and isinstance(parse(text), Command)
+            )
+            if asks:  # else the opinions would change nothing: Moonshine's answer is not waited
+                # for (dropped at the next send), the network not run
+                if self._net is not None:  # while Moonshine decodes
+                    heard = self._net.hear(self._raw)
+                    if heard.words:  # none for audio too short for any sentence
+                        self._third, self._third_gap = " ".join(heard.words), heard.gap
                 self._second = worker.receive(key)
-            # else its answer would change nothing: not waited for (dropped at the next send)
-        self._hear_net(text, confidence)
         return text, confidence
-
-    def _asks(self, text: str, confidence: float | None) -> bool:
-        """Whether the other opinions can change the result (or ``ask_always``)."""
-        return self.ask_always or (not self._sure(confidence) and isinstance(parse(text), Command))
-
-    def _hear_net(self, text: str, confidence: float | None) -> None:
-        if self._net is not None and self._asks(text, confidence):
-            heard = self._net.hear(self._raw)
-            if heard.words:  # none for audio too short for any sentence
-                self._third, self._third_gap = " ".join(heard.words), heard.gap
 
     def _search(self, cmn: np.ndarray) -> tuple[str, float | None]:
         """The command search over the floored audio, from the utterance's mean ``cmn``."""

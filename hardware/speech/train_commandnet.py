@@ -7,7 +7,7 @@ speakers**, on which the threshold is chosen; nothing of the held-out half is us
 training speaker says every phrasing of the benchmark in both letter styles ``repeats`` times
 (letters and speed drawn, speed 0.75–1.5) and :data:`OTHER_SENTENCES` (everyday sentences and
 near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
-sentences, and none uses their words outside the language). Every epoch hears each utterance
+sentences, and they share only common words with those). Every epoch hears each utterance
 with a fresh background: clean (a quarter), or fan noise or babble (other speakers' everyday
 sentences) at 0–25 dB SNR, 0.1–0.5 s of it before and after, some band-limited to 4 kHz (an
 8 kHz voice), with time and band masks. CTC loss (optax), Adam, in JAX on the CPU.
@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import random
 import sys
 import time
@@ -162,14 +161,6 @@ def epoch_inputs(
     return [x / scale for x in xs], scale
 
 
-_EPOCH: dict = {}  # what the worker that prepares the next epoch's inputs was forked with
-
-
-def _epoch_job(seed: int):
-    data, bank, scale = _EPOCH["data"], _EPOCH["bank"], _EPOCH["scale"]
-    return epoch_inputs(data, np.random.default_rng(seed), bank, scale)[0]
-
-
 # -- the network in JAX (the same arithmetic as commandnet.forward) ---------------------------
 
 
@@ -264,12 +255,7 @@ def train(
           file=sys.stderr, flush=True)  # fmt: skip
     rng = np.random.default_rng(seed)
     xs, scale = epoch_inputs(data, rng, bank, None)
-    # the next epoch's inputs are prepared in a worker while this one trains (forked before
-    # JAX starts its threads)
-    _EPOCH.update(data=data, bank=bank, scale=scale)
-    pool = multiprocessing.get_context("fork").Pool(1)
-    pending = pool.apply_async(_epoch_job, (seed * 1000 + 1,))
-    import jax
+    import jax  # after the synthesis workers were forked (JAX's threads and fork do not mix)
     import jax.numpy as jnp
     import optax
 
@@ -294,9 +280,8 @@ def train(
     key = jax.random.PRNGKey(seed + 1)
     history = []
     for epoch in range(epochs):
-        if epoch:
-            xs = pending.get()
-            pending = pool.apply_async(_epoch_job, (seed * 1000 + epoch + 1,))
+        if epoch:  # each later epoch's background from a generator of its own
+            xs, _ = epoch_inputs(data, np.random.default_rng(seed * 1000 + epoch), bank, scale)
         losses = []
         for x, valid, y, ypad, _n in batches(xs, labels, batch_size, rng):
             key, sub = jax.random.split(key)
@@ -305,7 +290,6 @@ def train(
         history.append(float(np.mean(losses)))
         print(f"epoch {epoch + 1}/{epochs}: loss {history[-1]:.3f}, {time.time() - t0:.0f} s",
               file=sys.stderr, flush=True)  # fmt: skip
-    pool.terminate()
     meta = {
         "vocabulary": list(cn.vocabulary()),
         "feature_scale": scale,
