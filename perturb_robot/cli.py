@@ -431,7 +431,8 @@ def cmd_session(args: argparse.Namespace) -> int:
     embodiments: list = []
     if getattr(args, "video", None) and args.embodiment != "tabletop":
         raise PerturbRobotError("--video records the MuJoCo table: add --embodiment tabletop")
-    speech = [f for f in ("--vosk-model", "--acoustic-model", "--second-opinion", "--port")
+    speech = [f for f in ("--speech-engine", "--vosk-model", "--acoustic-model", "--second-opinion",
+                          "--port")
               if getattr(args, f[2:].replace("-", "_"), None) is not None]  # fmt: skip
     if args.io != "hardware" and speech:
         raise PerturbRobotError(
@@ -542,6 +543,11 @@ def _hardware_io(args: argparse.Namespace):
                 else acoustic_model_arg(args.acoustic_model))  # fmt: skip
     chosen = "moonshine" if args.second_opinion is None else args.second_opinion
     second, net = second_opinion_arg(chosen)
+    engine = args.speech_engine or "auto"
+    if engine in ("vosk", "commandnet") and args.second_opinion is not None:
+        raise PerturbRobotError(
+            f"--second-opinion is pocketsphinx's: leave it out with --speech-engine {engine}"
+        )
     emulator = None
     url = args.port
     if url == "emulator":
@@ -552,7 +558,7 @@ def _hardware_io(args: argparse.Namespace):
     link = BoardLink(url)
     link.open()
     recognizer = make_recognizer(
-        "auto", args.vosk_model, acoustic_model=acoustic, second_opinion=second, net_opinion=net
+        engine, args.vosk_model, acoustic_model=acoustic, second_opinion=second, net_opinion=net
     )
     speaker = Speaker(play=not args.partner)
     if args.partner:
@@ -951,6 +957,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="hardware: the board's lights and buttons, speech in and out",
     )
     se.add_argument("--port", metavar="URL", help="the board (pyserial URL, or 'emulator')")
+    se.add_argument("--speech-engine", choices=("pocketsphinx", "commandnet", "vosk", "auto"),
+                    help="the recognizer (default auto: vosk when a model is configured, else "
+                    "pocketsphinx; commandnet: the command network)")  # fmt: skip
     se.add_argument("--vosk-model", metavar="DIR", help="use vosk with this model for speech")
     se.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     se.add_argument(
@@ -1042,8 +1051,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     he = sub.add_parser("hear", help="recognize spoken commands in WAV files (offline speech)")
     he.add_argument("files", nargs="+", metavar="FILE.wav")
-    he.add_argument("--engine", choices=("pocketsphinx", "vosk"), help="the recognizer (default: "
-                    "vosk when a model is configured, else pocketsphinx)")  # fmt: skip
+    he.add_argument("--engine", choices=("pocketsphinx", "commandnet", "vosk"),
+                    help="the recognizer (default: vosk when a model is configured, else "
+                    "pocketsphinx; commandnet: the command network)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
     he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     he.add_argument(

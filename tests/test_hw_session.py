@@ -154,7 +154,8 @@ def test_hardware_io_needs_a_port(capsys):
 
 
 @pytest.mark.parametrize("flag", [["--acoustic-model", "none"], ["--vosk-model", "/tmp"],
-                                  ["--port", "emulator"]])  # fmt: skip
+                                  ["--port", "emulator"],
+                                  ["--speech-engine", "commandnet"]])  # fmt: skip
 def test_speech_and_board_options_without_the_hardware_are_refused(tmp_path, capsys, flag):
     argv = ["session", "--participant", "X", "--condition", "procedural-q", "--partner",
             "rational", "--quick", "--log-dir", str(tmp_path / "logs"), *flag]  # fmt: skip

@@ -90,6 +90,13 @@ def test_best_sentence_is_the_exact_best_path(trial):
     assert all(_ctc_path_score(logp, [idx[w] for w in s]) <= score + 1e-9 for s in others)
     _free_words, free = cn.free_path(logp)
     assert free >= score
+    for s in others[-20:]:  # one sentence's own best path, as the textbook recursion has it
+        assert cn.sentence_score(logp, s) == pytest.approx(
+            _ctc_path_score(logp, [idx[w] for w in s]), abs=1e-9
+        )
+    assert cn.sentence_score(logp, words) == pytest.approx(score, abs=1e-9)
+    assert cn.sentence_score(logp[:1], ["you", "take", "bravo"]) == -np.inf
+    assert cn.sentence_score(logp[:0], ["yes"]) == -np.inf
 
 
 def test_a_path_too_short_for_any_sentence():
@@ -115,6 +122,14 @@ def test_a_bad_weights_file_is_refused(tmp_path):
     bad.write_bytes(b"not a zip")
     with pytest.raises(RecognizerError, match="command network"):
         cn.CommandNet(bad)
+    with np.load(cn.WEIGHTS) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(bytes(arrays["meta"]).decode())
+    for blocks, match in (([1, 0], "blocks"), ("12", "blocks"), ([1, 2], "conv2_w")):
+        arrays["meta"] = np.frombuffer(json.dumps({**meta, "blocks": blocks}).encode(), np.uint8)
+        np.savez(bad, **arrays)
+        with pytest.raises(RecognizerError, match=match):
+            cn.CommandNet(bad)
 
 
 @pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
@@ -123,8 +138,10 @@ def test_the_shipped_network_hears_commands_and_doubts_other_speech():
     for text in ("you take fire bravo and I take fire delta", "I will wait", "accept"):
         heard = net.hear(tts.synthesize(text, "espeak-ng", 1.0, "en-us+m3"))
         assert parse(" ".join(heard.words)) == parse(text), (text, heard)
-    nap = net.hear(tts.synthesize("I will take a nap", "espeak-ng", 1.0, "en-us+m3"))
-    assert nap.gap > net.hear(tts.synthesize("I will take fire alpha")).gap
+    pad = np.zeros(4000, np.int16)  # as an utterance cut from a stream has (trained on 0.1-0.5 s)
+    nap = net.hear(np.concatenate([pad, tts.synthesize("I will take a nap"), pad]))
+    alpha = np.concatenate([pad, tts.synthesize("I will take fire alpha"), pad])
+    assert nap.gap > net.hear(alpha).gap
 
 
 def training_pieces() -> None:
@@ -258,3 +275,73 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert bm.main(["--json", str(log)]) == 2 and log.read_text() == "participant data\n"
     assert bm.main(["--engine", "vosk", "--second-opinion", "none"]) == 2
+    assert bm.main(["--engine", "commandnet", "--second-opinion", "none"]) == 2
+
+
+def _said(text: str, variant: str = "en-us+m3") -> np.ndarray:
+    audio = tts.synthesize(text, "espeak-ng", 1.0, variant)
+    pad = np.zeros(4000, np.int16)
+    return np.concatenate([pad, audio, pad])
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_the_network_recognizer_believes_what_it_is_sure_of():
+    import math
+
+    from perturb_robot.hardware.speech.recognizer import (
+        NET_BELIEVED_GAP,
+        NET_MIN_CONFIDENCE,
+        CommandNetRecognizer,
+        make_recognizer,
+    )
+
+    rec = make_recognizer("commandnet")
+    assert isinstance(rec, CommandNetRecognizer)
+    assert rec.min_confidence == pytest.approx(math.exp(-NET_BELIEVED_GAP)) == NET_MIN_CONFIDENCE
+    assert rec.describe()["command_network"] == str(cn.WEIGHTS)
+    for text in ("you take fire bravo and I take fire delta", "I will wait", "reject"):
+        h = rec.recognize(_said(text))
+        assert h.command == parse(text), (text, h)
+        heard = cn.shared_net().hear(_said(text))
+        assert h.text == " ".join(heard.words)
+        assert h.confidence == pytest.approx(math.exp(-heard.gap))
+    assert rec.recognize(_said("what time is it")).command is None
+    short = rec.recognize(np.zeros(300, np.int16))  # too short for any sentence
+    assert short.command is None and short.text == ""
+    with pytest.raises(RecognizerError, match="commandnet"):
+        make_recognizer("commandnet", "some/vosk/model")
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_the_network_recognizer_asks_pocketsphinx_where_unsure():
+    """With every command unsure, pocketsphinx is asked up to NET_AGREED_GAP and a command it
+    heard too is believed; without the agreement none is."""
+    import math
+
+    from perturb_robot.hardware.speech import benchmark as bm
+    from perturb_robot.hardware.speech.recognizer import (
+        NET_AGREED_GAP,
+        CommandNetRecognizer,
+        agrees,
+    )
+
+    rec = CommandNetRecognizer(min_confidence=1.0)
+    alone = CommandNetRecognizer(min_confidence=1.0, agreement=False)
+    assert alone.describe()["agreement"] is None
+    asked = 0
+    rng = np.random.default_rng(3)
+    for text in ("you take fire charlie", "I will take fire echo", "accept", "take fire B"):
+        for snr in (None, 5.0):
+            audio = bm.mix(tts.synthesize(text, "espeak-ng", 1.0, "en+m1"), snr, "fan", rng, [])
+            h = rec.recognize(audio)
+            parsed = parse(h.text)
+            if h.confidence >= rec.min_confidence:  # a gap of 0
+                assert h.command == parsed and h.second is None
+            elif h.confidence >= math.exp(-NET_AGREED_GAP):
+                assert h.second is not None  # pocketsphinx's sentence
+                assert (h.command == parsed) == agrees(h.second, parsed), h
+                assert alone.recognize(audio).command is None
+                asked += 1
+            else:
+                assert h.second is None and h.command is None
+    assert asked

@@ -220,6 +220,10 @@ def test_a_bad_second_opinion_is_refused_in_one_line():
     assert second_opinion_arg("moonshine+net") == (True, True)
     for argv in (["hear", "x.wav", "--second-opinion", "whisper"],
                  ["hear", "x.wav", "--engine", "vosk", "--second-opinion", "none"],
+                 ["hear", "x.wav", "--engine", "commandnet", "--second-opinion", "none"],
+                 ["session", "--io", "hardware", "--port", "emulator", "--participant", "X",
+                  "--condition", "procedural-q",
+                  "--speech-engine", "commandnet", "--second-opinion", "none"],
                  ["session", "--second-opinion", "none"]):  # fmt: skip
         p = subprocess.run(
             [sys.executable, "-m", "perturb_robot.cli", *argv], capture_output=True, text=True

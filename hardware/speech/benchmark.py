@@ -574,7 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
     p.add_argument("--first-speaker", type=int, default=0, metavar="K", help="skip the first K")
     p.add_argument("--sounds", type=int, default=30, metavar="N")
-    p.add_argument("--engine", choices=("pocketsphinx", "vosk"), default="pocketsphinx")
+    p.add_argument("--engine", choices=("pocketsphinx", "commandnet", "vosk"), default="pocketsphinx")
     p.add_argument("--vosk-model", metavar="DIR", default=None)
     p.add_argument("--min-confidence", type=float, default=None, metavar="C")
     p.add_argument(
@@ -610,9 +610,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.json:  # checked before the run: never onto data, never lost at its end
             check_output(args.json, what="--json", kind="json")
-        if args.engine == "vosk" and args.second_opinion is not None:
+        if args.engine != "pocketsphinx" and args.second_opinion is not None:
             raise InvalidParameterError(
-                "--second-opinion is pocketsphinx's: leave it out with --engine vosk"
+                f"--second-opinion is pocketsphinx's: leave it out with --engine {args.engine}"
             )
         if args.ps_option or args.mllr or args.model:
             from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL

@@ -38,7 +38,7 @@ FRAME = 400  # 25 ms analysis window
 HOP = 160  # 10 ms
 N_FFT = 512
 STACK = 2  # frames stacked per network step (20 ms)
-BLOCKS = (1, 2, 4, 8, 1, 2)  # the dilations of the residual blocks
+BLOCKS = (1, 2, 4, 8, 16, 1, 2, 4)  # the dilations of the residual blocks (3 s of context)
 KERNEL = 5
 BLANK = "<blank>"
 OTHER = "<other>"  # any word outside the language
@@ -129,10 +129,13 @@ def _conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int) -> np.ndar
     return out
 
 
-def forward(params: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
-    """(steps, vocabulary) log-probabilities for stacked, scaled features ``x``."""
+def forward(
+    params: dict[str, np.ndarray], x: np.ndarray, blocks: tuple[int, ...] = BLOCKS
+) -> np.ndarray:
+    """(steps, vocabulary) log-probabilities for stacked, scaled features ``x`` through
+    residual blocks of dilations ``blocks``."""
     h = x @ params["in_w"] + params["in_b"]
-    for i, d in enumerate(BLOCKS):
+    for i, d in enumerate(blocks):
         y = np.maximum(_layer_norm(h, params[f"ln{i}_g"], params[f"ln{i}_b"]), 0.0)
         h = h + _conv(y, params[f"conv{i}_w"], params[f"conv{i}_b"], d)
     h = _layer_norm(h, params["out_ln_g"], params["out_ln_b"])
@@ -277,6 +280,32 @@ def best_sentence(logp: np.ndarray) -> tuple[list[str], float]:
     return words[::-1], float(score)
 
 
+def sentence_score(logp: np.ndarray, words: list[str]) -> float:
+    """The best CTC path's log-probability for exactly ``words`` (a word outside the
+    vocabulary is :data:`OTHER`; −inf where the steps are too few)."""
+    index = {w: k for k, w in enumerate(vocabulary())}
+    labels = [0]
+    for w in words:
+        labels += [index.get(w, index[OTHER]), 0]
+    ext = np.array(labels)
+    n = len(ext)
+    logp = np.asarray(logp, dtype=np.float64)
+    if len(logp) == 0:
+        return -np.inf
+    skip = np.zeros(n, bool)  # from two states back: a word after another word
+    skip[2:] = (ext[2:] != 0) & (ext[2:] != ext[:-2])
+    a = np.full(n, -np.inf)
+    a[0] = logp[0, 0]
+    if n > 1:
+        a[1] = logp[0, ext[1]]
+    for t in range(1, len(logp)):
+        b = a.copy()
+        b[1:] = np.maximum(b[1:], a[:-1])
+        b[2:] = np.where(skip[2:], np.maximum(b[2:], a[:-2]), b[2:])
+        a = b + logp[t, ext]
+    return float(max(a[-1], a[-2]) if n > 1 else a[-1])
+
+
 @dataclass(frozen=True)
 class Heard:
     """The network's best command sentence for an utterance, the best path's log-probability
@@ -322,6 +351,11 @@ class CommandNet:
         scale = meta.get("feature_scale")
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale < 1e6:
             raise RecognizerError(f"{where}: feature_scale {scale!r}: expected a positive number")
+        blocks = meta.get("blocks", list(BLOCKS))
+        if not (isinstance(blocks, list) and blocks and len(blocks) <= 32
+                and all(type(d) is int and 1 <= d <= 64 for d in blocks)):  # fmt: skip
+            raise RecognizerError(f"{where}: blocks {blocks!r}: expected a list of dilations 1-64")
+        self.blocks = tuple(blocks)
         shapes = self.shapes()
         wrong = [f"{k} {self.params[k].shape if k in self.params else 'missing'} (expected {s})"
                  for k, s in shapes.items()
@@ -330,7 +364,7 @@ class CommandNet:
         if wrong or not all(np.isfinite(v).all() for v in self.params.values()):
             raise RecognizerError(
                 f"{where}: {', '.join(wrong[:3]) or 'non-finite weights'}: expected the "
-                f"parameters of this network ({len(BLOCKS)} blocks, dilations {list(BLOCKS)})"
+                f"parameters of this network ({len(self.blocks)} blocks, dilations {blocks})"
             )
         self.meta = meta
         self.scale = np.float32(scale)
@@ -340,14 +374,15 @@ class CommandNet:
         c = self.params["in_w"].shape[-1] if "in_w" in self.params else 0
         v = len(vocabulary())
         out: dict[str, tuple[int, ...]] = {"in_w": (STACK * N_MELS, c), "in_b": (c,)}
-        for i, _ in enumerate(BLOCKS):
+        for i, _ in enumerate(self.blocks):
             out |= {f"ln{i}_g": (c,), f"ln{i}_b": (c,), f"conv{i}_w": (KERNEL, c, c),
                     f"conv{i}_b": (c,)}  # fmt: skip
         return out | {"out_ln_g": (c,), "out_ln_b": (c,), "out_w": (c, v), "out_b": (v,)}
 
     def log_probs(self, audio: np.ndarray) -> np.ndarray:
         """(steps, vocabulary) log-probabilities for 16 kHz mono int16 ``audio``."""
-        return forward(self.params, stack(features(check_audio(audio))) / self.scale)
+        x = stack(features(check_audio(audio))) / self.scale
+        return forward(self.params, x, self.blocks)
 
     def hear(self, audio: np.ndarray) -> Heard:
         logp = self.log_probs(audio)

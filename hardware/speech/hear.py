@@ -105,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine",
         choices=[e for e in ENGINES if e != "auto"],
         default=None,
-        help="recognizer (default: vosk when a model is configured, else pocketsphinx)",
+        help="recognizer (default: vosk when a model is configured, else pocketsphinx; "
+        "commandnet: the command network, measured best in noise, README)",
     )
     p.add_argument(
         "--vosk-model",
@@ -147,8 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"hear: {e}", file=sys.stderr)
             return 2
     engine = args.engine or "auto"
-    if engine == "vosk" and args.second_opinion is not None:
-        print("hear: --second-opinion is pocketsphinx's: leave it out with --engine vosk",
+    if engine in ("vosk", "commandnet") and args.second_opinion is not None:
+        print(f"hear: --second-opinion is pocketsphinx's: leave it out with --engine {engine}",
               file=sys.stderr)  # fmt: skip
         return 2
     second, net = second_opinion_arg(args.second_opinion or SECOND_OPINIONS[0])

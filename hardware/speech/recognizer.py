@@ -64,7 +64,7 @@ from perturb_robot.hardware.speech.audio import (
     uncovered_speech,
     with_noise_floor,
 )
-from perturb_robot.hardware.speech.commandnet import shared_net
+from perturb_robot.hardware.speech.commandnet import CommandNet, shared_net
 from perturb_robot.hardware.speech.commands import Command, SayAgain, parse
 from perturb_robot.hardware.speech.errors import RecognizerError, RecognizerFallbackWarning
 from perturb_robot.hardware.speech.grammar import jsgf, phrases
@@ -75,7 +75,7 @@ from perturb_robot.hardware.speech.model_files import (
 )
 from perturb_robot.hardware.speech.moonshine import shared
 
-ENGINES = ("pocketsphinx", "vosk", "auto")
+ENGINES = ("pocketsphinx", "commandnet", "vosk", "auto")
 VOSK_MODEL_ENV = "VOSK_MODEL_PATH"
 FEED_CHUNK = 1024
 VOSK_MIN_CONFIDENCE = 0.6  # not tuned: no English vosk model can be had here (README)
@@ -96,7 +96,8 @@ class Hypothesis:
     engine: str = ""
     start: float | None = None  # where the utterance began in a listened stream (seconds)
     latency: float = 0.0
-    second: str | None = None  # the second opinion's sentence (pocketsphinx with Moonshine)
+    second: str | None = None  # a second opinion's sentence (Moonshine's for pocketsphinx,
+    # pocketsphinx's for the command network)
     third: str | None = None  # the command network's sentence (pocketsphinx with it)
     third_gap: float | None = None  # ... and its gap (nats, commandnet.Heard.gap)
 
@@ -623,6 +624,80 @@ class PocketsphinxRecognizer(Recognizer):
 # -- vosk -------------------------------------------------------------------------------------
 
 
+# the command network's command is believed within NET_BELIEVED_GAP nats of what it heard, or
+# within NET_AGREED_GAP where pocketsphinx heard the same command: the largest gaps (steps of 0.5)
+# and the best right refusing >= 90 % of out-of-grammar sentences and of sounds on the tuning
+# half's check speakers (README)
+NET_BELIEVED_GAP = 1.5
+NET_AGREED_GAP = 6.0
+NET_MIN_CONFIDENCE = math.exp(-NET_BELIEVED_GAP)
+
+
+class CommandNetRecognizer(Recognizer):
+    """The command network (:class:`~perturb_robot.hardware.speech.commandnet.CommandNet`):
+    at the utterance's end its best command sentence, with the confidence ``exp(-gap)`` (the
+    best command path's probability over that of the best path with no constraint), believed
+    from ``min_confidence`` (default :data:`NET_MIN_CONFIDENCE`: a gap of
+    :data:`NET_BELIEVED_GAP`). Under it, with ``agreement`` (default), pocketsphinx (the
+    ``acoustic_model``, alone) hears the same audio, and a command it heard too is believed
+    up to a gap of :data:`NET_AGREED_GAP`; pocketsphinx's sentence is the hypothesis'
+    ``second``."""
+
+    engine = "commandnet"
+
+    def __init__(
+        self,
+        weights: str | os.PathLike | None = None,
+        *,
+        noise_gate: bool = True,
+        min_confidence: float = NET_MIN_CONFIDENCE,
+        agreement: bool = True,
+        acoustic_model: str | os.PathLike | None = ADAPTED_MODEL,
+    ):
+        super().__init__(noise_gate, min_confidence)
+        self._net = shared_net() if weights is None else CommandNet(Path(weights))
+        self._ps = (
+            PocketsphinxRecognizer(model=acoustic_model, min_confidence=0.0, second_opinion=False)
+            if agreement
+            else None
+        )
+
+    def describe(self) -> dict:
+        ps = self._ps.describe() if self._ps is not None else None
+        return {**super().describe(), "command_network": str(self._net.path), "agreement": ps}
+
+    def _start(self) -> None:
+        pass
+
+    def _feed(self, chunk: np.ndarray) -> None:
+        pass  # heard whole at the end (the base keeps the chunks)
+
+    def _end(self) -> tuple[str, float | None]:
+        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
+        heard = self._net.hear(audio)
+        if not heard.words:  # too short for any sentence
+            return "", None
+        text, confidence = " ".join(heard.words), math.exp(-heard.gap)
+        if (
+            self._ps is not None
+            and not self._sure(confidence)
+            and heard.gap <= NET_AGREED_GAP
+            and isinstance(parse(text), Command)
+        ):  # pocketsphinx is asked only where it can change the result
+            self._second = self._ps.recognize(audio).text
+        return text, confidence
+
+    def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
+        """The base's rule, but a command pocketsphinx heard too is believed up to a gap of
+        :data:`NET_AGREED_GAP`."""
+        doubt = super()._doubt(text, command, confidence)
+        if doubt is None or self._second is None:
+            return doubt
+        if agrees(self._second, command) and confidence >= math.exp(-NET_AGREED_GAP):
+            return None
+        return self._unsure(text, confidence, f"; pocketsphinx heard {self._second!r}")
+
+
 class VoskRecognizer(Recognizer):
     """vosk with a Kaldi model directory, restricted to the language's phrase list. vosk may
     still emit word sequences outside the list: the parser decides.
@@ -813,6 +888,13 @@ def make_recognizer(
             f"vosk model {str(vosk_model)!r} given with engine 'pocketsphinx', which does not "
             "read it: use engine 'vosk' (or 'auto'), or leave the vosk model out"
         )
+    if engine == "commandnet":
+        if vosk_model:
+            raise RecognizerError(
+                f"vosk model {str(vosk_model)!r} given with engine 'commandnet', which does not "
+                "read it: leave it out"
+            )
+        return CommandNetRecognizer(acoustic_model=acoustic_model)
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
         return PocketsphinxRecognizer(

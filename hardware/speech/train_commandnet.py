@@ -7,7 +7,9 @@ speakers**, on which the threshold is chosen; nothing of the held-out half is us
 training speaker says every phrasing of the benchmark in both letter styles ``repeats`` times
 (letters and speed drawn, speed 0.75–1.5) and :data:`OTHER_SENTENCES` (everyday sentences and
 near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
-sentences, and they share only common words with those). Every epoch hears each utterance
+sentences, and they share only common words with those), and :data:`SOUNDS` non-speech sounds
+of the benchmark's kinds (drawn from a generator of their own) taught as ``<other>``. Every
+epoch hears each utterance
 with a fresh background: clean (a quarter), or fan noise or babble (other speakers' everyday
 sentences) at 0–25 dB SNR, 0.1–0.5 s of it before and after, some band-limited to 4 kHz (an
 8 kHz voice), with time and band masks. CTC loss (optax), Adam, in JAX on the CPU.
@@ -41,6 +43,8 @@ from perturb_robot.outputs import check_output
 TRAIN_SEED = 7
 CHANNELS = 160
 CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
+SOUNDS = 360  # non-speech sounds of the benchmark's kinds (other draws), taught as OTHER
+SOUND_SEED = 424242  # their generator (the benchmark's sounds are drawn from others)
 # said by the training speakers besides the commands: everyday sentences and sentences near the
 # language (its words around words outside it); none is a benchmark out-of-grammar sentence, and
 # they share only common words with those (the, is, in, for ...)
@@ -112,6 +116,14 @@ def _synth(job: tuple) -> tuple[str, np.ndarray | None]:
         return text, None
 
 
+def sounds(n: int, bank: Sequence[np.ndarray], seed: int = SOUND_SEED) -> list:
+    """``n`` sounds of :data:`benchmark.SOUNDS`' kinds in turn, each labelled ``<kind>`` (its
+    label is :data:`commandnet.OTHER`)."""
+    rng = np.random.default_rng(seed)
+    return [(f"<{bm.SOUNDS[k % len(bm.SOUNDS)]}>", bm.sound(bm.SOUNDS[k % len(bm.SOUNDS)], rng, bank))
+            for k in range(n)]  # fmt: skip
+
+
 def synthesize_all(jobs: list[tuple], workers: int = 2) -> list[tuple[str, np.ndarray]]:
     out = []
     with ProcessPoolExecutor(workers) as pool:
@@ -164,15 +176,17 @@ def epoch_inputs(
 # -- the network in JAX (the same arithmetic as commandnet.forward) ---------------------------
 
 
-def init_params(key, n_in: int, n_out: int, channels: int = CHANNELS) -> dict:
+def init_params(
+    key, n_in: int, n_out: int, channels: int = CHANNELS, blocks: tuple[int, ...] = cn.BLOCKS
+) -> dict:
     import jax
 
-    keys = iter(jax.random.split(key, 4 + 2 * len(cn.BLOCKS)))
+    keys = iter(jax.random.split(key, 4 + 2 * len(blocks)))
     p = {
         "in_w": jax.random.normal(next(keys), (n_in, channels)) / math.sqrt(n_in),
         "in_b": np.zeros(channels, np.float32),
     }
-    for i, _ in enumerate(cn.BLOCKS):
+    for i, _ in enumerate(blocks):
         p[f"ln{i}_g"] = np.ones(channels, np.float32)
         p[f"ln{i}_b"] = np.zeros(channels, np.float32)
         scale = 0.5 / math.sqrt(cn.KERNEL * channels)
@@ -185,7 +199,7 @@ def init_params(key, n_in: int, n_out: int, channels: int = CHANNELS) -> dict:
     return p
 
 
-def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0):
+def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0, blocks=cn.BLOCKS):
     """Logits for a batch ``x`` (B, T, F); ``valid`` (B, T) marks real steps (padding is
     zeroed before every convolution, as numpy's 'same' padding sees it)."""
     import jax
@@ -198,7 +212,7 @@ def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0):
 
     mask = valid[..., None]
     h = x @ p["in_w"] + p["in_b"]
-    for i, d in enumerate(cn.BLOCKS):
+    for i, d in enumerate(blocks):
         y = jax.nn.relu(ln(h, p[f"ln{i}_g"], p[f"ln{i}_b"])) * mask
         pad = d * (cn.KERNEL // 2)
         yp = jnp.pad(y, ((0, 0), (pad, pad), (0, 0)))
@@ -236,7 +250,7 @@ def batches(xs, labels, size: int, rng: np.random.Generator):
 
 def train(
     out: Path,
-    epochs: int = 40,
+    epochs: int = 32,
     repeats: int = 4,
     seed: int = TRAIN_SEED,
     batch_size: int = 32,
@@ -246,11 +260,12 @@ def train(
     speakers = training_speakers()
     jobs = _said(speakers, repeats, seed)
     data = synthesize_all(jobs)
-    index = {w: k for k, w in enumerate(cn.vocabulary())}
-    labels = [np.array([index[w] for w in cn.label_words(t)], np.int32) for t, _ in data]
     brng = random.Random(seed)
     bank = [a for t, a in data if t in EVERYDAY]
     bank = brng.sample(bank, min(64, len(bank)))
+    data += sounds(SOUNDS, bank)
+    index = {w: k for k, w in enumerate(cn.vocabulary())}
+    labels = [np.array([index[w] for w in cn.label_words(t)], np.int32) for t, _ in data]
     print(f"{len(data)} utterances of {len(speakers)} speakers in {time.time() - t0:.0f} s",
           file=sys.stderr, flush=True)  # fmt: skip
     rng = np.random.default_rng(seed)
@@ -299,6 +314,7 @@ def train(
         "repeats": repeats,
         "seed": seed,
         "utterances": len(data),
+        "sounds": SOUNDS,
         "speakers": [s.name for s in speakers],
         "loss": history,
         "seconds": round(time.time() - t0, 1),
@@ -321,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=cn.WEIGHTS,
         help="weights file, .npz (default: the shipped one, which the recognizer loads)",
     )
-    p.add_argument("--epochs", type=int, default=40, help="passes over the data (default 40)")
+    p.add_argument("--epochs", type=int, default=32, help="passes over the data (default 32)")
     p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said (default 4)")
     p.add_argument("--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}")
     return p
