@@ -574,7 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
     p.add_argument("--first-speaker", type=int, default=0, metavar="K", help="skip the first K")
     p.add_argument("--sounds", type=int, default=30, metavar="N")
-    p.add_argument("--engine", choices=("pocketsphinx", "commandnet", "vosk"), default="pocketsphinx")
+    p.add_argument(
+        "--engine", choices=("pocketsphinx", "commandnet", "vosk"), default="pocketsphinx"
+    )
     p.add_argument("--vosk-model", metavar="DIR", default=None)
     p.add_argument("--min-confidence", type=float, default=None, metavar="C")
     p.add_argument(

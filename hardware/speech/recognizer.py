@@ -369,8 +369,8 @@ class PocketsphinxRecognizer(Recognizer):
     (a command under ``min_confidence``), or always with ``ask_always`` (the benchmark's records
     for other thresholds).
 
-    ``net_opinion`` (opt-in, with the second opinion; measured and not better on the held-out
-    half, README): the command network
+    ``net_opinion`` (opt-in, with the second opinion; its rule was chosen for the first network
+    and measured not better on the held-out half, README): the command network
     (:class:`~perturb_robot.hardware.speech.commandnet.CommandNet`) hears the same audio where
     Moonshine is asked; a command either heard is believed at any confidence, others from
     :data:`PS_MIN_CONFIDENCE_NET`, and under it a command the network (within
@@ -621,7 +621,7 @@ class PocketsphinxRecognizer(Recognizer):
         ]
 
 
-# -- vosk -------------------------------------------------------------------------------------
+# -- the command network ----------------------------------------------------------------------
 
 
 # the command network's command is believed within NET_BELIEVED_GAP nats of what it heard, or
@@ -696,6 +696,9 @@ class CommandNetRecognizer(Recognizer):
         if agrees(self._second, command) and confidence >= math.exp(-NET_AGREED_GAP):
             return None
         return self._unsure(text, confidence, f"; pocketsphinx heard {self._second!r}")
+
+
+# -- vosk -------------------------------------------------------------------------------------
 
 
 class VoskRecognizer(Recognizer):
@@ -798,8 +801,8 @@ SECOND_OPINION_HELP = (
     "moonshine (default): believe a command Moonshine tiny-en also heard at any confidence, "
     f"others from {PS_MIN_CONFIDENCE_SECOND:g}; moonshine+net: the command network's too, others "
     f"from {PS_MIN_CONFIDENCE_NET:g}, and a command the two agree on where pocketsphinx is not "
-    f"believed (measured, not better: hardware/speech/README.md); none: pocketsphinx alone, "
-    f"others from {PS_MIN_CONFIDENCE:g} (a little faster)"
+    f"believed (the rule chosen for the first network: hardware/speech/README.md); none: "
+    f"pocketsphinx alone, others from {PS_MIN_CONFIDENCE:g} (a little faster)"
 )
 
 

@@ -9,10 +9,10 @@ training speaker says every phrasing of the benchmark in both letter styles ``re
 near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
 sentences, and they share only common words with those), and :data:`SOUNDS` non-speech sounds
 of the benchmark's kinds (drawn from a generator of their own) taught as ``<other>``. Every
-epoch hears each utterance
-with a fresh background: clean (a quarter), or fan noise or babble (other speakers' everyday
-sentences) at 0–25 dB SNR, 0.1–0.5 s of it before and after, some band-limited to 4 kHz (an
-8 kHz voice), with time and band masks. CTC loss (optax), Adam, in JAX on the CPU.
+epoch hears each utterance with a fresh background: clean (a quarter), or fan noise or babble
+(other speakers' everyday sentences) at 0–25 dB SNR, 0.1–0.5 s of it before and after, some
+band-limited to 4 kHz (an 8 kHz voice), with time and band masks. CTC loss (optax), Adam, in
+JAX on the CPU.
 """
 
 from __future__ import annotations
@@ -120,8 +120,8 @@ def sounds(n: int, bank: Sequence[np.ndarray], seed: int = SOUND_SEED) -> list:
     """``n`` sounds of :data:`benchmark.SOUNDS`' kinds in turn, each labelled ``<kind>`` (its
     label is :data:`commandnet.OTHER`)."""
     rng = np.random.default_rng(seed)
-    return [(f"<{bm.SOUNDS[k % len(bm.SOUNDS)]}>", bm.sound(bm.SOUNDS[k % len(bm.SOUNDS)], rng, bank))
-            for k in range(n)]  # fmt: skip
+    kinds = [bm.SOUNDS[k % len(bm.SOUNDS)] for k in range(n)]
+    return [(f"<{kind}>", bm.sound(kind, rng, bank)) for kind in kinds]
 
 
 def synthesize_all(jobs: list[tuple], workers: int = 2) -> list[tuple[str, np.ndarray]]:
@@ -176,17 +176,15 @@ def epoch_inputs(
 # -- the network in JAX (the same arithmetic as commandnet.forward) ---------------------------
 
 
-def init_params(
-    key, n_in: int, n_out: int, channels: int = CHANNELS, blocks: tuple[int, ...] = cn.BLOCKS
-) -> dict:
+def init_params(key, n_in: int, n_out: int, channels: int = CHANNELS) -> dict:
     import jax
 
-    keys = iter(jax.random.split(key, 4 + 2 * len(blocks)))
+    keys = iter(jax.random.split(key, 4 + 2 * len(cn.BLOCKS)))
     p = {
         "in_w": jax.random.normal(next(keys), (n_in, channels)) / math.sqrt(n_in),
         "in_b": np.zeros(channels, np.float32),
     }
-    for i, _ in enumerate(blocks):
+    for i, _ in enumerate(cn.BLOCKS):
         p[f"ln{i}_g"] = np.ones(channels, np.float32)
         p[f"ln{i}_b"] = np.zeros(channels, np.float32)
         scale = 0.5 / math.sqrt(cn.KERNEL * channels)
@@ -199,7 +197,7 @@ def init_params(
     return p
 
 
-def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0, blocks=cn.BLOCKS):
+def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0):
     """Logits for a batch ``x`` (B, T, F); ``valid`` (B, T) marks real steps (padding is
     zeroed before every convolution, as numpy's 'same' padding sees it)."""
     import jax
@@ -212,7 +210,7 @@ def jax_logits(p, x, valid, dropout_key=None, rate: float = 0.0, blocks=cn.BLOCK
 
     mask = valid[..., None]
     h = x @ p["in_w"] + p["in_b"]
-    for i, d in enumerate(blocks):
+    for i, d in enumerate(cn.BLOCKS):
         y = jax.nn.relu(ln(h, p[f"ln{i}_g"], p[f"ln{i}_b"])) * mask
         pad = d * (cn.KERNEL // 2)
         yp = jnp.pad(y, ((0, 0), (pad, pad), (0, 0)))
