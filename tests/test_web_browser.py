@@ -364,6 +364,9 @@ def test_live_table_view_delivers_frames(browser, tmp_path):
         assert entry.live is not None and entry.live.count > 5
         img = page.locator("#live")
         assert img.is_visible()
+        # a frame decoded at the scene's width (0 while the next frame's bytes are loading)
+        page.wait_for_function("document.getElementById('live').naturalWidth === 640",
+                               timeout=30_000)  # fmt: skip
         assert page.evaluate("document.getElementById('live').naturalWidth") == 640
         fps = entry.live.fps()
         print(f"live view: {entry.live.count} frames rendered, {fps:.1f} fps in the last burst")
