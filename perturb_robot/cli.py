@@ -46,8 +46,8 @@ ACOUSTIC_MODEL_HELP = (
 SECOND_OPINION_HELP = (
     "moonshine (default): a command that Moonshine tiny-en, listening to the same audio, also "
     "heard is believed at any confidence, others from 0.7; moonshine+net: the command network's "
-    "too, others from 0.95, and one the two agree on where pocketsphinx is not believed "
-    "(measured, not better); none: pocketsphinx alone, from 0.6"
+    "too, others from 0.95, and one the two agree on where pocketsphinx is not believed (the "
+    "rule chosen for the first network); none: pocketsphinx alone, from 0.6"
 )
 
 
@@ -541,13 +541,8 @@ def _hardware_io(args: argparse.Namespace):
         raise PerturbRobotError("--io hardware needs --port URL (or --port emulator)")
     acoustic = (ADAPTED_MODEL if args.acoustic_model is None
                 else acoustic_model_arg(args.acoustic_model))  # fmt: skip
-    chosen = "moonshine" if args.second_opinion is None else args.second_opinion
-    second, net = second_opinion_arg(chosen)
     engine = args.speech_engine or "auto"
-    if engine in ("vosk", "commandnet") and args.second_opinion is not None:
-        raise PerturbRobotError(
-            f"--second-opinion is pocketsphinx's: leave it out with --speech-engine {engine}"
-        )
+    second, net = second_opinion_arg(args.second_opinion, engine, "--speech-engine")
     emulator = None
     url = args.port
     if url == "emulator":
@@ -731,7 +726,7 @@ def cmd_hear(args: argparse.Namespace) -> int:
     if args.second_opinion is not None:
         from perturb_robot.hardware.speech.recognizer import second_opinion_arg
 
-        second_opinion_arg(args.second_opinion)
+        second_opinion_arg(args.second_opinion, args.engine or "auto")
         argv += ["--second-opinion", args.second_opinion]
     argv += ["--json", args.json] if args.json else []
     return hear_main(argv)

@@ -90,13 +90,6 @@ def test_best_sentence_is_the_exact_best_path(trial):
     assert all(_ctc_path_score(logp, [idx[w] for w in s]) <= score + 1e-9 for s in others)
     _free_words, free = cn.free_path(logp)
     assert free >= score
-    for s in others[-20:]:  # one sentence's own best path, as the textbook recursion has it
-        assert cn.sentence_score(logp, s) == pytest.approx(
-            _ctc_path_score(logp, [idx[w] for w in s]), abs=1e-9
-        )
-    assert cn.sentence_score(logp, words) == pytest.approx(score, abs=1e-9)
-    assert cn.sentence_score(logp[:1], ["you", "take", "bravo"]) == -np.inf
-    assert cn.sentence_score(logp[:0], ["yes"]) == -np.inf
 
 
 def test_a_path_too_short_for_any_sentence():

@@ -607,15 +607,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    chosen = SECOND_OPINIONS[0] if args.second_opinion is None else args.second_opinion
-    second, net = second_opinion_arg(chosen)
     try:
         if args.json:  # checked before the run: never onto data, never lost at its end
             check_output(args.json, what="--json", kind="json")
-        if args.engine != "pocketsphinx" and args.second_opinion is not None:
-            raise InvalidParameterError(
-                f"--second-opinion is pocketsphinx's: leave it out with --engine {args.engine}"
-            )
+        second, net = second_opinion_arg(args.second_opinion, args.engine)
         if args.ps_option or args.mllr or args.model:
             from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
 

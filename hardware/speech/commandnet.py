@@ -280,32 +280,6 @@ def best_sentence(logp: np.ndarray) -> tuple[list[str], float]:
     return words[::-1], float(score)
 
 
-def sentence_score(logp: np.ndarray, words: list[str]) -> float:
-    """The best CTC path's log-probability for exactly ``words`` (a word outside the
-    vocabulary is :data:`OTHER`; −inf where the steps are too few)."""
-    index = {w: k for k, w in enumerate(vocabulary())}
-    labels = [0]
-    for w in words:
-        labels += [index.get(w, index[OTHER]), 0]
-    ext = np.array(labels)
-    n = len(ext)
-    logp = np.asarray(logp, dtype=np.float64)
-    if len(logp) == 0:
-        return -np.inf
-    skip = np.zeros(n, bool)  # from two states back: a word after another word
-    skip[2:] = (ext[2:] != 0) & (ext[2:] != ext[:-2])
-    a = np.full(n, -np.inf)
-    a[0] = logp[0, 0]
-    if n > 1:
-        a[1] = logp[0, ext[1]]
-    for t in range(1, len(logp)):
-        b = a.copy()
-        b[1:] = np.maximum(b[1:], a[:-1])
-        b[2:] = np.where(skip[2:], np.maximum(b[2:], a[:-2]), b[2:])
-        a = b + logp[t, ext]
-    return float(max(a[-1], a[-2]) if n > 1 else a[-1])
-
-
 @dataclass(frozen=True)
 class Heard:
     """The network's best command sentence for an utterance, the best path's log-probability

@@ -148,11 +148,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"hear: {e}", file=sys.stderr)
             return 2
     engine = args.engine or "auto"
-    if engine in ("vosk", "commandnet") and args.second_opinion is not None:
-        print(f"hear: --second-opinion is pocketsphinx's: leave it out with --engine {engine}",
-              file=sys.stderr)  # fmt: skip
+    try:
+        second, net = second_opinion_arg(args.second_opinion, engine)
+    except InvalidParameterError as e:
+        print(f"hear: {e}", file=sys.stderr)
         return 2
-    second, net = second_opinion_arg(args.second_opinion or SECOND_OPINIONS[0])
     try:
         sources = read_wavs(args.files)  # a bad file costs no model loading
         with warnings.catch_warnings(record=True) as caught:

@@ -678,12 +678,9 @@ class CommandNetRecognizer(Recognizer):
         if not heard.words:  # too short for any sentence
             return "", None
         text, confidence = " ".join(heard.words), math.exp(-heard.gap)
-        if (
-            self._ps is not None
-            and not self._sure(confidence)
-            and heard.gap <= NET_AGREED_GAP
-            and isinstance(parse(text), Command)
-        ):  # pocketsphinx is asked only where it can change the result
+        # (every sentence of the word graph is a command) pocketsphinx is asked only where it
+        # can change the result, and so its sentence is there only up to NET_AGREED_GAP
+        if self._ps is not None and not self._sure(confidence) and heard.gap <= NET_AGREED_GAP:
             self._second = self._ps.recognize(audio).text
         return text, confidence
 
@@ -693,7 +690,7 @@ class CommandNetRecognizer(Recognizer):
         doubt = super()._doubt(text, command, confidence)
         if doubt is None or self._second is None:
             return doubt
-        if agrees(self._second, command) and confidence >= math.exp(-NET_AGREED_GAP):
+        if agrees(self._second, command):
             return None
         return self._unsure(text, confidence, f"; pocketsphinx heard {self._second!r}")
 
@@ -806,9 +803,17 @@ SECOND_OPINION_HELP = (
 )
 
 
-def second_opinion_arg(text: str) -> tuple[bool, bool]:
-    """``--second-opinion moonshine|moonshine+net|none`` as PocketsphinxRecognizer's flags
-    (``second_opinion``, ``net_opinion``)."""
+def second_opinion_arg(
+    text: str | None, engine: str = "pocketsphinx", flag: str = "--engine"
+) -> tuple[bool, bool]:
+    """``--second-opinion moonshine|moonshine+net|none`` (None: the default, moonshine) as
+    PocketsphinxRecognizer's flags (``second_opinion``, ``net_opinion``); given with an
+    ``engine`` (named by ``flag``) that has no second opinion, refused."""
+    if text is not None and engine in ("vosk", "commandnet"):
+        raise InvalidParameterError(
+            f"--second-opinion is pocketsphinx's: leave it out with {flag} {engine}"
+        )
+    text = SECOND_OPINIONS[0] if text is None else text
     if text not in SECOND_OPINIONS:
         raise InvalidParameterError(
             f"--second-opinion {text!r}: expected one of {', '.join(SECOND_OPINIONS)}"
