@@ -18,6 +18,8 @@ import contextlib
 import logging
 import multiprocessing as mp
 import os
+import sys
+import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -138,20 +140,48 @@ def _ray():
     return ray
 
 
+@contextlib.contextmanager
+def _fd2_held() -> Iterator[list[bytes]]:
+    """What is written to file descriptor 2 inside (Ray's C++ client writes there itself),
+    held back: the list gets it on leaving."""
+    held: list[bytes] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.append(tmp.read())
+
+
 def connect_ray(cluster: str):
     """The Ray module, connected: the instance already started here, else ``cluster``'s."""
     ray = _ray()
     if not ray.is_initialized():
         address = "auto" if cluster == "ray" else cluster
         try:
-            with warnings.catch_warnings():  # Ray's own notes would break the one-line error
+            # Ray's own notes and its C++ client's log line would break the one-line error;
+            # where it connects, what it wrote is passed on
+            with warnings.catch_warnings(), _fd2_held() as held:
                 warnings.simplefilter("ignore")
                 ray.init(address=address, include_dashboard=False, log_to_driver=False,
                          logging_level=logging.ERROR)  # fmt: skip
+            os.write(2, b"".join(held))
         except (ConnectionError, RuntimeError, TimeoutError) as exc:
+            refused = getattr(getattr(ray, "exceptions", None), "AuthenticationError", ())
+            if isinstance(exc, refused):  # (a Ray that authenticates by token)
+                raise InvalidParameterError(
+                    f"cluster {cluster!r}: the cluster refused this machine's Ray token ({exc})"
+                ) from exc
             raise InvalidParameterError(
                 f"cluster {cluster!r}: no Ray cluster answered ({exc}); start one with "
-                "`ray start --head`, give ray://HOST:PORT, or run locally"
+                "`ray start --head` (where Ray asks for a token: after `ray get-auth-token "
+                "--generate`), give ray://HOST:PORT, or run locally"
             ) from exc
     return ray
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import subprocess
 import sys
@@ -29,6 +30,11 @@ def _env(tmp_path: Path) -> dict:
     env["PYTHONPATH"] = str(ROOT)
     # This test's cluster only, under a short path (Ray's socket paths must fit 107 bytes).
     env["RAY_TMPDIR"] = _short_dir(tmp_path)
+    # ... with its own token, where Ray authenticates by token (2.61 does by default)
+    token = Path(env["RAY_TMPDIR"]) / "auth_token"
+    if not token.exists():
+        token.write_text(secrets.token_hex(32))
+    env["RAY_AUTH_TOKEN_PATH"] = str(token)
     return env
 
 
@@ -41,11 +47,11 @@ def _short_dir(tmp_path: Path) -> str:
     return _SHORT[tmp_path]
 
 
-def _compare(tmp_path: Path, name: str, *extra: str) -> dict:
+def _compare(tmp_path: Path, name: str, *extra: str, env: dict | None = None) -> dict:
     out = tmp_path / f"{name}.json"
     proc = subprocess.run(
         [sys.executable, "-m", "perturb_robot", *ARGS, "--json", str(out), *extra],
-        cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=300,
+        cwd=ROOT, env=env or _env(tmp_path), capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     doc = json.loads(out.read_text())
@@ -73,6 +79,23 @@ def test_compare_on_a_local_ray_cluster_equals_the_serial_run(tmp_path, ray_head
     on_ray = _compare(tmp_path, "ray", "--cluster", "ray")
     assert on_ray["tasks"] == serial["tasks"]
     assert on_ray["summary"] == serial["summary"]
+    if _token_auth():  # another machine's token is refused in one line, before any work
+        other = tmp_path / "other_token"
+        other.write_text(secrets.token_hex(32))
+        env = {**_env(tmp_path), "RAY_AUTH_TOKEN_PATH": str(other)}
+        proc = subprocess.run(
+            [sys.executable, "-m", "perturb_robot", *ARGS, "--cluster", "ray"],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        lines = [x for x in proc.stderr.splitlines() if x.strip()]
+        assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+        assert "refused this machine's Ray token" in lines[0]
+
+
+def _token_auth() -> bool:
+    import ray.exceptions
+
+    return hasattr(ray.exceptions, "AuthenticationError")
 
 
 def test_no_cluster_to_reach_is_one_line_before_any_work(tmp_path, one_ray_at_a_time):
