@@ -42,8 +42,12 @@ def test_halves_are_disjoint_fixed_and_mixed(halves):
     assert not tuning & held and tuning | held == set(bench.speakers())
     assert abs(len(tuning) - len(held)) <= 2
     assert bench.split(bench.speakers()) == halves  # the same split every time
-    for half in halves.values():
+    for half in (halves["tuning"], halves["heldout"]):
         assert {s.voice for s in half} == {"espeak-ng", "flite"}
+    check = halves["check"]  # every fourth tuning speaker of each program
+    assert set(check) < tuning and len(check) == 13
+    espeak = [s for s in halves["tuning"] if s.voice == "espeak-ng"]
+    assert [s for s in check if s.voice == "espeak-ng"] == espeak[3::4]
 
 
 def test_the_design_covers_every_form_speed_snr_and_style(halves):
@@ -179,3 +183,51 @@ def test_records_rethresholded_with_the_network_and_moonshine():
     assert [r["outcome"] for r in bench.apply_threshold(records, 0.4)] == [
         r["outcome"] for r in records
     ]
+
+
+def test_max_other_reapplied_and_chosen():
+    """A command-network run made with max_other=1 re-read at a lower max_other: commands at or
+    above it refused (exactly as the recognizer would); the largest step refusing the target
+    share of each kind of non-command is chosen."""
+    cmd = {"kind": "accept", "human": None, "robot": None}
+
+    def rec(expected, command, other, outcome, form="sound", snr="clean"):
+        return {"expected": expected, "command": command, "net_other": other,
+                "outcome": outcome, "form": form, "snr": snr, "speaker": "s", "speed": 1.0,
+                "noise": None, "letters": None, "said": "x", "heard": "x",
+                "latency_ms": 1.0}  # fmt: skip
+
+    records = [rec(None, cmd, o, "false_accept", "out_of_grammar") for o in (0.35, 0.6)]
+    records += [rec(None, None, 0.9, "refused", "out_of_grammar")] * 8
+    records += [rec(None, cmd, 0.45, "false_accept")] + [rec(None, None, 0.0, "refused")] * 9
+    records += [rec(cmd, cmd, o, "right", "human_only") for o in (0.32, 0.0)]
+    at = bench.apply_max_other(records, 0.4)
+    assert [r["outcome"] for r in at[:2]] == ["false_accept", "refused"]
+    assert at[10]["outcome"] == "refused" and at[-2]["outcome"] == "right"
+    assert bench.apply_max_other(records, 1.0) == records
+    assert bench.apply_max_other(records, 0.3)[-2]["outcome"] == "say_again"
+    t = bench.tune_max_other(records, target_refused=0.9)
+    assert t["chosen"] == 0.5  # 0.7 leaves both sentences and the sound accepted: 80 % and 90 %
+    row = {r["max_other"]: r for r in t["rows"]}
+    assert row[0.5]["refused"] == {"out_of_grammar": 0.9, "sound": 0.9}
+    assert row[0.3]["right"] == 0.5 and row[0.4]["right"] == 1.0
+    assert bench.tune_max_other(records, target_refused=1.0)["chosen"] == 0.3
+
+
+def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
+    run = {"config": {"engine": "commandnet", "half": "check", "recognizer": {"max_other": 1.0}},
+           "records": []}  # fmt: skip
+    paths = {}
+    changes = [("ok", {}), ("held", {"half": "heldout"}), ("ps", {"engine": "pocketsphinx"}),
+               ("veto", {"recognizer": {"max_other": 0.3}})]  # fmt: skip
+    for name, change in changes:
+        paths[name] = tmp_path / f"{name}.json"
+        paths[name].write_text(json.dumps({**run, "config": {**run["config"], **change}}))
+    out = tmp_path / "t.json"
+    assert bench.main(["--tune-from", str(paths["ok"]), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["tune"]["target_refused"] == bench.TARGETS["refused"]
+    capsys.readouterr()
+    for name, said in [("held", "held-out half"), ("ps", "'pocketsphinx'"), ("veto", "0.3")]:
+        assert bench.main(["--tune-from", str(paths[name])]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0], err

@@ -177,7 +177,7 @@ def training_pieces() -> None:
     f = tc.masked(np.ones((50, cn.N_MELS), np.float32), np.random.default_rng(2))
     assert f.shape == (50, cn.N_MELS) and f.min() == 0.0
     assert not set(tc.OTHER_SENTENCES) & set(bm.OUT_OF_GRAMMAR)
-    check = tc.check_speakers(bm.split(bm.speakers())["tuning"])
+    check = bm.split(bm.speakers())["check"]
     assert check and not set(check) & set(tc.training_speakers())
 
 
@@ -269,6 +269,20 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
     assert bm.main(["--json", str(log)]) == 2 and log.read_text() == "participant data\n"
     assert bm.main(["--engine", "vosk", "--second-opinion", "none"]) == 2
     assert bm.main(["--engine", "commandnet", "--second-opinion", "none"]) == 2
+    capsys.readouterr()
+    for argv, said in [
+        (["--max-other", "0.5"], "--max-other is the command network's"),
+        (["--engine", "commandnet", "--max-other", "0"], "--max-other 0.0: expected"),
+        (["--engine", "commandnet", "--tune", "--max-other", "0.5"], "leave --max-other out"),
+        (["--engine", "commandnet", "--mllr", "x"], "--ps-option and --mllr are pocketsphinx's"),
+        (["--engine", "vosk", "--model", "none"], "--model is pocketsphinx's"),
+        (["--tune", "--half", "heldout"], "check speakers only"),
+        (["--target-refused", "0"], "--target-refused 0.0: expected"),
+        (["--tune-from", str(log)], "expected a benchmark --json result"),
+    ]:
+        assert bm.main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0], (argv, err)
 
 
 def _said(text: str, variant: str = "en-us+m3") -> np.ndarray:
@@ -330,6 +344,9 @@ def test_the_network_recognizer_asks_pocketsphinx_where_unsure():
             parsed = parse(h.text)
             if h.confidence >= rec.min_confidence:  # a gap of 0
                 assert h.command == parsed and h.second is None
+            elif cn.shared_net().hear(audio).other >= rec.max_other:  # never believed
+                assert h.second is None and h.command is None
+                assert "outside the language" in h.result.reason
             elif h.confidence >= math.exp(-NET_AGREED_GAP):
                 assert h.second is not None  # pocketsphinx's sentence
                 assert (h.command == parsed) == agrees(h.second, parsed), h
@@ -338,3 +355,37 @@ def test_the_network_recognizer_asks_pocketsphinx_where_unsure():
             else:
                 assert h.second is None and h.command is None
     assert asked
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_a_word_outside_the_language_is_refused():
+    """ "take fire foxtrot" is heard as "take fire delta" within a gap of 4, but the network
+    gave a word outside the language a high probability at some step: at the default
+    max_other it is a say-again naming that probability; at 1 it is believed."""
+    import math
+
+    from perturb_robot.errors import InvalidParameterError
+    from perturb_robot.hardware.speech.recognizer import NET_MAX_OTHER, CommandNetRecognizer
+
+    audio = _said("take fire foxtrot")
+    heard = cn.shared_net().hear(audio)
+    assert heard.words == ["take", "fire", "delta"] and 0 < heard.gap < 4
+    assert heard.other >= NET_MAX_OTHER
+    sure = math.exp(-4.0)
+    vetoed = CommandNetRecognizer(min_confidence=sure, agreement=False)
+    h = vetoed.recognize(audio)
+    assert h.command is None and h.other == heard.other
+    assert h.result.reason == (
+        f"heard a word outside the language in 'take fire delta' (probability "
+        f"{heard.other:.2f} >= {NET_MAX_OTHER:g})"
+    )
+    assert h.to_dict()["net_other"] == heard.other
+    never = CommandNetRecognizer(min_confidence=sure, agreement=False, max_other=1.0)
+    assert never.recognize(audio).command == parse("take fire delta")
+    assert never.describe()["max_other"] == 1.0
+    commands = _said("you take fire bravo and I take fire delta")
+    assert cn.shared_net().hear(commands).other < 0.01  # a command: nothing outside heard
+    assert vetoed.recognize(commands).command == parse("you take fire bravo and I take fire delta")
+    for bad in (0, -0.1, 1.5, True, "0.3"):
+        with pytest.raises(InvalidParameterError, match="max_other="):
+            CommandNetRecognizer(max_other=bad, agreement=False)

@@ -1,14 +1,17 @@
 """The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
 
-    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning] [--per-speaker N]
-        [--full] [--engine pocketsphinx|vosk] [--vosk-model DIR] [--min-confidence C]
-        [--tune] [--json PATH] [--seed S]
+    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check]
+        [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
+        [--vosk-model DIR] [--min-confidence C] [--max-other P] [--model DIR|none] [--tune]
+        [--tune-from JSON ...] [--target-refused R] [--json PATH] [--seed S]
 
 Speakers: every English espeak-ng voice (the MBROLA ones need a program Debian does not ship)
 alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
 ``awb_time`` (a clock-only voice that cannot say other words). They are split once, by a fixed
 shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
-(``--tune``) and results are reported on the held-out half only (the default).
+(``--tune``) and results are reported on the held-out half only (the default). The command
+network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
+not trained on).
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
@@ -48,8 +51,11 @@ from perturb_robot.hardware.speech.commands import (
 )
 from perturb_robot.hardware.speech.errors import SpeechError
 from perturb_robot.hardware.speech.recognizer import (
+    ADAPTED_MODEL,
+    NET_MAX_OTHER,
     SECOND_OPINION_HELP,
     SECOND_OPINIONS,
+    CommandNetRecognizer,
     PocketsphinxRecognizer,
     Recognizer,
     agrees,
@@ -64,6 +70,7 @@ SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
 NOISES = ("fan", "babble")
 FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clock times
 SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
+CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
 PAD_S = 0.25  # noise (or silence) before and after each utterance, as a microphone hears it
 TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
 
@@ -116,15 +123,27 @@ def speakers() -> list[Speaker]:
     return sorted(set(out))
 
 
+def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
+    """Every :data:`CHECK_EVERY`-th tuning speaker of each program (sorted): the speakers the
+    command network was not trained on, on which its recognizer's rule is chosen."""
+    out = []
+    for voice in sorted({s.voice for s in tuning}):
+        group = sorted(s for s in tuning if s.voice == voice)
+        out += group[CHECK_EVERY - 1 :: CHECK_EVERY]
+    return sorted(out)
+
+
 def split(all_speakers: Sequence[Speaker]) -> dict[str, list[Speaker]]:
-    """The tuning and held-out halves: a fixed shuffle, alternating, within each program."""
+    """The tuning and held-out halves: a fixed shuffle, alternating, within each program; and
+    ``check``, the tuning half's :func:`check_speakers`."""
     halves: dict[str, list[Speaker]] = {"tuning": [], "heldout": []}
     for voice in sorted({s.voice for s in all_speakers}):
         group = sorted(s for s in all_speakers if s.voice == voice)
         random.Random(f"{SPLIT_SEED}:{voice}").shuffle(group)
         halves["tuning"] += group[0::2]
         halves["heldout"] += group[1::2]
-    return {k: sorted(v) for k, v in halves.items()}
+    out = {k: sorted(v) for k, v in halves.items()}
+    return {**out, "check": check_speakers(out["tuning"])}
 
 
 # -- what is said -----------------------------------------------------------------------------
@@ -359,15 +378,21 @@ def run(
     speaker_limit: int | None = None,
     first_speaker: int = 0,
     progress: Callable[[int, int], object] | None = None,
+    oog_per_speaker: int = 2,
 ) -> dict:
-    """Run the benchmark on one half; returns ``{"config", "records", "report"}``."""
-    if half not in ("heldout", "tuning"):
-        raise InvalidParameterError(f"half={half!r}: expected 'heldout' or 'tuning'")
+    """Run the benchmark on one half (or the check speakers); returns ``{"config",
+    "records", "report"}``."""
+    if half not in ("heldout", "tuning", "check"):
+        raise InvalidParameterError(f"half={half!r}: expected 'heldout', 'tuning' or 'check'")
     if per_speaker is not None and (isinstance(per_speaker, bool) or per_speaker < 1):
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected an integer >= 1")
+    if isinstance(oog_per_speaker, bool) or not 0 <= oog_per_speaker <= len(OUT_OF_GRAMMAR):
+        raise InvalidParameterError(
+            f"oog_per_speaker={oog_per_speaker!r}: expected 0 to {len(OUT_OF_GRAMMAR)}"
+        )
     group = split(speakers())[half][first_speaker:][:speaker_limit]
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
-    items = design(group, per_speaker, seed)
+    items = design(group, per_speaker, seed, oog_per_speaker)
     bank = babble_bank()
     nrng = np.random.default_rng(seed)
     records = []
@@ -395,6 +420,7 @@ def run(
         "half": half,
         "speakers": [s.name for s in group],
         "per_speaker": per_speaker,
+        "oog_per_speaker": oog_per_speaker,
         "seed": seed,
         "engine": rec.engine,
         "min_confidence": rec.min_confidence,
@@ -441,6 +467,7 @@ def _record(it: Item, h) -> dict:
         "third_gap": h.third_gap,
         "net_agrees": agrees(h.third, got),
         "instead": other.to_dict() if other is not None and other != got else None,
+        "net_other": h.other,
         "reason": getattr(h.result, "reason", None),
         "outcome": outcome,
         "latency_ms": round(1000 * h.latency, 2),
@@ -533,6 +560,41 @@ def tune(records: list[dict], target_refused: float = TARGETS["refused"]) -> dic
     return {"chosen": ok[0]["threshold"] if ok else None, "rows": rows}
 
 
+def apply_max_other(records: list[dict], max_other: float) -> list[dict]:
+    """The records of a command-network run made with ``max_other=1`` as a run with
+    ``max_other`` would have them: a command whose ``net_other`` reaches it is refused (the
+    network's last check before believing, and pocketsphinx is asked no more under it, so
+    this is exact)."""
+    out = []
+    for r in records:
+        other = r.get("net_other")
+        if r.get("command") is None or other is None or max_other >= 1.0 or other < max_other:
+            out.append(r)
+            continue
+        outcome = "refused" if r["expected"] is None else "say_again"
+        out.append({**r, "command": None, "outcome": outcome, "reason": "outside the language"})
+    return out
+
+
+MAX_OTHER_STEPS = (1.0, 0.7, 0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05)
+
+
+def tune_max_other(records: list[dict], target_refused: float = TARGETS["refused"]) -> dict:
+    """The largest ``max_other`` of :data:`MAX_OTHER_STEPS` that refuses ``target_refused`` of
+    the out-of-grammar sentences **and** of the sounds (each kind alone) of command-network
+    runs made with ``max_other=1``, and what each step costs the commands by SNR."""
+    rows = []
+    for step in MAX_OTHER_STEPS:
+        rep = report(apply_max_other(records, step))
+        refused = {k: v["share"] for k, v in rep["refused"].items()}
+        snr = {k: v["accuracy"] for k, v in rep["by_snr"].items()}
+        rows.append({"max_other": step, "refused": refused, "right": rep["commands"]["accuracy"],
+                     "wrong": rep["commands"]["wrong"], "by_snr": snr})  # fmt: skip
+    ok = [r for r in rows if all(v is None or v >= target_refused for v in r["refused"].values())]
+    return {"chosen": ok[0]["max_other"] if ok else None, "target_refused": target_refused,
+            "rows": rows}  # fmt: skip
+
+
 def _pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f} %"
 
@@ -568,8 +630,14 @@ def tables(rep: dict) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="benchmark", description=__doc__.split("\n\n")[0])
-    p.add_argument("--half", choices=("heldout", "tuning"), default="heldout")
+    p.add_argument(
+        "--half",
+        choices=("heldout", "tuning", "check"),
+        default=None,
+        help="default: heldout (with --tune: tuning); check: the tuning half's check speakers",
+    )
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
+    p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")
     p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
     p.add_argument("--first-speaker", type=int, default=0, metavar="K", help="skip the first K")
@@ -579,6 +647,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--vosk-model", metavar="DIR", default=None)
     p.add_argument("--min-confidence", type=float, default=None, metavar="C")
+    p.add_argument(
+        "--max-other",
+        type=float,
+        default=None,
+        metavar="P",
+        help="commandnet: refuse where the network heard a word outside the language with "
+        "this probability (default NET_MAX_OTHER; 1: never)",
+    )
     p.add_argument(
         "--ps-option",
         action="append",
@@ -591,7 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--model",
         metavar="DIR|none",
         default=None,
-        help="acoustic parameter files in place of the adapted ones (none: pocketsphinx's own)",
+        help="acoustic parameter files in place of the adapted ones (none: pocketsphinx's own); "
+        "with commandnet, its agreement's",
     )
     p.add_argument(
         "--second-opinion",
@@ -599,10 +676,107 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=SECOND_OPINION_HELP,
     )
-    p.add_argument("--tune", action="store_true", help="tuning half, choose the threshold")
+    p.add_argument(
+        "--tune",
+        action="store_true",
+        help="tuning half (or --half check): choose the threshold (commandnet: max_other)",
+    )
+    p.add_argument(
+        "--tune-from",
+        nargs="+",
+        metavar="JSON",
+        default=None,
+        help="no run: choose commandnet's max_other from the records of runs made with "
+        "--max-other 1 on the tuning half or the check speakers",
+    )
+    p.add_argument(
+        "--target-refused",
+        type=float,
+        default=TARGETS["refused"],
+        metavar="R",
+        help=f"share of non-commands --tune must refuse (default {TARGETS['refused']:g})",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", default=None)
     return p
+
+
+def _recognizer(args: argparse.Namespace) -> Recognizer:
+    """The recognizer the arguments ask for (checked before any audio is made)."""
+    second, net = second_opinion_arg(args.second_opinion, args.engine)
+    if args.max_other is not None and args.engine != "commandnet":
+        raise InvalidParameterError(
+            f"--max-other is the command network's: leave it out with --engine {args.engine}"
+        )
+    if args.engine != "pocketsphinx" and (args.ps_option or args.mllr):
+        raise InvalidParameterError(
+            f"--ps-option and --mllr are pocketsphinx's: leave them out with --engine {args.engine}"
+        )
+    model = None if args.model == "none" else (args.model or ADAPTED_MODEL)
+    if args.engine == "commandnet":
+        if args.tune and args.max_other is not None:
+            raise InvalidParameterError("--tune chooses max_other: leave --max-other out")
+        max_other = 1.0 if args.tune else args.max_other
+        if max_other is not None and not 0.0 < max_other <= 1.0:
+            raise InvalidParameterError(
+                f"--max-other {max_other!r}: expected a probability above 0, at most 1"
+            )
+        return CommandNetRecognizer(
+            acoustic_model=model, max_other=NET_MAX_OTHER if max_other is None else max_other
+        )
+    if args.ps_option or args.mllr or args.model:
+        if args.engine == "vosk":
+            raise InvalidParameterError("--model is pocketsphinx's: leave it out with vosk")
+        options = {}
+        for kv in args.ps_option:
+            key, sep, value = kv.partition("=")
+            if not sep:
+                raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
+            options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
+        return PocketsphinxRecognizer(
+            options=options, mllr=args.mllr, model=model, second_opinion=second, net_opinion=net
+        )
+    return make_recognizer(args.engine, args.vosk_model, second_opinion=second, net_opinion=net)
+
+
+def _tuned_records(paths: Sequence[str]) -> list[dict]:
+    """The records of earlier command-network runs made with ``--max-other 1`` (not on the
+    held-out half)."""
+    records: list[dict] = []
+    for path in paths:
+        try:
+            data = json.loads(Path(path).read_text())
+            config, recs = data["config"], data["records"]
+            recognizer = config["recognizer"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise InvalidParameterError(
+                f"--tune-from {path!r}: {e} (expected a benchmark --json result)"
+            ) from e
+        if config.get("engine") != "commandnet" or recognizer.get("max_other") != 1.0:
+            raise InvalidParameterError(
+                f"--tune-from {path!r}: a run of engine {config.get('engine')!r}, max_other "
+                f"{recognizer.get('max_other')!r}: expected --engine commandnet --max-other 1"
+            )
+        if config.get("half") == "heldout":
+            raise InvalidParameterError(
+                f"--tune-from {path!r} is a run on the held-out half: choose on the tuning "
+                "half or the check speakers"
+            )
+        records += recs
+    return records
+
+
+def _print_max_other(t: dict) -> None:
+    for row in t["rows"]:
+        by = row["by_snr"]
+        snr = ", ".join(f"{k} {_pct(by[k])}" for k in ("clean", "20", "10", "5") if k in by)
+        ref = row["refused"]
+        print(
+            f"max_other {row['max_other']:.2f}: out-of-grammar refused "
+            f"{_pct(ref.get('out_of_grammar'))}, sounds {_pct(ref.get('sound'))}; right "
+            f"{_pct(row['right'])} ({snr}), wrong {row['wrong']}"
+        )
+    print(f"chosen max_other: {t['chosen']} (refusing >= {_pct(t['target_refused'])} of each kind)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -610,28 +784,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.json:  # checked before the run: never onto data, never lost at its end
             check_output(args.json, what="--json", kind="json")
-        second, net = second_opinion_arg(args.second_opinion, args.engine)
-        if args.ps_option or args.mllr or args.model:
-            from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
-
-            options = {}
-            for kv in args.ps_option:
-                key, sep, value = kv.partition("=")
-                if not sep:
-                    raise InvalidParameterError(f"--ps-option {kv!r}: expected KEY=VALUE")
-                options[key] = float(value) if re.fullmatch(r"[-+0-9.e]+", value) else value
-            rec: Recognizer = PocketsphinxRecognizer(
-                options=options,
-                mllr=args.mllr,
-                model=None if args.model == "none" else (args.model or ADAPTED_MODEL),
-                second_opinion=second,
-                net_opinion=net,
+        if not 0.0 < args.target_refused <= 1.0:
+            raise InvalidParameterError(
+                f"--target-refused {args.target_refused!r}: expected a share above 0, at most 1"
             )
-        else:
-            rec = make_recognizer(
-                args.engine, args.vosk_model, second_opinion=second, net_opinion=net
+        if args.tune_from:
+            t = tune_max_other(_tuned_records(args.tune_from), args.target_refused)
+            _print_max_other(t)
+            if args.json:
+                Path(args.json).write_text(json.dumps({"tune": t}, indent=1) + "\n")
+            return 0
+        half = args.half or ("tuning" if args.tune else "heldout")
+        if args.tune and half == "heldout":
+            raise InvalidParameterError(
+                "--tune --half heldout: choose on the tuning half or its check speakers only"
             )
-        if args.tune:
+        rec = _recognizer(args)
+        threshold_tune = args.tune and rec.engine != "commandnet"  # else max_other
+        if threshold_tune:
             rec.min_confidence = 0.0
         if isinstance(rec, PocketsphinxRecognizer) and (
             args.tune or args.min_confidence is not None
@@ -644,7 +814,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
             rec.min_confidence = args.min_confidence
         result = run(
-            "tuning" if args.tune else args.half,
+            half,
             None if args.full else args.per_speaker,
             recognizer=rec,
             seed=args.seed,
@@ -652,20 +822,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             speaker_limit=args.speakers,
             first_speaker=args.first_speaker,
             progress=lambda k, n: k % 50 or print(f"{k}/{n}", file=sys.stderr, flush=True),
+            oog_per_speaker=args.oog_per_speaker,
         )
     except (SpeechError, PerturbRobotError) as e:
         print(f"benchmark: {e}", file=sys.stderr)
         return 2
     print(file=sys.stderr)
     print(tables(result["report"]))
-    if args.tune:
-        result["tune"] = tune(result["records"])
+    if threshold_tune:
+        result["tune"] = tune(result["records"], args.target_refused)
         for row in result["tune"]["rows"]:
             print(
                 f"threshold {row['threshold']:.2f}: refused {_pct(row['refused'])}, "
                 f"right {_pct(row['right'])}, wrong {_pct(row['wrong'])}"
             )
         print(f"chosen min_confidence: {result['tune']['chosen']}")
+    elif args.tune:
+        result["tune"] = tune_max_other(result["records"], args.target_refused)
+        _print_max_other(result["tune"])
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
     return 0

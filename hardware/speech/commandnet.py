@@ -283,12 +283,14 @@ def best_sentence(logp: np.ndarray) -> tuple[list[str], float]:
 @dataclass(frozen=True)
 class Heard:
     """The network's best command sentence for an utterance, the best path's log-probability
-    with no constraint, and the gap between the two (nats)."""
+    with no constraint, the gap between the two (nats), and ``other``: the highest probability
+    it gave :data:`OTHER` at any step (that some word outside the language was said there)."""
 
     words: list[str]
     score: float
     free: float
     free_words: list[str]
+    other: float
 
     @property
     def gap(self) -> float:
@@ -362,7 +364,8 @@ class CommandNet:
         logp = self.log_probs(audio)
         words, score = best_sentence(logp)
         free_words, free = free_path(logp)
-        return Heard(words, score, free, free_words)
+        other = float(np.exp(logp[:, -1].max())) if len(logp) else 0.0  # OTHER is the last
+        return Heard(words, score, free, free_words, other)
 
 
 @lru_cache(maxsize=1)

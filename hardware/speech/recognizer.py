@@ -100,6 +100,7 @@ class Hypothesis:
     # pocketsphinx's for the command network)
     third: str | None = None  # the command network's sentence (pocketsphinx with it)
     third_gap: float | None = None  # ... and its gap (nats, commandnet.Heard.gap)
+    other: float | None = None  # the command network's Heard.other (the commandnet engine)
 
     @property
     def command(self) -> Command | None:
@@ -120,6 +121,8 @@ class Hypothesis:
         if self.third is not None:
             d["third_opinion"] = self.third
             d["third_gap"] = self.third_gap
+        if self.other is not None:
+            d["net_other"] = self.other
         if isinstance(self.result, SayAgain):
             d["say_again"] = self.result.reason
         return d
@@ -153,6 +156,7 @@ class Recognizer(ABC):
         self._second: str | None = None  # a second opinion on the last utterance, if asked
         self._third: str | None = None  # the command network's, if asked
         self._third_gap: float | None = None
+        self._other: float | None = None  # the command network's Heard.other, if it heard
 
     def describe(self) -> dict:
         """What a session log records of the recognizer."""
@@ -198,7 +202,7 @@ class Recognizer(ABC):
             self._end()
         self._start()
         self._open, self._chunks, self._second = True, [], None
-        self._third = self._third_gap = None
+        self._third = self._third_gap = self._other = None
         self._busy = time.perf_counter() - t
 
     def feed(self, chunk: np.ndarray) -> None:
@@ -251,6 +255,7 @@ class Recognizer(ABC):
             self._second,
             self._third,
             self._third_gap,
+            self._other,
         )
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
@@ -631,6 +636,10 @@ class PocketsphinxRecognizer(Recognizer):
 NET_BELIEVED_GAP = 1.5
 NET_AGREED_GAP = 6.0
 NET_MIN_CONFIDENCE = math.exp(-NET_BELIEVED_GAP)
+# ... but never where the network gave a word outside the language this probability at some
+# step: the largest refusing >= 95 % of out-of-grammar sentences and of sounds on two draws of
+# the check speakers (README)
+NET_MAX_OTHER = 0.3
 
 
 class CommandNetRecognizer(Recognizer):
@@ -641,7 +650,11 @@ class CommandNetRecognizer(Recognizer):
     :data:`NET_BELIEVED_GAP`). Under it, with ``agreement`` (default), pocketsphinx (the
     ``acoustic_model``, alone) hears the same audio, and a command it heard too is believed
     up to a gap of :data:`NET_AGREED_GAP`; pocketsphinx's sentence is the hypothesis'
-    ``second``."""
+    ``second``. Neither is believed where the network heard a word outside the language
+    (:attr:`~perturb_robot.hardware.speech.commandnet.Heard.other`) with a probability of
+    ``max_other`` (default :data:`NET_MAX_OTHER`; 1: never refused for it) or more: "take fire
+    foxtrot" is not "take fire delta". The network is run once at construction, so that the
+    first utterance does not wait for its search to compile."""
 
     engine = "commandnet"
 
@@ -653,18 +666,38 @@ class CommandNetRecognizer(Recognizer):
         min_confidence: float = NET_MIN_CONFIDENCE,
         agreement: bool = True,
         acoustic_model: str | os.PathLike | None = ADAPTED_MODEL,
+        max_other: float = NET_MAX_OTHER,
     ):
         super().__init__(noise_gate, min_confidence)
+        if (
+            isinstance(max_other, bool)
+            or not isinstance(max_other, int | float)
+            or not (0.0 < max_other <= 1.0)
+        ):
+            raise InvalidParameterError(
+                f"max_other={max_other!r}: expected a probability above 0, at most 1"
+            )
+        self.max_other = float(max_other)
         self._net = shared_net() if weights is None else CommandNet(Path(weights))
         self._ps = (
             PocketsphinxRecognizer(model=acoustic_model, min_confidence=0.0, second_opinion=False)
             if agreement
             else None
         )
+        self._net.hear(np.zeros(SAMPLE_RATE // 4, np.int16))  # compiled (0.2-3 s) now
+
+    def _vetoed(self) -> bool:
+        """Whether the network heard a word outside the language in the last utterance."""
+        return self._other is not None and self.max_other < 1.0 and self._other >= self.max_other
 
     def describe(self) -> dict:
         ps = self._ps.describe() if self._ps is not None else None
-        return {**super().describe(), "command_network": str(self._net.path), "agreement": ps}
+        return {
+            **super().describe(),
+            "command_network": str(self._net.path),
+            "agreement": ps,
+            "max_other": self.max_other,
+        }
 
     def _start(self) -> None:
         pass
@@ -675,18 +708,30 @@ class CommandNetRecognizer(Recognizer):
     def _end(self) -> tuple[str, float | None]:
         audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
         heard = self._net.hear(audio)
+        self._other = heard.other
         if not heard.words:  # too short for any sentence
             return "", None
         text, confidence = " ".join(heard.words), math.exp(-heard.gap)
         # (every sentence of the word graph is a command) pocketsphinx is asked only where it
         # can change the result, and so its sentence is there only up to NET_AGREED_GAP
-        if self._ps is not None and not self._sure(confidence) and heard.gap <= NET_AGREED_GAP:
+        if (
+            self._ps is not None
+            and not self._sure(confidence)
+            and heard.gap <= NET_AGREED_GAP
+            and not self._vetoed()
+        ):
             self._second = self._ps.recognize(audio).text
         return text, confidence
 
     def _doubt(self, text: str, command: Command, confidence: float) -> str | None:
-        """The base's rule, but a command pocketsphinx heard too is believed up to a gap of
+        """Not where the network heard a word outside the language; else the base's rule,
+        but a command pocketsphinx heard too is believed up to a gap of
         :data:`NET_AGREED_GAP`."""
+        if self._vetoed():
+            return (
+                f"heard a word outside the language in {text!r} (probability "
+                f"{self._other:.2f} >= {self.max_other:g})"
+            )
         doubt = super()._doubt(text, command, confidence)
         if doubt is None or self._second is None:
             return doubt

@@ -2,8 +2,9 @@
 half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [--epochs N]
 [--repeats R] [--seed S]``.
 
-Speakers: the benchmark's tuning half, less every fourth speaker of each program (the **check
-speakers**, on which the threshold is chosen; nothing of the held-out half is used). Each
+Speakers: the benchmark's tuning half, less its **check speakers** (every fourth of each
+program, :func:`~perturb_robot.hardware.speech.benchmark.check_speakers`: the recognizer's rule
+is chosen on them; nothing of the held-out half is used). Each
 training speaker says every phrasing of the benchmark in both letter styles ``repeats`` times
 (letters and speed drawn, speed 0.75–1.5) and :data:`OTHER_SENTENCES` (everyday sentences and
 near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
@@ -42,7 +43,6 @@ from perturb_robot.outputs import check_output
 
 TRAIN_SEED = 7
 CHANNELS = 160
-CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
 SOUNDS = 360  # non-speech sounds of the benchmark's kinds (other draws), taught as OTHER
 SOUND_SEED = 424242  # their generator (the benchmark's sounds are drawn from others)
 # said by the training speakers besides the commands: everyday sentences and sentences near the
@@ -79,19 +79,10 @@ OTHER_SENTENCES = (
 )
 
 
-def check_speakers(tuning: Sequence[bm.Speaker]) -> list[bm.Speaker]:
-    """Every :data:`CHECK_EVERY`-th tuning speaker of each program (sorted)."""
-    out = []
-    for voice in sorted({s.voice for s in tuning}):
-        group = sorted(s for s in tuning if s.voice == voice)
-        out += group[CHECK_EVERY - 1 :: CHECK_EVERY]
-    return sorted(out)
-
-
 def training_speakers() -> list[bm.Speaker]:
-    tuning = bm.split(bm.speakers())["tuning"]
-    held = set(check_speakers(tuning))
-    return [s for s in tuning if s not in held]
+    halves = bm.split(bm.speakers())
+    held = set(halves["check"])
+    return [s for s in halves["tuning"] if s not in held]
 
 
 def _said(speakers: Sequence[bm.Speaker], repeats: int, seed: int) -> list[tuple]:
