@@ -112,6 +112,12 @@ def test_a_small_run_reports_held_out_speakers_only(halves):
         "false_accept",
     }
     assert "| snr | n | right |" in bench.tables(rep)
+    for g in (rep["commands"], *rep["by_snr"].values()):  # a share with its standard error
+        p = g["right"] / g["n"]
+        assert g["se"] == pytest.approx((p * (1 - p) / g["n"]) ** 0.5)
+    oog = rep["refused"]["out_of_grammar"]
+    assert oog["se"] == pytest.approx((oog["share"] * (1 - oog["share"]) / 4) ** 0.5)
+    assert bench._pct(0.9, 0.03) == "90.0 % ± 3.0" and bench._pct(None) == "–"
 
 
 def test_tune_picks_the_lowest_threshold_that_refuses_enough():

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import random
 import re
@@ -478,10 +479,15 @@ def _record(it: Item, h) -> dict:
 # -- the report -------------------------------------------------------------------------------
 
 
+def _se(k: int, n: int) -> float | None:
+    """The standard error of a share ``k / n`` (binomial)."""
+    return math.sqrt(k / n * (1 - k / n) / n) if n else None
+
+
 def _summary(rs: list[dict]) -> dict:
     n = len(rs)
     c = {o: sum(r["outcome"] == o for r in rs) for o in ("right", "say_again", "wrong")}
-    return {"n": n, **c, "accuracy": c["right"] / n if n else None}
+    return {"n": n, **c, "accuracy": c["right"] / n if n else None, "se": _se(c["right"], n)}
 
 
 def report(records: list[dict]) -> dict:
@@ -496,10 +502,12 @@ def report(records: list[dict]) -> dict:
     refused = {}
     for kind in ("out_of_grammar", "sound"):
         rs = [r for r in others if r["form"] == kind]
+        k = sum(r["outcome"] == "refused" for r in rs)
         refused[kind] = {
             "n": len(rs),
-            "refused": sum(r["outcome"] == "refused" for r in rs),
-            "share": (sum(r["outcome"] == "refused" for r in rs) / len(rs)) if rs else None,
+            "refused": k,
+            "share": k / len(rs) if rs else None,
+            "se": _se(k, len(rs)),
             "false_accepts": [
                 f"{r['speaker']}: {r['said']!r} -> {r['heard']!r}"
                 for r in rs
@@ -595,8 +603,11 @@ def tune_max_other(records: list[dict], target_refused: float = TARGETS["refused
             "rows": rows}  # fmt: skip
 
 
-def _pct(x) -> str:
-    return "–" if x is None else f"{100 * x:.1f} %"
+def _pct(x, se: float | None = None) -> str:
+    """A share as a percentage, with its standard error where given."""
+    if x is None:
+        return "–"
+    return f"{100 * x:.1f} %" + ("" if se is None else f" ± {100 * se:.1f}")
 
 
 def tables(rep: dict) -> str:
@@ -604,11 +615,12 @@ def tables(rep: dict) -> str:
     lines = []
     c = rep["commands"]
     lines.append(
-        f"commands: {c['n']}, right {_pct(c['accuracy'])}, say again {c['say_again']}, "
+        f"commands: {c['n']}, right {_pct(c['accuracy'], c.get('se'))}, say again "
+        f"{c['say_again']}, "
         f"wrong {c['wrong']}"
     )
     for kind, r in rep["refused"].items():
-        lines.append(f"{kind}: {r['n']}, refused {_pct(r['share'])}")
+        lines.append(f"{kind}: {r['n']}, refused {_pct(r['share'], r.get('se'))}")
     lat = rep["latency_ms"]
     lines.append(
         f"latency after the utterance's end: p50 {lat['p50']} ms, p95 {lat['p95']} ms, "
@@ -623,7 +635,7 @@ def tables(rep: dict) -> str:
         for v, g in rep[f"by_{key}"].items():
             lines.append(
                 f"| {v} | {g['n']} | {g['right']} | {g['say_again']} | {g['wrong']} | "
-                f"{_pct(g['accuracy'])} |"
+                f"{_pct(g['accuracy'], g.get('se'))} |"
             )
     return "\n".join(lines)
 
