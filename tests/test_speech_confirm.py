@@ -156,7 +156,8 @@ class Recording(SpokenPartner):
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is not installed")
-def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path):
+@pytest.mark.parametrize("engine", ["pocketsphinx", "commandnet"])
+def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path, engine):
     from perturb_robot.hardware.speech.recognizer import make_recognizer
     from perturb_robot.team.colearning import CoLearningConfig
     from perturb_robot.team.partners import make_partner
@@ -166,7 +167,7 @@ def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path):
     # plain US English a little fast: heard wrong now and then, refused more often
     voice = scripted_voice(
         make_partner("semi-rational"),
-        make_recognizer("pocketsphinx"),
+        make_recognizer(engine),
         variant="en-us",
         speed=1.1,
         log=heard,
@@ -188,7 +189,8 @@ def test_no_wrong_command_reaches_the_mdp_in_a_spoken_session(tmp_path):
     misheard = sum(parse(h["heard"]) not in (parse(h["said"]),) for h in meant)
     unanswered = sum(got is None for got, _ in p.handed)
     print(
-        f"{len(p.handed)} turns, {len(meant)} commands said, {misheard} not heard as said, "
+        f"{engine}: {len(p.handed)} turns, {len(meant)} commands said, {misheard} not heard "
+        "as said, "
         f"{p.corrections} corrections, {unanswered} turns without an answer"
     )
     assert unanswered <= len(p.handed) / 2  # the safety is not bought by refusing everything
