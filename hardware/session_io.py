@@ -214,13 +214,22 @@ def scripted_voice(
     """A rehearsal voice: the simulated partner decides, says it (synthesized speech), and the
     recognizer hears it — speech recognition in the loop, no person needed. Asked to confirm,
     it says "yes" if what was heard is what it meant, else "no" and, asked again, says the same
-    sentence again. ``log`` gets ``{"turn", "meant", "said", "heard"}`` per utterance."""
+    sentence again. ``log`` gets ``{"turn", "meant", "said", "heard"}`` per utterance. Each
+    utterance is heard as a microphone and the endpointer deliver one: with
+    :data:`~perturb_robot.hardware.speech.audio.UTTERANCE_PAD_S` of silence before and after
+    (a synthesizer's output starts at the speech; the command network loses a word there)."""
+    import numpy as np
+
+    from perturb_robot.hardware.speech.audio import SAMPLE_RATE, UTTERANCE_PAD_S
     from perturb_robot.hardware.speech.tts import synthesize
+
+    pad = np.zeros(int(UTTERANCE_PAD_S * SAMPLE_RATE), np.int16)
 
     state: dict = {"meant": None, "sentence": None, "repeat": False}
 
     def utter(kind: str, sentence: str, meant: Command | None):
-        hyp = recognizer.recognize(synthesize(sentence, voice=voice, speed=speed, variant=variant))
+        speech = synthesize(sentence, voice=voice, speed=speed, variant=variant)
+        hyp = recognizer.recognize(np.concatenate([pad, speech, pad]))
         if log is not None:
             log.append(
                 {

@@ -12,7 +12,7 @@ import pytest
 
 from perturb_robot.hardware.speech import benchmark as bench
 from perturb_robot.hardware.speech import tts
-from perturb_robot.hardware.speech.audio import active_power
+from perturb_robot.hardware.speech.audio import UTTERANCE_PAD_S, active_power
 from perturb_robot.hardware.speech.commands import FORMS, parse
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
@@ -78,7 +78,7 @@ def test_noise_is_mixed_at_the_snr_asked(noise, snr):
     speech = tts.synthesize("you take fire bravo and I take fire delta")
     bank = [tts.synthesize(t) for t in bench.OUT_OF_GRAMMAR[:4]]
     noisy = bench.mix(speech, snr, noise, rng, bank).astype(np.float64)
-    pad = int(bench.PAD_S * 16000)
+    pad = int(UTTERANCE_PAD_S * 16000)
     n = noisy.copy()
     n[pad : pad + len(speech)] -= speech
     measured = 10 * np.log10(active_power(speech) / np.mean(n**2))

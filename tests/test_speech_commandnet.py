@@ -389,29 +389,3 @@ def test_a_word_outside_the_language_is_refused():
     for bad in (0, -0.1, 1.5, True, "0.3"):
         with pytest.raises(InvalidParameterError, match="max_other="):
             CommandNetRecognizer(max_other=bad, agreement=False)
-
-
-@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
-def test_speech_reaching_an_end_is_heard_with_silence_there():
-    """A synthesizer's output starts at the speech, and a file may be cut at an end: that end gets
-    EDGE_PAD_S of silence (the network lost the first or last word without it); audio whose
-    ends are background, as the benchmark's and a stream's utterances, is unchanged."""
-    from perturb_robot.hardware.speech import benchmark as bm
-
-    raw = tts.synthesize("I will take fire alpha", "espeak-ng", 1.1, "en-us")
-    pad = int(cn.EDGE_PAD_S * 16000)
-    edged = cn.with_edges(raw)
-    assert len(edged) == len(raw) + pad and not edged[:pad].any()  # espeak ends in silence
-    net = cn.shared_net()
-    assert net.hear(raw).words == ["i", "will", "take", "fire", "alpha"]
-    assert cn.best_sentence(net.log_probs(raw))[0][0] != "i"  # heard as it came: lost
-    loud = np.flatnonzero(np.abs(raw.astype(int)) > 300)
-    cut = np.concatenate([np.zeros(pad, np.int16), raw[: loud[-1] + 1]])  # cut after the speech
-    edged = cn.with_edges(cut)
-    assert len(edged) == len(cut) + pad and np.array_equal(edged[: len(cut)], cut)
-    assert net.hear(cut).words == ["i", "will", "take", "fire", "alpha"]
-    rng = np.random.default_rng(0)
-    for snr in (None, 20.0, 5.0):
-        mixed = bm.mix(raw, snr, "fan", rng, [])
-        assert cn.with_edges(mixed) is mixed
-    assert cn.with_edges(np.zeros(100, np.int16)).shape == (100,)

@@ -27,6 +27,9 @@ from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileErro
 
 SAMPLE_RATE = 16_000
 CHUNK = 1024  # samples per chunk handed to a recognizer (64 ms)
+# silence (or background) before and after an utterance as a microphone and the endpointer
+# deliver it; the benchmark's utterances and a rehearsal voice's have it too
+UTTERANCE_PAD_S = 0.25
 RATE_RANGE = (8_000, 192_000)  # sample rates accepted (Hz): telephone to studio audio
 MAX_CHANNELS = 32
 SAMPLE_BITS = (8, 16, 24, 32, 64)

@@ -41,7 +41,7 @@ import scipy.signal
 
 from perturb_robot.errors import InvalidParameterError, PerturbRobotError
 from perturb_robot.hardware.speech import tts
-from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, UTTERANCE_PAD_S, active_power
 from perturb_robot.hardware.speech.commands import (
     FIRES,
     LETTER_STYLES,
@@ -72,7 +72,6 @@ NOISES = ("fan", "babble")
 FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clock times
 SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
 CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
-PAD_S = 0.25  # noise (or silence) before and after each utterance, as a microphone hears it
 TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
 
 
@@ -306,9 +305,10 @@ def mix(
     rng: np.random.Generator,
     bank: Sequence[np.ndarray],
 ) -> np.ndarray:
-    """``speech`` padded with :data:`PAD_S` each side, plus ``noise`` ("fan" or "babble") at
-    ``snr_db`` over the speech's active power (None: clean)."""
-    pad = np.zeros(int(PAD_S * SAMPLE_RATE))
+    """``speech`` padded with :data:`~perturb_robot.hardware.speech.audio.UTTERANCE_PAD_S` each
+    side, plus ``noise`` ("fan" or "babble") at ``snr_db`` over the speech's active power
+    (None: clean)."""
+    pad = np.zeros(int(UTTERANCE_PAD_S * SAMPLE_RATE))
     x = np.concatenate([pad, speech.astype(np.float64), pad])
     if snr_db is not None:
         n = fan_noise(len(x), rng) if noise == "fan" else babble(len(x), bank, rng)

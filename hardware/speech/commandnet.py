@@ -43,12 +43,6 @@ KERNEL = 5
 BLANK = "<blank>"
 OTHER = "<other>"  # any word outside the language
 WEIGHTS = Path(__file__).with_name("commandnet") / "weights.npz"
-# training put 0.1-0.5 s of silence (then the noise) around every utterance: speech that reaches
-# within EDGE_S of an end (a frame there EDGE_ABOVE_FLOOR_DB over the utterance's floor) gets
-# EDGE_PAD_S of silence at that end before it is heard (without it the first word is lost)
-EDGE_S = 0.05
-EDGE_ABOVE_FLOOR_DB = 30.0
-EDGE_PAD_S = 0.25
 
 
 @lru_cache(maxsize=1)
@@ -107,27 +101,6 @@ def features(audio: np.ndarray) -> np.ndarray:
     power = np.abs(np.fft.rfft(frames, N_FFT)) ** 2
     logmel = np.log(power @ _mel_filters().T + 1.0)
     return (logmel - logmel.mean(axis=0, keepdims=True)).astype(np.float32)
-
-
-def with_edges(audio: np.ndarray) -> np.ndarray:
-    """``audio`` with :data:`EDGE_PAD_S` of silence at each end that speech reaches (a
-    synthesizer's output, a file cut at the speech); unchanged where the ends are background
-    (what an utterance cut from a stream has, and the benchmark's: 1 of its 590 held-out
-    utterances is padded, with the same outcome). The floor is the utterance's quietest tenth,
-    so audio with no quiet part at all (cut at the speech at both ends) is not padded."""
-    x = np.asarray(audio, dtype=np.float64)
-    n = 1 + (len(x) - FRAME) // HOP if len(x) >= FRAME else 0
-    if n == 0:
-        return audio
-    frames = np.lib.stride_tricks.sliding_window_view(x, FRAME)[::HOP][:n]
-    level = 10.0 * np.log10((frames**2).mean(axis=1) + 1.0)
-    loud = np.percentile(level, 10) + EDGE_ABOVE_FLOOR_DB
-    k = max(1, int(EDGE_S * SAMPLE_RATE) // HOP)
-    head, tail = level[:k].max() > loud, level[-k:].max() > loud
-    if not (head or tail):
-        return audio
-    pad = np.zeros(int(EDGE_PAD_S * SAMPLE_RATE), dtype=np.asarray(audio).dtype)
-    return np.concatenate([pad[: len(pad) * head], audio, pad[: len(pad) * tail]])
 
 
 def stack(f: np.ndarray) -> np.ndarray:
@@ -388,8 +361,7 @@ class CommandNet:
         return forward(self.params, x, self.blocks)
 
     def hear(self, audio: np.ndarray) -> Heard:
-        """The best command sentence for ``audio`` (:func:`with_edges` first)."""
-        logp = self.log_probs(with_edges(check_audio(audio)))
+        logp = self.log_probs(audio)
         words, score = best_sentence(logp)
         free_words, free = free_path(logp)
         other = float(np.exp(logp[:, -1].max())) if len(logp) else 0.0  # OTHER is the last
