@@ -233,7 +233,23 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
     assert bench.main(["--tune-from", str(paths["ok"]), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["tune"]["target_refused"] == bench.TARGETS["refused"]
     capsys.readouterr()
-    for name, said in [("held", "held-out half"), ("ps", "'pocketsphinx'"), ("veto", "0.3")]:
+    for name, said in [("held", "heldout speakers"), ("ps", "'pocketsphinx'"), ("veto", "0.3")]:
         assert bench.main(["--tune-from", str(paths[name])]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0], err
+
+
+@pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
+def test_the_unseen_speakers_are_a_third_synthesizer(halves, tmp_path, capsys):
+    from perturb_robot.hardware.speech.recognizer import CommandNetRecognizer
+
+    unseen = bench.unseen_speakers()
+    assert {s.voice for s in unseen} == {"festival"}
+    assert not set(unseen) & (set(halves["tuning"]) | set(halves["heldout"]))
+    rec = CommandNetRecognizer(agreement=False)
+    res = bench.run("unseen", 1, recognizer=rec, speaker_limit=1, sounds=0, seed=2)
+    assert {r["speaker"] for r in res["records"]} == {"festival:ked_diphone"}
+    assert len(res["records"]) == 1 + 2 and res["config"]["half"] == "unseen"
+    assert all(r["outcome"] != "unsynthesizable" for r in res["records"])
+    assert bench.main(["--tune", "--half", "unseen"]) == 2
+    assert "--tune --half unseen" in capsys.readouterr().err

@@ -272,7 +272,7 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
     capsys.readouterr()
     for argv, said in [
         (["--max-other", "0.5"], "--max-other is the command network's"),
-        (["--engine", "commandnet", "--max-other", "0"], "--max-other 0.0: expected"),
+        (["--engine", "commandnet", "--max-other", "0"], "max_other=0.0: expected"),
         (["--engine", "commandnet", "--tune", "--max-other", "0.5"], "leave --max-other out"),
         (["--engine", "commandnet", "--mllr", "x"], "--ps-option and --mllr are pocketsphinx's"),
         (["--engine", "vosk", "--model", "none"], "--model is pocketsphinx's"),

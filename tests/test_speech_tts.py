@@ -123,3 +123,18 @@ def test_playing_without_a_device_is_a_clear_error(monkeypatch):
     fake_sounddevice(monkeypatch, fail=True)
     with pytest.raises(AudioDeviceError, match="cannot play audio on device None"):
         tts.play(np.zeros(100, np.int16))
+
+
+@pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
+@pytest.mark.parametrize("variant", ["ked_diphone", "cmu_us_slt_arctic_hts"])
+def test_festival_speaks_at_the_speed_asked(variant):
+    """A diphone voice stretches its durations, an HTS voice (32 kHz, resampled) its rate."""
+    slow, fast = (tts.synthesize("you take fire bravo", "festival", s, variant) for s in (0.8, 1.4))
+    assert slow.dtype == np.int16 and np.abs(fast).max() > 1000
+    assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
+
+
+@pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
+def test_festival_without_the_voice_is_one_error():
+    with pytest.raises(SynthesisError, match="voice_no_such_voice"):
+        tts.synthesize("accept", "festival", 1.0, "no_such_voice")

@@ -32,7 +32,7 @@ TARGET = 0.95  # share of commands right with NATO letters (issue 5 §8)
 
 
 def run(
-    voices: Sequence[str] = tts.VOICES,
+    voices: Sequence[str] = ("espeak-ng", "flite"),
     speeds: Sequence[float] = SPEEDS,
     letter_styles: Sequence[str] = LETTER_STYLES,
     *,
@@ -150,7 +150,7 @@ def misses(result: dict) -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="accuracy", description=__doc__.split("\n\n")[0])
-    p.add_argument("--voices", nargs="+", choices=tts.VOICES, default=list(tts.VOICES))
+    p.add_argument("--voices", nargs="+", choices=tts.VOICES, default=["espeak-ng", "flite"])
     p.add_argument("--speeds", nargs="+", type=float, default=list(SPEEDS))
     p.add_argument("--letters", nargs="+", choices=LETTER_STYLES, default=list(LETTER_STYLES))
     p.add_argument("--espeak-variant", default=tts.DEFAULT_VARIANT["espeak-ng"])

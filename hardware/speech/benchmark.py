@@ -1,6 +1,6 @@
 """The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
 
-    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check]
+    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check|unseen]
         [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
         [--vosk-model DIR] [--min-confidence C] [--max-other P] [--model DIR|none] [--tune]
         [--tune-from JSON ...] [--target-refused R] [--json PATH] [--seed S]
@@ -70,6 +70,9 @@ SPEEDS = (0.8, 1.0, 1.2, 1.4)
 SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
 NOISES = ("fan", "babble")
 FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clock times
+# a third synthesizer, in neither half and used for no choice: festival's two English voices
+# that Debian ships without MBROLA (kal_diphone is flite's kal)
+FESTIVAL_VOICES = ("ked_diphone", "cmu_us_slt_arctic_hts")
 SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
 CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
 TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
@@ -131,6 +134,17 @@ def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
         group = sorted(s for s in tuning if s.voice == voice)
         out += group[CHECK_EVERY - 1 :: CHECK_EVERY]
     return sorted(out)
+
+
+def unseen_speakers() -> list[Speaker]:
+    """The ``unseen`` speakers: :data:`FESTIVAL_VOICES` (festival, Debian ``festival
+    festvox-kdlpc16k festvox-us-slt-hts``), a synthesizer nothing here was tuned or trained on."""
+    if not tts.available("festival"):
+        raise SpeechError(
+            "festival is not installed: apt-get install festival festvox-kdlpc16k "
+            "festvox-us-slt-hts"
+        )
+    return [Speaker("festival", v) for v in FESTIVAL_VOICES]
 
 
 def split(all_speakers: Sequence[Speaker]) -> dict[str, list[Speaker]]:
@@ -364,7 +378,7 @@ def babble_bank(n: int = 16) -> list[np.ndarray]:
     """Utterances that babble is made of: out-of-grammar sentences by the default voices."""
     out = []
     for i, text in enumerate(OUT_OF_GRAMMAR[:n]):
-        voice = tts.VOICES[i % len(tts.VOICES)] if tts.available("flite") else "espeak-ng"
+        voice = ("espeak-ng", "flite")[i % 2] if tts.available("flite") else "espeak-ng"
         out.append(tts.synthesize(text, voice))
     return out
 
@@ -383,15 +397,18 @@ def run(
 ) -> dict:
     """Run the benchmark on one half (or the check speakers); returns ``{"config",
     "records", "report"}``."""
-    if half not in ("heldout", "tuning", "check"):
-        raise InvalidParameterError(f"half={half!r}: expected 'heldout', 'tuning' or 'check'")
+    if half not in ("heldout", "tuning", "check", "unseen"):
+        raise InvalidParameterError(
+            f"half={half!r}: expected 'heldout', 'tuning', 'check' or 'unseen'"
+        )
     if per_speaker is not None and (isinstance(per_speaker, bool) or per_speaker < 1):
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected an integer >= 1")
     if isinstance(oog_per_speaker, bool) or not 0 <= oog_per_speaker <= len(OUT_OF_GRAMMAR):
         raise InvalidParameterError(
             f"oog_per_speaker={oog_per_speaker!r}: expected 0 to {len(OUT_OF_GRAMMAR)}"
         )
-    group = split(speakers())[half][first_speaker:][:speaker_limit]
+    group = unseen_speakers() if half == "unseen" else split(speakers())[half]
+    group = group[first_speaker:][:speaker_limit]
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
     items = design(group, per_speaker, seed, oog_per_speaker)
     bank = babble_bank()
@@ -644,9 +661,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--half",
-        choices=("heldout", "tuning", "check"),
+        choices=("heldout", "tuning", "check", "unseen"),
         default=None,
-        help="default: heldout (with --tune: tuning); check: the tuning half's check speakers",
+        help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
+        "unseen: festival's voices, a synthesizer no choice used",
     )
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
     p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")
@@ -728,11 +746,7 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
     if args.engine == "commandnet":
         if args.tune and args.max_other is not None:
             raise InvalidParameterError("--tune chooses max_other: leave --max-other out")
-        max_other = 1.0 if args.tune else args.max_other
-        if max_other is not None and not 0.0 < max_other <= 1.0:
-            raise InvalidParameterError(
-                f"--max-other {max_other!r}: expected a probability above 0, at most 1"
-            )
+        max_other = 1.0 if args.tune else args.max_other  # (the recognizer checks it)
         return CommandNetRecognizer(
             acoustic_model=model, max_other=NET_MAX_OTHER if max_other is None else max_other
         )
@@ -769,10 +783,10 @@ def _tuned_records(paths: Sequence[str]) -> list[dict]:
                 f"--tune-from {path!r}: a run of engine {config.get('engine')!r}, max_other "
                 f"{recognizer.get('max_other')!r}: expected --engine commandnet --max-other 1"
             )
-        if config.get("half") == "heldout":
+        if config.get("half") in ("heldout", "unseen"):
             raise InvalidParameterError(
-                f"--tune-from {path!r} is a run on the held-out half: choose on the tuning "
-                "half or the check speakers"
+                f"--tune-from {path!r} is a run on the {config['half']} speakers: choose on "
+                "the tuning half or the check speakers"
             )
         records += recs
     return records
@@ -807,9 +821,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 Path(args.json).write_text(json.dumps({"tune": t}, indent=1) + "\n")
             return 0
         half = args.half or ("tuning" if args.tune else "heldout")
-        if args.tune and half == "heldout":
+        if args.tune and half in ("heldout", "unseen"):
             raise InvalidParameterError(
-                "--tune --half heldout: choose on the tuning half or its check speakers only"
+                f"--tune --half {half}: choose on the tuning half or its check speakers only"
             )
         rec = _recognizer(args)
         threshold_tune = args.tune and rec.engine != "commandnet"  # else max_other

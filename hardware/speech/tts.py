@@ -1,9 +1,12 @@
-"""Speech out, offline: espeak-ng (default) or flite, as 16 kHz mono int16 audio.
+"""Speech out, offline: espeak-ng (default), flite or festival, as 16 kHz mono int16 audio.
 
-Both are Debian programs (``apt-get install espeak-ng flite``), run as subprocesses writing a WAV
-file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets
-``-s round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``. ``variant`` is
-the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16").
+All are Debian programs (``apt-get install espeak-ng flite festival``, festival's voices
+``festvox-kdlpc16k festvox-us-slt-hts``), run as subprocesses writing a WAV file. ``speed`` is
+relative to each voice's natural rate (1.0): espeak-ng gets ``-s round(175·speed)`` words per
+minute, flite ``duration_stretch = 1/speed``, festival ``Duration_Stretch 1/speed`` (a voice
+named ``*_hts``: its HTS engine's rate ``-r speed``). ``variant``
+is the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g.
+"kal16"; festival's ``voice_NAME``, e.g. "ked_diphone").
 """
 
 from __future__ import annotations
@@ -25,11 +28,12 @@ from perturb_robot.hardware.speech.commands import message_sentence
 from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
-VOICES = ("espeak-ng", "flite")
-PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite"}
+VOICES = ("espeak-ng", "flite", "festival")
+PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "text2wave"}
+PACKAGES = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "festival festvox-kdlpc16k"}
 # espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
 # so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
-DEFAULT_VARIANT = {"espeak-ng": "en-us+m3", "flite": "slt"}
+DEFAULT_VARIANT = {"espeak-ng": "en-us+m3", "flite": "slt", "festival": "ked_diphone"}
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
 TIMEOUT_S = 30.0
@@ -72,6 +76,13 @@ def _command(
             "--stdin",
         ]
         return argv, _LONE_A.sub("A,", text)
+    if voice == "festival":  # a diphone voice stretches durations, an HTS voice its rate (-r)
+        rate = (
+            f'(set! hts_engine_params (append hts_engine_params (list (list "-r" {speed:.4f}))))'
+            if variant.endswith("_hts")
+            else f"(Parameter.set 'Duration_Stretch {1.0 / speed:.4f})"
+        )
+        return ["text2wave", "-eval", f"(begin (voice_{variant}) {rate})", "-o", str(out)], text
     argv = [
         "flite",
         "-voice",
@@ -101,7 +112,7 @@ def synthesize(
         raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
     program = PROGRAMS[voice]
     if shutil.which(program) is None:
-        raise SynthesisError(f"{program} is not installed: apt-get install {program}")
+        raise SynthesisError(f"{program} is not installed: apt-get install {PACKAGES[voice]}")
     with tempfile.TemporaryDirectory(prefix="tts-") as tmp:
         out = Path(tmp) / "speech.wav"
         argv, stdin = _command(text, voice, variant, speed, out)
