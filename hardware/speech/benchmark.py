@@ -11,7 +11,7 @@ alone, every espeak-ng variant on one of those voices in turn, and every flite v
 shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
 (``--tune``) and results are reported on the held-out half only (the default). The command
 network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
-not trained on).
+not trained on). ``--half unseen`` is a third synthesizer's voices (festival), in neither half.
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
@@ -137,13 +137,10 @@ def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
 
 
 def unseen_speakers() -> list[Speaker]:
-    """The ``unseen`` speakers: :data:`FESTIVAL_VOICES` (festival, Debian ``festival
-    festvox-kdlpc16k festvox-us-slt-hts``), a synthesizer nothing here was tuned or trained on."""
+    """The ``unseen`` speakers: :data:`FESTIVAL_VOICES` (festival), a synthesizer nothing here
+    was tuned or trained on."""
     if not tts.available("festival"):
-        raise SpeechError(
-            "festival is not installed: apt-get install festival festvox-kdlpc16k "
-            "festvox-us-slt-hts"
-        )
+        raise SpeechError(f"festival is not installed: apt-get install {tts.PACKAGES['festival']}")
     return [Speaker("festival", v) for v in FESTIVAL_VOICES]
 
 
@@ -395,8 +392,8 @@ def run(
     progress: Callable[[int, int], object] | None = None,
     oog_per_speaker: int = 2,
 ) -> dict:
-    """Run the benchmark on one half (or the check speakers); returns ``{"config",
-    "records", "report"}``."""
+    """Run the benchmark on one half, the check speakers or the unseen ones; returns
+    ``{"config", "records", "report"}``."""
     if half not in ("heldout", "tuning", "check", "unseen"):
         raise InvalidParameterError(
             f"half={half!r}: expected 'heldout', 'tuning', 'check' or 'unseen'"
@@ -632,9 +629,8 @@ def tables(rep: dict) -> str:
     lines = []
     c = rep["commands"]
     lines.append(
-        f"commands: {c['n']}, right {_pct(c['accuracy'], c.get('se'))}, say again "
-        f"{c['say_again']}, "
-        f"wrong {c['wrong']}"
+        f"commands: {c['n']}, right {_pct(c['accuracy'], c.get('se'))}, "
+        f"say again {c['say_again']}, wrong {c['wrong']}"
     )
     for kind, r in rep["refused"].items():
         lines.append(f"{kind}: {r['n']}, refused {_pct(r['share'], r.get('se'))}")
@@ -767,7 +763,7 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
 
 def _tuned_records(paths: Sequence[str]) -> list[dict]:
     """The records of earlier command-network runs made with ``--max-other 1`` (not on the
-    held-out half)."""
+    held-out or the unseen speakers)."""
     records: list[dict] = []
     for path in paths:
         try:

@@ -30,7 +30,12 @@ from perturb_robot.team.protocol import Message
 
 VOICES = ("espeak-ng", "flite", "festival")
 PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "text2wave"}
-PACKAGES = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "festival festvox-kdlpc16k"}
+# the Debian packages behind each (festival's two English voices without MBROLA)
+PACKAGES = {
+    "espeak-ng": "espeak-ng",
+    "flite": "flite",
+    "festival": "festival festvox-kdlpc16k festvox-us-slt-hts",
+}
 # espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
 # so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
 DEFAULT_VARIANT = {"espeak-ng": "en-us+m3", "flite": "slt", "festival": "ked_diphone"}
