@@ -23,11 +23,11 @@ from perturb_robot.errors import PerturbRobotError, check_positive_int
 from perturb_robot.experiments.config import CompareConfig, FitConfig, SweepConfig
 from perturb_robot.options import add_options, from_args
 from perturb_robot.options import parse_seed as _seed
+from perturb_robot.parsing import EXIT_USAGE, OneLineParser
 from perturb_robot.team.config import CoLearningConfig
 from perturb_robot.vocabulary import DOMAINS, FITTED_PREFIX, INITIAL_MODES
 from perturb_robot.vocabulary import PARTNER_TYPES as PARTNER_CHOICES
 
-EXIT_USAGE = 2
 EXIT_ABORTED = 3  # session: the participant's input closed (or Ctrl-C); the log is resumable
 EXIT_INTERRUPTED = 130
 
@@ -97,15 +97,12 @@ class _Help(argparse.HelpFormatter):
         return text + " (default: %(default)s)"
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(OneLineParser):
     """argparse, with a usage error as one line (and exit status 2), defaults in --help."""
 
     def __init__(self, *a, **kw) -> None:
         kw.setdefault("formatter_class", _Help)
         super().__init__(*a, **kw)
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _write_json(path: str | None, doc: dict) -> None:

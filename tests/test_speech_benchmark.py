@@ -221,22 +221,38 @@ def test_max_other_reapplied_and_chosen():
 
 
 def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
+    record = {"expected": None, "command": None, "net_other": 0.1, "outcome": "refused",
+              "form": "sound", "said": "x", "heard": "", "latency_ms": 1.0}  # fmt: skip
     run = {"config": {"engine": "commandnet", "half": "check", "recognizer": {"max_other": 1.0}},
-           "records": []}  # fmt: skip
+           "records": [record]}  # fmt: skip
     paths = {}
     changes = [("ok", {}), ("held", {"half": "heldout"}), ("ps", {"engine": "pocketsphinx"}),
                ("veto", {"recognizer": {"max_other": 0.3}})]  # fmt: skip
     for name, change in changes:
         paths[name] = tmp_path / f"{name}.json"
         paths[name].write_text(json.dumps({**run, "config": {**run["config"], **change}}))
+    for name, records in (("empty", []), ("bad", [{"a": 1}])):
+        paths[name] = tmp_path / f"{name}.json"
+        paths[name].write_text(json.dumps({**run, "records": records}))
     out = tmp_path / "t.json"
     assert bench.main(["--tune-from", str(paths["ok"]), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["tune"]["target_refused"] == bench.TARGETS["refused"]
     capsys.readouterr()
-    for name, said in [("held", "heldout speakers"), ("ps", "'pocketsphinx'"), ("veto", "0.3")]:
-        assert bench.main(["--tune-from", str(paths[name])]) == 2
+    for argv, said in [
+        ([paths["held"]], "heldout speakers"),
+        ([paths["ps"]], "'pocketsphinx'"),
+        ([paths["veto"]], "0.3"),
+        ([paths["empty"]], "no records"),
+        ([paths["bad"]], "KeyError"),
+        ([paths["ok"], paths["ok"]], "names a file twice"),
+        ([paths["ok"], "--tune"], "--tune-from makes no run: leave out --tune"),
+        ([paths["ok"], "--json", paths["ok"]], "also an input of this command"),
+    ]:
+        before = paths["ok"].read_text()
+        assert bench.main(["--tune-from", *map(str, argv)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0], err
+        assert paths["ok"].read_text() == before
 
 
 @pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")

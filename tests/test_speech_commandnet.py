@@ -279,8 +279,20 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         (["--tune", "--half", "heldout"], "check speakers only"),
         (["--target-refused", "0"], "--target-refused 0.0: expected"),
         (["--tune-from", str(log)], "expected a benchmark --json result"),
+        (["--seed", "-1"], "--seed -1: expected an integer >= 0"),
+        (["--speakers", "0"], "--speakers 0: expected an integer >= 1"),
+        (["--per-speaker", "999"], "--per-speaker 999: expected 1 to 32"),
+        (["--engine", "commandnet", "--vosk-model", "x"], "--vosk-model is vosk's"),
+        (["--model", ""], "--model '': expected a model folder"),
+        (["--json", ""], "--json '': an empty path"),
+        (["--max-other", "abc"], "invalid float value: 'abc'"),
+        (["--engine", "commandnet", "--first-speaker", "999"], "no speaker of the"),
     ]:
-        assert bm.main(argv) == 2, argv
+        try:
+            rc = bm.main(argv)
+        except SystemExit as e:  # argparse's own (one line: OneLineParser)
+            rc = e.code
+        assert rc == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0], (argv, err)
 

@@ -135,6 +135,9 @@ def test_festival_speaks_at_the_speed_asked(variant):
 
 
 @pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
-def test_festival_without_the_voice_is_one_error():
-    with pytest.raises(SynthesisError, match="voice_no_such_voice"):
-        tts.synthesize("accept", "festival", 1.0, "no_such_voice")
+@pytest.mark.parametrize("voice", ["festival", "flite"])
+def test_a_voice_the_program_does_not_offer_is_refused(voice):
+    """flite would speak an unknown name with its default voice, festival fail on it."""
+    with pytest.raises(InvalidParameterError, match="no such voice here; expected one of"):
+        tts.synthesize("accept", voice, 1.0, "no_such_voice")
+    assert tts.DEFAULT_VARIANT[voice] in tts.installed_variants(voice)

@@ -26,6 +26,7 @@ from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.commands import LETTER_STYLES, Command, utterances
 from perturb_robot.hardware.speech.errors import SpeechError
 from perturb_robot.hardware.speech.recognizer import Recognizer, make_recognizer
+from perturb_robot.parsing import OneLineParser
 
 SPEEDS = (1.0, 1.3)
 TARGET = 0.95  # share of commands right with NATO letters (issue 5 §8)
@@ -149,7 +150,7 @@ def misses(result: dict) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="accuracy", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="accuracy", description=__doc__.split("\n\n")[0])
     p.add_argument("--voices", nargs="+", choices=tts.VOICES, default=["espeak-ng", "flite"])
     p.add_argument("--speeds", nargs="+", type=float, default=list(SPEEDS))
     p.add_argument("--letters", nargs="+", choices=LETTER_STYLES, default=list(LETTER_STYLES))

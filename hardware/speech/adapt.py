@@ -34,7 +34,6 @@ SphinxTrain reads text model definitions, pocketsphinx 5 ships a binary one).
 
 from __future__ import annotations
 
-import argparse
 import random
 import re
 import shutil
@@ -53,6 +52,7 @@ from perturb_robot.hardware.speech.audio import FLOOR_DB, write_wav
 from perturb_robot.hardware.speech.errors import SpeechError
 from perturb_robot.hardware.speech.model_files import read_sendump_bytes
 from perturb_robot.hardware.speech.recognizer import ADAPTED_MODEL
+from perturb_robot.parsing import OneLineParser
 
 SPHINXTRAIN = Path("/usr/lib/sphinxtrain")
 ADAPT_SEED = 1  # the benchmark measures the tuning half with seed 0: other utterances here
@@ -311,7 +311,7 @@ def adapt(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="adapt", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="adapt", description=__doc__.split("\n\n")[0])
     p.add_argument("--per-speaker", type=int, default=31, metavar="N")
     p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
     p.add_argument(

@@ -64,7 +64,8 @@ from perturb_robot.hardware.speech.recognizer import (
     make_recognizer,
     second_opinion_arg,
 )
-from perturb_robot.outputs import check_output
+from perturb_robot.outputs import check_output, write_json
+from perturb_robot.parsing import OneLineParser
 
 SPEEDS = (0.8, 1.0, 1.2, 1.4)
 SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
@@ -344,6 +345,12 @@ class Item:
     noise: str | None
 
 
+#: Every phrasing in each letter style it has (None: no letter in it): what a speaker says once.
+SAID: tuple[tuple[Phrasing, str | None], ...] = tuple(
+    (p, lt) for p in PHRASINGS for lt in (LETTER_STYLES if _lettered(p) else (None,))
+)
+
+
 def design(
     half: Sequence[Speaker], per_speaker: int | None, seed: int = 0, oog_per_speaker: int = 2
 ) -> list[Item]:
@@ -353,7 +360,7 @@ def design(
     items: list[Item] = []
     for sp in half:
         rng = random.Random(f"{seed}:{sp.name}")
-        said = [(p, lt) for p in PHRASINGS for lt in (LETTER_STYLES if _lettered(p) else (None,))]
+        said = list(SAID)
         conditions = [(s, n) for s in SPEEDS for n in SNRS]
         if per_speaker is None:
             chosen = [(p, lt, s, snr) for p, lt in said for s, snr in conditions]
@@ -404,8 +411,13 @@ def run(
         raise InvalidParameterError(
             f"oog_per_speaker={oog_per_speaker!r}: expected 0 to {len(OUT_OF_GRAMMAR)}"
         )
-    group = unseen_speakers() if half == "unseen" else split(speakers())[half]
-    group = group[first_speaker:][:speaker_limit]
+    everyone = unseen_speakers() if half == "unseen" else split(speakers())[half]
+    group = everyone[first_speaker:][:speaker_limit]
+    if not group:
+        raise InvalidParameterError(
+            f"first_speaker={first_speaker}, speaker_limit={speaker_limit}: no speaker of the "
+            f"{len(everyone)} {half} ones left"
+        )
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
     items = design(group, per_speaker, seed, oog_per_speaker)
     bank = babble_bank()
@@ -654,7 +666,7 @@ def tables(rep: dict) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="benchmark", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--half",
         choices=("heldout", "tuning", "check", "unseen"),
@@ -765,14 +777,19 @@ def _tuned_records(paths: Sequence[str]) -> list[dict]:
     """The records of earlier command-network runs made with ``--max-other 1`` (not on the
     held-out or the unseen speakers)."""
     records: list[dict] = []
+    if len({Path(p).resolve() for p in paths}) < len(paths):
+        raise InvalidParameterError("--tune-from names a file twice: its records would count twice")
     for path in paths:
         try:
             data = json.loads(Path(path).read_text())
             config, recs = data["config"], data["records"]
             recognizer = config["recognizer"]
-        except (OSError, ValueError, KeyError, TypeError) as e:
+            if not isinstance(recs, list) or not recs:
+                raise ValueError("no records")
+            report(recs)  # records as a run writes them
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             raise InvalidParameterError(
-                f"--tune-from {path!r}: {e} (expected a benchmark --json result)"
+                f"--tune-from {path!r}: {e!r} (expected a benchmark --json result of a run)"
             ) from e
         if config.get("engine") != "commandnet" or recognizer.get("max_other") != 1.0:
             raise InvalidParameterError(
@@ -801,21 +818,48 @@ def _print_max_other(t: dict) -> None:
     print(f"chosen max_other: {t['chosen']} (refusing >= {_pct(t['target_refused'])} of each kind)")
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """The counts a run is asked for, in range (one line naming the bad one)."""
+    for option, value, low in (("--speakers", args.speakers, 1), ("--first-speaker",
+                               args.first_speaker, 0), ("--sounds", args.sounds, 0),
+                               ("--seed", args.seed, 0)):  # fmt: skip
+        if value is not None and value < low:
+            raise InvalidParameterError(f"{option} {value}: expected an integer >= {low}")
+    if not 1 <= args.per_speaker <= len(SAID):
+        raise InvalidParameterError(
+            f"--per-speaker {args.per_speaker}: expected 1 to {len(SAID)} (every phrasing in "
+            "both letter styles; --full: each at every speed and SNR too)"
+        )
+    if args.engine != "vosk" and args.vosk_model is not None:
+        raise InvalidParameterError(
+            f"--vosk-model is vosk's: leave it out with --engine {args.engine}"
+        )
+    if args.model == "":
+        raise InvalidParameterError("--model '': expected a model folder, or none")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.json:  # checked before the run: never onto data, never lost at its end
-            check_output(args.json, what="--json", kind="json")
+        if args.json is not None:  # checked before the run: never onto data, never lost
+            check_output(args.json, inputs=args.tune_from or (), what="--json", kind="json")
         if not 0.0 < args.target_refused <= 1.0:
             raise InvalidParameterError(
                 f"--target-refused {args.target_refused!r}: expected a share above 0, at most 1"
             )
         if args.tune_from:
+            ignored = [o for o, given in (("--tune", args.tune), ("--half", args.half),
+                       ("--max-other", args.max_other is not None)) if given]  # fmt: skip
+            if ignored:
+                raise InvalidParameterError(
+                    f"--tune-from makes no run: leave out {', '.join(ignored)}"
+                )
             t = tune_max_other(_tuned_records(args.tune_from), args.target_refused)
             _print_max_other(t)
-            if args.json:
-                Path(args.json).write_text(json.dumps({"tune": t}, indent=1) + "\n")
+            if args.json is not None:
+                print(f"wrote {write_json(args.json, {'tune': t})}")
             return 0
+        _check_counts(args)
         half = args.half or ("tuning" if args.tune else "heldout")
         if args.tune and half in ("heldout", "unseen"):
             raise InvalidParameterError(
@@ -862,8 +906,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.tune:
         result["tune"] = tune_max_other(result["records"], args.target_refused)
         _print_max_other(result["tune"])
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    if args.json is not None:
+        try:
+            print(f"wrote {write_json(args.json, result)}", file=sys.stderr)
+        except PerturbRobotError as e:
+            print(f"benchmark: {e}", file=sys.stderr)
+            return 2
     return 0
 
 

@@ -36,6 +36,7 @@ from perturb_robot.hardware.speech.recognizer import (
     second_opinion_arg,
 )
 from perturb_robot.outputs import check_output, write_json
+from perturb_robot.parsing import OneLineParser
 
 
 def hear_files(
@@ -97,9 +98,7 @@ def _acoustic_model(text: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="hear", description="Recognize spoken commands in WAV files (offline)."
-    )
+    p = OneLineParser(prog="hear", description="Recognize spoken commands in WAV files (offline).")
     p.add_argument("files", nargs="+", metavar="FILE.wav", help="one utterance per file")
     p.add_argument(
         "--engine",

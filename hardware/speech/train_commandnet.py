@@ -40,6 +40,7 @@ from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import LETTER_STYLES
 from perturb_robot.hardware.speech.errors import SpeechError
 from perturb_robot.outputs import check_output
+from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
 CHANNELS = 160
@@ -316,7 +317,7 @@ def train(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m perturb_robot.hardware.speech.train_commandnet",
         description="Train the command network on the benchmark's tuning half.",
     )

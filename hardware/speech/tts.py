@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
+from functools import cache
 from pathlib import Path
 from typing import TextIO
 
@@ -63,6 +64,25 @@ def check_speed(speed: float) -> float:
 def available(voice: str = "espeak-ng") -> bool:
     """Whether the program behind ``voice`` is installed."""
     return shutil.which(PROGRAMS[check_voice(voice)]) is not None
+
+
+@cache
+def installed_variants(voice: str) -> tuple[str, ...] | None:
+    """The voice names ``voice``'s program offers (flite ``-lv``, festival's ``voice.list``;
+    None for espeak-ng, whose variants combine freely): flite speaks an unknown name with its
+    default voice without a word, festival fails on it."""
+    if voice == "flite":
+        argv, stdin = ["flite", "-lv"], None
+    elif voice == "festival":
+        argv, stdin = ["festival", "--pipe"], "(print (voice.list))\n"
+    else:
+        return None
+    try:
+        done = subprocess.run(argv, input=stdin, capture_output=True, text=True, timeout=TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise SynthesisError(f"{argv[0]} could not list its voices: {e}") from e
+    names = re.findall(r"[A-Za-z0-9_]+", done.stdout.replace("Voices available:", ""))
+    return tuple(names)
 
 
 def _command(
@@ -118,6 +138,12 @@ def synthesize(
     program = PROGRAMS[voice]
     if shutil.which(program) is None:
         raise SynthesisError(f"{program} is not installed: apt-get install {PACKAGES[voice]}")
+    offered = installed_variants(voice)
+    if offered is not None and variant not in offered:
+        raise InvalidParameterError(
+            f"variant={variant!r}: {voice} has no such voice here; expected one of "
+            f"{', '.join(offered) or 'none'} (apt-get install {PACKAGES[voice]})"
+        )
     with tempfile.TemporaryDirectory(prefix="tts-") as tmp:
         out = Path(tmp) / "speech.wav"
         argv, stdin = _command(text, voice, variant, speed, out)
