@@ -818,8 +818,8 @@ def _print_max_other(t: dict) -> None:
     print(f"chosen max_other: {t['chosen']} (refusing >= {_pct(t['target_refused'])} of each kind)")
 
 
-def _check_counts(args: argparse.Namespace) -> None:
-    """The counts a run is asked for, in range (one line naming the bad one)."""
+def _check_run_args(args: argparse.Namespace) -> None:
+    """A run's counts in range and no option another engine's (one line naming the bad one)."""
     for option, value, low in (("--speakers", args.speakers, 1), ("--first-speaker",
                                args.first_speaker, 0), ("--sounds", args.sounds, 0),
                                ("--seed", args.seed, 0)):  # fmt: skip
@@ -859,7 +859,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.json is not None:
                 print(f"wrote {write_json(args.json, {'tune': t})}")
             return 0
-        _check_counts(args)
+        _check_run_args(args)
         half = args.half or ("tuning" if args.tune else "heldout")
         if args.tune and half in ("heldout", "unseen"):
             raise InvalidParameterError(
@@ -908,7 +908,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _print_max_other(result["tune"])
     if args.json is not None:
         try:
-            print(f"wrote {write_json(args.json, result)}", file=sys.stderr)
+            print(f"wrote {write_json(args.json, result)}")
         except PerturbRobotError as e:
             print(f"benchmark: {e}", file=sys.stderr)
             return 2
