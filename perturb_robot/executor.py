@@ -18,13 +18,12 @@ import contextlib
 import logging
 import multiprocessing as mp
 import os
-import sys
-import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
+from perturb_robot import fd2
 from perturb_robot.errors import InvalidParameterError, check_positive_int
 
 BACKENDS = ("local", "ray", "ray://HOST:PORT")
@@ -140,25 +139,6 @@ def _ray():
     return ray
 
 
-@contextlib.contextmanager
-def _fd2_held() -> Iterator[list[bytes]]:
-    """What is written to file descriptor 2 inside (Ray's C++ client writes there itself),
-    held back: the list gets it on leaving."""
-    held: list[bytes] = []
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield held
-        finally:
-            sys.stderr.flush()
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            held.append(tmp.read())
-
-
 def connect_ray(cluster: str):
     """The Ray module, connected: the instance already started here, else ``cluster``'s."""
     ray = _ray()
@@ -167,7 +147,7 @@ def connect_ray(cluster: str):
         try:
             # Ray's own notes and its C++ client's log line would break the one-line error;
             # where it connects, what it wrote is passed on
-            with warnings.catch_warnings(), _fd2_held() as held:
+            with warnings.catch_warnings(), fd2.captured() as held:
                 warnings.simplefilter("ignore")
                 ray.init(address=address, include_dashboard=False, log_to_driver=False,
                          logging_level=logging.ERROR)  # fmt: skip

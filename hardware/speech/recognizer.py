@@ -33,14 +33,11 @@ where to get a model; "auto" falls back to pocketsphinx with a
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
 import os
 import re
-import sys
-import tempfile
 import time
 import warnings
 from abc import ABC, abstractmethod
@@ -50,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perturb_robot import fd2
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech.audio import (
     FLOOR_DB,
@@ -225,7 +223,7 @@ class Recognizer(ABC):
             text, confidence = self._end()
         finally:  # closed even if the engine failed: the next utterance starts afresh
             self._open = False
-        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
+        audio = self._utterance()
         self._chunks = []
         result = parse(text)
         if self.noise_gate and isinstance(result, Command):
@@ -257,6 +255,12 @@ class Recognizer(ABC):
             self._third_gap,
             self._other,
         )
+
+    def _utterance(self) -> np.ndarray:
+        """The open utterance's audio so far as one array (joined once, however often asked)."""
+        if len(self._chunks) != 1:
+            self._chunks = [np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)]
+        return self._chunks[0]
 
     def recognize(self, audio: np.ndarray, chunk_samples: int = FEED_CHUNK) -> Hypothesis:
         """One whole utterance, streamed to the engine in chunks."""
@@ -706,7 +710,7 @@ class CommandNetRecognizer(Recognizer):
         pass  # heard whole at the end (the base keeps the chunks)
 
     def _end(self) -> tuple[str, float | None]:
-        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
+        audio = self._utterance()
         heard = self._net.hear(audio)
         self._other = heard.other
         if not heard.words:  # too short for any sentence
@@ -772,14 +776,14 @@ class VoskRecognizer(Recognizer):
         except ImportError as e:
             raise RecognizerError(f"vosk is missing ({e}): pip install vosk") from e
         vosk.SetLogLevel(-1)
-        with _fd2_captured() as said:  # Kaldi writes its reason to fd 2, past sys.stderr
+        with fd2.captured() as said:  # Kaldi writes its reason to fd 2, past sys.stderr
             try:
                 self._model = vosk.Model(str(path))
                 failure = None
             except Exception as e:  # vosk raises a bare Exception for any unusable model
                 failure = e
         if failure is not None:
-            reason = _kaldi_error(said[0]) or str(failure)
+            reason = _kaldi_error(said[0].decode(errors="replace")) or str(failure)
             raise RecognizerError(
                 f"vosk cannot load a model from {str(path)!r} ({reason}): expected an unpacked "
                 "Kaldi model directory (am/, conf/, graph/ …)"
@@ -885,24 +889,6 @@ def acoustic_model_arg(text: str) -> Path | None:
     return path
 
 
-@contextlib.contextmanager
-def _fd2_captured() -> Iterator[list[str]]:
-    """The process's file descriptor 2 into a temporary file for the block (C libraries write
-    there directly); the list it yields receives what was written."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    said: list[str] = []
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield said
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            said.append(tmp.read().decode(errors="replace"))
-
-
 def _kaldi_error(text: str) -> str:
     """The first sentence of Kaldi's first ``ERROR (...)`` line in ``text``, or ""."""
     for line in text.splitlines():
@@ -936,17 +922,12 @@ def make_recognizer(
     returned carries the same text in ``fallback_reason``."""
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r}: expected one of {ENGINES}")
-    if engine == "pocketsphinx" and vosk_model:
+    if engine in ("pocketsphinx", "commandnet") and vosk_model:
         raise RecognizerError(
-            f"vosk model {str(vosk_model)!r} given with engine 'pocketsphinx', which does not "
+            f"vosk model {str(vosk_model)!r} given with engine {engine!r}, which does not "
             "read it: use engine 'vosk' (or 'auto'), or leave the vosk model out"
         )
     if engine == "commandnet":
-        if vosk_model:
-            raise RecognizerError(
-                f"vosk model {str(vosk_model)!r} given with engine 'commandnet', which does not "
-                "read it: leave it out"
-            )
         return CommandNetRecognizer(acoustic_model=acoustic_model)
     model = vosk_model or os.environ.get(VOSK_MODEL_ENV) or None
     if engine == "pocketsphinx" or (engine == "auto" and model is None):
