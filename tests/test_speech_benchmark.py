@@ -255,17 +255,25 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
         assert paths["ok"].read_text() == before
 
 
-@pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
-def test_the_unseen_speakers_are_a_third_synthesizer(halves, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "voice, first",
+    [
+        pytest.param("festival", "festival:ked_diphone", marks=pytest.mark.skipif(
+            not tts.available("festival"), reason="festival is not installed")),
+        pytest.param("pico", "pico:en-US", marks=pytest.mark.skipif(
+            not tts.available("pico"), reason="pico is not installed")),
+    ],
+)  # fmt: skip
+def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys):
     from perturb_robot.hardware.speech.recognizer import CommandNetRecognizer
 
-    unseen = bench.unseen_speakers()
-    assert {s.voice for s in unseen} == {"festival"}
-    assert not set(unseen) & (set(halves["tuning"]) | set(halves["heldout"]))
+    others = bench.other_speakers(voice)
+    assert {s.voice for s in others} == {voice} and len(others) == 2
+    assert not set(others) & (set(halves["tuning"]) | set(halves["heldout"]))
     rec = CommandNetRecognizer(agreement=False)
-    res = bench.run("unseen", 1, recognizer=rec, speaker_limit=1, sounds=0, seed=2)
-    assert {r["speaker"] for r in res["records"]} == {"festival:ked_diphone"}
-    assert len(res["records"]) == 1 + 2 and res["config"]["half"] == "unseen"
+    res = bench.run(voice, 1, recognizer=rec, speaker_limit=1, sounds=0, seed=2)
+    assert {r["speaker"] for r in res["records"]} == {first}
+    assert len(res["records"]) == 1 + 2 and res["config"]["half"] == voice
     assert all(r["outcome"] != "unsynthesizable" for r in res["records"])
-    assert bench.main(["--tune", "--half", "unseen"]) == 2
-    assert "--tune --half unseen" in capsys.readouterr().err
+    assert bench.main(["--tune", "--half", voice]) == 2
+    assert f"--tune --half {voice}" in capsys.readouterr().err

@@ -14,6 +14,7 @@ import pytest
 
 from perturb_robot.hardware.speech import commandnet as cn
 from perturb_robot.hardware.speech import tts
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE
 from perturb_robot.hardware.speech.commands import FORMS, parse, sentence_trie, sentences
 from perturb_robot.hardware.speech.errors import RecognizerError
 
@@ -106,6 +107,28 @@ def test_features():
     assert f.shape == (1 + (16000 - cn.FRAME) // cn.HOP, cn.N_MELS)
     assert np.allclose(f.mean(axis=0), 0, atol=1e-4)  # each band less its mean
     assert cn.stack(f).shape == (len(f) // 2, 2 * cn.N_MELS)
+    assert np.array_equal(cn.features(x, 1.0), f)
+
+
+@pytest.mark.parametrize("warp", [0.9, 0.95, 1.05, 1.1])
+def test_vtlp_warps_frequencies_and_keeps_the_band(warp):
+    """VTLP (training only): f heard at warp * f below the boundary, continuous, increasing, 0
+    and the Nyquist frequency fixed; a tone's energy moves to the warped band."""
+    f = np.linspace(0, SAMPLE_RATE / 2, 2001)
+    g = cn.vtlp(f, warp)
+    assert g[0] == 0 and g[-1] == pytest.approx(SAMPLE_RATE / 2)
+    assert np.all(np.diff(g) > 0) and np.max(np.abs(np.diff(g))) < 2 * warp * (f[1] - f[0])
+    low = f < cn.VTLP_BOUNDARY * min(warp, 1) / warp
+    assert np.allclose(g[low], warp * f[low])
+    tone = (np.sin(2 * np.pi * 1000 * np.arange(cn.FRAME) / SAMPLE_RATE) * 3000).astype(np.int16)
+    power = np.abs(np.fft.rfft(tone * cn._window(), cn.N_FFT)) ** 2
+    bands = np.arange(cn.N_MELS)
+
+    def centre(w):  # the band the tone's energy centres on
+        e = cn._mel_filters(w) @ power
+        return float((bands * e).sum() / e.sum())
+
+    assert (centre(warp) > centre(1.0)) == (warp > 1)
 
 
 def test_a_bad_weights_file_is_refused(tmp_path):
@@ -263,7 +286,13 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
     assert cn.CommandNet().hear(np.zeros(4000, np.int16)).gap >= 0.0
     log = tmp_path / "log.txt"
     log.write_text("participant data\n")
-    for argv in (["--epochs", "0"], ["--seed", "-1"], ["--out", str(log)]):
+    for argv in (
+        ["--epochs", "0"],
+        ["--seed", "-1"],
+        ["--out", str(log)],
+        ["--vtlp", "0.3"],
+        ["--festival-repeats", "-1"],
+    ):
         assert tc.main(argv) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert bm.main(["--json", str(log)]) == 2 and log.read_text() == "participant data\n"

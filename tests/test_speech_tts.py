@@ -1,4 +1,4 @@
-"""Speech out: espeak-ng and flite synthesis, the Speaker, and their errors."""
+"""Speech out: espeak-ng, flite, festival and pico synthesis, the Speaker, and their errors."""
 
 from __future__ import annotations
 
@@ -22,6 +22,9 @@ needs_espeak = pytest.mark.skipif(
 needs_flite = pytest.mark.skipif(
     not tts.available("flite"), reason="flite is not installed (apt-get install flite)"
 )
+needs_pico = pytest.mark.skipif(
+    not tts.available("pico"), reason="pico is not installed (pip install ttspico)"
+)
 SENTENCE = "I suggest: you take fire bravo, I take fire delta."
 
 
@@ -32,7 +35,11 @@ def voiced(samples: np.ndarray) -> float:
 
 @pytest.mark.parametrize(
     "voice",
-    [pytest.param("espeak-ng", marks=needs_espeak), pytest.param("flite", marks=needs_flite)],
+    [
+        pytest.param("espeak-ng", marks=needs_espeak),
+        pytest.param("flite", marks=needs_flite),
+        pytest.param("pico", marks=needs_pico),
+    ],
 )
 def test_synthesize_gives_16k_mono_int16_speech(voice):
     samples = tts.synthesize(SENTENCE, voice)
@@ -135,9 +142,59 @@ def test_festival_speaks_at_the_speed_asked(variant):
 
 
 @pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
-@pytest.mark.parametrize("voice", ["festival", "flite"])
+@pytest.mark.parametrize("voice", ["festival", "flite", pytest.param("pico", marks=needs_pico)])
 def test_a_voice_the_program_does_not_offer_is_refused(voice):
-    """flite would speak an unknown name with its default voice, festival fail on it."""
+    """flite would speak an unknown name with its default voice, festival and pico fail on it."""
     with pytest.raises(InvalidParameterError, match="no such voice here; expected one of"):
         tts.synthesize("accept", voice, 1.0, "no_such_voice")
     assert tts.DEFAULT_VARIANT[voice] in tts.installed_variants(voice)
+
+
+@needs_pico
+@pytest.mark.parametrize("variant", ["en-US", "en-GB"])
+def test_pico_speaks_at_the_speed_asked(variant):
+    slow, fast = (tts.synthesize("you take fire bravo", "pico", s, variant) for s in (0.8, 1.4))
+    assert np.abs(fast).max() > 1000
+    assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
+
+
+@needs_pico
+def test_pico_says_the_letter_a_not_the_article():
+    """Pico reads a lone capital A as "a" (the article, shorter than the letter); tts gives it
+    the letter's sound, as a person reads a fire's name."""
+    letter = tts.synthesize("take fire A", "pico")
+    assert len(letter) > len(tts.synthesize("take fire a", "pico")) + 0.05 * SAMPLE_RATE
+    assert np.array_equal(letter, tts.synthesize("take fire eh", "pico"))
+
+
+@needs_pico
+def test_pico_refuses_markup_it_would_stop_on():
+    """Pico's library stops its process on a tag it does not know; the text is refused first."""
+    with pytest.raises(InvalidParameterError, match="pico reads < and > as markup"):
+        tts.synthesize("take fire <spell>A</spell>", "pico")
+
+
+@needs_pico
+def test_pico_stopping_is_a_synthesis_error(monkeypatch):
+    """Whatever ends pico's process without a WAV file is one SynthesisError, not a crash."""
+    real = tts._command
+
+    def marked(text, voice, variant, speed, out):
+        argv, stdin = real(text, voice, variant, speed, out)
+        return argv, "<spell>" + stdin  # what pico stops on
+
+    monkeypatch.setattr(tts, "_command", marked)
+    with pytest.raises(SynthesisError, match="failed on 'take fire B'"):
+        tts.synthesize("take fire B", "pico")
+
+
+@needs_pico
+def test_the_pico_program_refuses_bad_arguments(tmp_path, capsys):
+    from perturb_robot.hardware.speech import pico
+
+    out = tmp_path / "x.wav"
+    assert pico.main(["en-US", "999", str(out)]) == 2
+    assert "rate 999: expected 20 to 500" in capsys.readouterr().err
+    assert pico.main(["en-US", "fast", str(out)]) == 2
+    assert "usage:" in capsys.readouterr().err
+    assert not out.exists()

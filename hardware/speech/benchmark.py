@@ -1,6 +1,6 @@
 """The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
 
-    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check|unseen]
+    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check|festival|pico]
         [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
         [--vosk-model DIR] [--min-confidence C] [--max-other P] [--model DIR|none] [--tune]
         [--tune-from JSON ...] [--target-refused R] [--json PATH] [--seed S]
@@ -11,7 +11,9 @@ alone, every espeak-ng variant on one of those voices in turn, and every flite v
 shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
 (``--tune``) and results are reported on the held-out half only (the default). The command
 network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
-not trained on). ``--half unseen`` is a third synthesizer's voices (festival), in neither half.
+not trained on). Two more synthesizers are in neither half: ``--half festival`` (festival's
+voices; first the unseen test, now where choices across synthesizers are made) and ``--half
+pico`` (SVOX Pico's: the unseen test, used for no choice).
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
@@ -71,9 +73,16 @@ SPEEDS = (0.8, 1.0, 1.2, 1.4)
 SNRS = (None, 20.0, 10.0, 5.0)  # None: clean
 NOISES = ("fan", "babble")
 FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clock times
-# a third synthesizer, in neither half and used for no choice: festival's two English voices
-# that Debian ships without MBROLA (kal_diphone is flite's kal)
+# a third synthesizer, in neither half: festival's two English voices that Debian ships without
+# MBROLA (kal_diphone is flite's kal); the unseen test for three looks, now where choices across
+# synthesizers are made
 FESTIVAL_VOICES = ("ked_diphone", "cmu_us_slt_arctic_hts")
+# a fourth, in neither half and used for no choice: SVOX Pico's two English voices
+PICO_VOICES = ("en-US", "en-GB")
+OTHER_SYNTHESIZERS = {"festival": FESTIVAL_VOICES, "pico": PICO_VOICES}
+HALVES = ("heldout", "tuning", "check", *OTHER_SYNTHESIZERS)
+# runs no choice may read ("unseen": festival's name in the runs made before pico came)
+NOT_FOR_CHOICE = ("heldout", *OTHER_SYNTHESIZERS, "unseen")
 SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
 CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
 TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
@@ -137,12 +146,14 @@ def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
     return sorted(out)
 
 
-def unseen_speakers() -> list[Speaker]:
-    """The ``unseen`` speakers: :data:`FESTIVAL_VOICES` (festival), a synthesizer nothing here
-    was tuned or trained on."""
-    if not tts.available("festival"):
-        raise SpeechError(f"festival is not installed: apt-get install {tts.PACKAGES['festival']}")
-    return [Speaker("festival", v) for v in FESTIVAL_VOICES]
+def other_speakers(voice: str) -> list[Speaker]:
+    """The speakers of a synthesizer in neither half (:data:`OTHER_SYNTHESIZERS`): festival or
+    pico, which nothing here was trained on."""
+    if voice not in OTHER_SYNTHESIZERS:
+        raise InvalidParameterError(f"voice {voice!r}: expected one of {tuple(OTHER_SYNTHESIZERS)}")
+    if not tts.available(voice):
+        raise SpeechError(f"{voice} is not installed: {tts.INSTALL[voice]}")
+    return [Speaker(voice, v) for v in OTHER_SYNTHESIZERS[voice]]
 
 
 def split(all_speakers: Sequence[Speaker]) -> dict[str, list[Speaker]]:
@@ -399,19 +410,17 @@ def run(
     progress: Callable[[int, int], object] | None = None,
     oog_per_speaker: int = 2,
 ) -> dict:
-    """Run the benchmark on one half, the check speakers or the unseen ones; returns
-    ``{"config", "records", "report"}``."""
-    if half not in ("heldout", "tuning", "check", "unseen"):
-        raise InvalidParameterError(
-            f"half={half!r}: expected 'heldout', 'tuning', 'check' or 'unseen'"
-        )
+    """Run the benchmark on one half, the check speakers or another synthesizer's (``half`` of
+    :data:`HALVES`); returns ``{"config", "records", "report"}``."""
+    if half not in HALVES:
+        raise InvalidParameterError(f"half={half!r}: expected one of {', '.join(HALVES)}")
     if per_speaker is not None and (isinstance(per_speaker, bool) or per_speaker < 1):
         raise InvalidParameterError(f"per_speaker={per_speaker!r}: expected an integer >= 1")
     if isinstance(oog_per_speaker, bool) or not 0 <= oog_per_speaker <= len(OUT_OF_GRAMMAR):
         raise InvalidParameterError(
             f"oog_per_speaker={oog_per_speaker!r}: expected 0 to {len(OUT_OF_GRAMMAR)}"
         )
-    everyone = unseen_speakers() if half == "unseen" else split(speakers())[half]
+    everyone = other_speakers(half) if half in OTHER_SYNTHESIZERS else split(speakers())[half]
     group = everyone[first_speaker:][:speaker_limit]
     if not group:
         raise InvalidParameterError(
@@ -669,10 +678,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--half",
-        choices=("heldout", "tuning", "check", "unseen"),
+        choices=HALVES,
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
-        "unseen: festival's voices, a synthesizer no choice used",
+        "festival: its voices, where choices across synthesizers are made; pico: SVOX Pico's "
+        "voices, the unseen test no choice used",
     )
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
     p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")
@@ -775,7 +785,7 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
 
 def _tuned_records(paths: Sequence[str]) -> list[dict]:
     """The records of earlier command-network runs made with ``--max-other 1`` (not on the
-    held-out or the unseen speakers)."""
+    held-out speakers or another synthesizer's)."""
     records: list[dict] = []
     if len({Path(p).resolve() for p in paths}) < len(paths):
         raise InvalidParameterError("--tune-from names a file twice: its records would count twice")
@@ -796,7 +806,7 @@ def _tuned_records(paths: Sequence[str]) -> list[dict]:
                 f"--tune-from {path!r}: a run of engine {config.get('engine')!r}, max_other "
                 f"{recognizer.get('max_other')!r}: expected --engine commandnet --max-other 1"
             )
-        if config.get("half") in ("heldout", "unseen"):
+        if config.get("half") in NOT_FOR_CHOICE:
             raise InvalidParameterError(
                 f"--tune-from {path!r} is a run on the {config['half']} speakers: choose on "
                 "the tuning half or the check speakers"
@@ -861,7 +871,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         _check_run_args(args)
         half = args.half or ("tuning" if args.tune else "heldout")
-        if args.tune and half in ("heldout", "unseen"):
+        if args.tune and half in NOT_FOR_CHOICE:
             raise InvalidParameterError(
                 f"--tune --half {half}: choose on the tuning half or its check speakers only"
             )

@@ -67,8 +67,12 @@ def label_words(text: str) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=1)
-def _mel_filters() -> np.ndarray:
+@lru_cache(maxsize=64)
+def _mel_filters(warp: float = 1.0) -> np.ndarray:
+    """The mel filterbank; ``warp`` ≠ 1 is vocal tract length perturbation (VTLP, Jaitly &
+    Hinton 2013): frequency f is heard at ``warp`` · f, piecewise linear above 4.8 kHz so that
+    the band's top stays put (a longer or shorter vocal tract; training only)."""
+
     def mel(f):
         return 2595.0 * np.log10(1.0 + np.asarray(f) / 700.0)
 
@@ -77,6 +81,8 @@ def _mel_filters() -> np.ndarray:
 
     edges = hz(np.linspace(mel(64.0), mel(7600.0), N_MELS + 2))
     bins = np.fft.rfftfreq(N_FFT, 1.0 / SAMPLE_RATE)
+    if warp != 1.0:
+        bins = vtlp(bins, warp)
     fb = np.zeros((N_MELS, len(bins)))
     for i in range(N_MELS):
         lo, mid, hi = edges[i : i + 3]
@@ -84,14 +90,27 @@ def _mel_filters() -> np.ndarray:
     return fb.astype(np.float32)
 
 
+VTLP_BOUNDARY = 4800.0  # Hz: VTLP's warp is linear below it (scaled by 1/warp's room above)
+
+
+def vtlp(f: np.ndarray, warp: float) -> np.ndarray:
+    """Frequencies ``f`` (Hz) as a vocal tract ``warp`` times shorter hears them: ``warp`` · f
+    up to a boundary, then linear to the Nyquist frequency (which maps to itself)."""
+    nyquist = SAMPLE_RATE / 2
+    b = VTLP_BOUNDARY * min(warp, 1.0) / warp
+    high = nyquist - (nyquist - warp * b) * (nyquist - f) / (nyquist - b)
+    return np.where(f <= b, warp * f, high)
+
+
 @lru_cache(maxsize=1)
 def _window() -> np.ndarray:
     return np.hanning(FRAME).astype(np.float32)
 
 
-def features(audio: np.ndarray) -> np.ndarray:
+def features(audio: np.ndarray, warp: float = 1.0) -> np.ndarray:
     """(frames, :data:`N_MELS`) log-mel energies of 16 kHz int16 ``audio``, each band less its
-    mean over the utterance (empty for audio shorter than one window)."""
+    mean over the utterance (empty for audio shorter than one window); ``warp``: VTLP
+    (:func:`_mel_filters`, training only)."""
     x = np.asarray(audio, dtype=np.float32)
     n = 1 + (len(x) - FRAME) // HOP if len(x) >= FRAME else 0
     if n == 0:
@@ -99,7 +118,7 @@ def features(audio: np.ndarray) -> np.ndarray:
     idx = np.arange(FRAME)[None, :] + HOP * np.arange(n)[:, None]
     frames = x[idx] * _window()
     power = np.abs(np.fft.rfft(frames, N_FFT)) ** 2
-    logmel = np.log(power @ _mel_filters().T + 1.0)
+    logmel = np.log(power @ _mel_filters(warp).T + 1.0)
     return (logmel - logmel.mean(axis=0, keepdims=True)).astype(np.float32)
 
 

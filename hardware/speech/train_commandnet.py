@@ -156,10 +156,21 @@ def masked(f: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return f
 
 
+def warp(rng: np.random.Generator, vtlp: float) -> float:
+    """A VTLP factor in 1 ± ``vtlp`` (steps of 0.01: few filterbanks), 1 when ``vtlp`` is 0."""
+    return round(float(rng.uniform(1 - vtlp, 1 + vtlp)), 2) if vtlp else 1.0
+
+
 def epoch_inputs(
-    data: list[tuple[str, np.ndarray]], rng: np.random.Generator, bank, scale: float | None
+    data: list[tuple[str, np.ndarray]],
+    rng: np.random.Generator,
+    bank,
+    scale: float | None,
+    vtlp: float = 0.0,
 ):
-    xs = [cn.stack(masked(cn.features(augment(a, rng, bank)), rng)) for _, a in data]
+    xs = [
+        cn.stack(masked(cn.features(augment(a, rng, bank), warp(rng, vtlp)), rng)) for _, a in data
+    ]
     if scale is None:
         scale = float(np.sqrt(np.mean(np.concatenate(xs) ** 2)))
     return [x / scale for x in xs], scale
@@ -245,10 +256,16 @@ def train(
     seed: int = TRAIN_SEED,
     batch_size: int = 32,
     lr: float = 2e-3,
+    vtlp: float = 0.0,
+    festival_repeats: int = 0,
 ) -> dict:
     t0 = time.time()
     speakers = training_speakers()
     jobs = _said(speakers, repeats, seed)
+    if festival_repeats:  # a third synthesizer's voices, said more often (two voices of 45)
+        festival = bm.other_speakers("festival")
+        jobs += _said(festival, festival_repeats, seed)
+        speakers = [*speakers, *festival]
     data = synthesize_all(jobs)
     brng = random.Random(seed)
     bank = [a for t, a in data if t in EVERYDAY]
@@ -259,7 +276,7 @@ def train(
     print(f"{len(data)} utterances of {len(speakers)} speakers in {time.time() - t0:.0f} s",
           file=sys.stderr, flush=True)  # fmt: skip
     rng = np.random.default_rng(seed)
-    xs, scale = epoch_inputs(data, rng, bank, None)
+    xs, scale = epoch_inputs(data, rng, bank, None, vtlp)
     import jax  # after the synthesis workers were forked (JAX's threads and fork do not mix)
     import jax.numpy as jnp
     import optax
@@ -286,7 +303,9 @@ def train(
     history = []
     for epoch in range(epochs):
         if epoch:  # each later epoch's background from a generator of its own
-            xs, _ = epoch_inputs(data, np.random.default_rng(seed * 1000 + epoch), bank, scale)
+            xs, _ = epoch_inputs(
+                data, np.random.default_rng(seed * 1000 + epoch), bank, scale, vtlp
+            )
         losses = []
         for x, valid, y, ypad, _n in batches(xs, labels, batch_size, rng):
             key, sub = jax.random.split(key)
@@ -303,6 +322,8 @@ def train(
         "epochs": epochs,
         "repeats": repeats,
         "seed": seed,
+        "vtlp": vtlp,
+        "festival_repeats": festival_repeats,
         "utterances": len(data),
         "sounds": SOUNDS,
         "speakers": [s.name for s in speakers],
@@ -330,6 +351,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=32, help="passes over the data (default 32)")
     p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said (default 4)")
     p.add_argument("--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}")
+    p.add_argument(
+        "--vtlp",
+        type=float,
+        default=0.0,
+        help="vocal tract length perturbation: each epoch hears each utterance warped by a "
+        "factor in 1 +- VTLP (0 to 0.2; default 0: none)",
+    )
+    p.add_argument(
+        "--festival-repeats",
+        type=int,
+        default=0,
+        metavar="R",
+        help="festival's two voices (the benchmark's --half festival) also train, saying "
+        "every phrasing R times (default 0: not trained on)",
+    )
     return p
 
 
@@ -339,6 +375,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in ("epochs", "repeats"):
             if getattr(args, name) < 1:
                 raise InvalidParameterError(f"--{name} {getattr(args, name)}: expected >= 1")
+        if args.festival_repeats < 0:
+            raise InvalidParameterError(
+                f"--festival-repeats {args.festival_repeats}: expected >= 0"
+            )
+        if args.festival_repeats and not tts.available("festival"):
+            raise InvalidParameterError(
+                f"--festival-repeats {args.festival_repeats}: festival is not installed "
+                f"({tts.INSTALL['festival']})"
+            )
+        if not 0 <= args.vtlp <= 0.2:
+            raise InvalidParameterError(f"--vtlp {args.vtlp}: expected 0 to 0.2")
         if not 0 <= args.seed < 2**31:
             raise InvalidParameterError(f"--seed {args.seed}: expected 0 to {2**31 - 1}")
         if args.out.suffix != ".npz":
@@ -349,7 +396,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PerturbRobotError as e:
         print(f"train_commandnet: {e}", file=sys.stderr)
         return 2
-    meta = train(args.out, args.epochs, args.repeats, args.seed)
+    meta = train(
+        args.out,
+        args.epochs,
+        args.repeats,
+        args.seed,
+        vtlp=args.vtlp,
+        festival_repeats=args.festival_repeats,
+    )
     print(json.dumps({k: meta[k] for k in ("utterances", "epochs", "seconds")}))
     return 0
 

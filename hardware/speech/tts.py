@@ -1,16 +1,20 @@
-"""Speech out, offline: espeak-ng (default), flite or festival, as 16 kHz mono int16 audio.
+"""Speech out, offline: espeak-ng (default), flite, festival or SVOX Pico, as 16 kHz mono int16
+audio.
 
-All are Debian programs (``apt-get install espeak-ng flite festival``, festival's voices
-``festvox-kdlpc16k festvox-us-slt-hts``), run as subprocesses writing a WAV file. ``speed`` is
-relative to each voice's natural rate (1.0): espeak-ng gets ``-s round(175·speed)`` words per
-minute, flite ``duration_stretch = 1/speed``, festival ``Duration_Stretch 1/speed`` (a voice
-named ``*_hts``: its HTS engine's rate ``-r speed``). ``variant``
-is the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g.
-"kal16"; festival's ``voice_NAME``, e.g. "ked_diphone").
+The first three are Debian programs (``apt-get install espeak-ng flite festival``, festival's
+voices ``festvox-kdlpc16k festvox-us-slt-hts``), Pico is PyPI's ``ttspico``
+(:mod:`~perturb_robot.hardware.speech.pico`); each runs as a subprocess writing a WAV file.
+``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets ``-s round(175·speed)``
+words per minute, flite ``duration_stretch = 1/speed``, festival ``Duration_Stretch 1/speed`` (a
+voice named ``*_hts``: its HTS engine's rate ``-r speed``), Pico the rate ``round(100·speed)``
+%. ``variant`` is the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite
+``-voice``, e.g. "kal16"; festival's ``voice_NAME``, e.g. "ked_diphone"; Pico's language,
+"en-US" or "en-GB").
 """
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import shutil
 import subprocess
@@ -24,28 +28,38 @@ from typing import TextIO
 import numpy as np
 
 from perturb_robot.errors import InvalidParameterError
+from perturb_robot.hardware.speech import pico
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, WavSource, import_sounddevice
 from perturb_robot.hardware.speech.commands import message_sentence
 from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
-VOICES = ("espeak-ng", "flite", "festival")
-PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "text2wave"}
+VOICES = ("espeak-ng", "flite", "festival", "pico")
+PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "text2wave", "pico": "ttspico"}
 # the Debian packages behind each (festival's two English voices without MBROLA)
 PACKAGES = {
     "espeak-ng": "espeak-ng",
     "flite": "flite",
     "festival": "festival festvox-kdlpc16k festvox-us-slt-hts",
 }
+# what installs each
+INSTALL = {v: f"apt-get install {p}" for v, p in PACKAGES.items()} | {"pico": "pip install ttspico"}
 # espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
 # so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
-DEFAULT_VARIANT = {"espeak-ng": "en-us+m3", "flite": "slt", "festival": "ked_diphone"}
+DEFAULT_VARIANT = {
+    "espeak-ng": "en-us+m3",
+    "flite": "slt",
+    "festival": "ked_diphone",
+    "pico": "en-US",
+}
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
 TIMEOUT_S = 30.0
 # espeak-ng reads a lone capital A before another word as the article ("a#"); a comma after it
 # makes it the letter, as a person would say it
 _LONE_A = re.compile(r"\bA\b(?=\s+\w)")
+# Pico reads a lone capital A anywhere as the article; "eh" is the letter's sound to it
+_PICO_A = re.compile(r"\bA\b")
 
 
 def check_voice(voice: str) -> str:
@@ -63,14 +77,18 @@ def check_speed(speed: float) -> float:
 
 def available(voice: str = "espeak-ng") -> bool:
     """Whether the program behind ``voice`` is installed."""
-    return shutil.which(PROGRAMS[check_voice(voice)]) is not None
+    if check_voice(voice) == "pico":
+        return importlib.util.find_spec(PROGRAMS[voice]) is not None
+    return shutil.which(PROGRAMS[voice]) is not None
 
 
 @cache
 def installed_variants(voice: str) -> tuple[str, ...] | None:
     """The voice names ``voice``'s program offers (flite ``-lv``, festival's ``voice.list``;
-    None for espeak-ng, whose variants combine freely): flite speaks an unknown name with its
-    default voice without a word, festival fails on it."""
+    pico's languages; None for espeak-ng, whose variants combine freely): flite speaks an unknown
+    name with its default voice without a word, festival fails on it."""
+    if voice == "pico":
+        return pico.languages()
     if voice == "flite":
         argv, stdin = ["flite", "-lv"], None
     elif voice == "festival":
@@ -108,6 +126,9 @@ def _command(
             else f"(Parameter.set 'Duration_Stretch {1.0 / speed:.4f})"
         )
         return ["text2wave", "-eval", f"(begin (voice_{variant}) {rate})", "-o", str(out)], text
+    if voice == "pico":
+        argv = [sys.executable, "-m", pico.__name__, variant, str(round(100 * speed)), str(out)]
+        return argv, _PICO_A.sub("eh", text)
     argv = [
         "flite",
         "-voice",
@@ -135,14 +156,16 @@ def synthesize(
         )
     if not isinstance(text, str) or not text.strip():
         raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
+    if voice == "pico" and re.search(r"[<>]", text):
+        raise InvalidParameterError(f"text={text!r}: pico reads < and > as markup; leave them out")
     program = PROGRAMS[voice]
-    if shutil.which(program) is None:
-        raise SynthesisError(f"{program} is not installed: apt-get install {PACKAGES[voice]}")
+    if not available(voice):
+        raise SynthesisError(f"{program} is not installed: {INSTALL[voice]}")
     offered = installed_variants(voice)
     if offered is not None and variant not in offered:
         raise InvalidParameterError(
             f"variant={variant!r}: {voice} has no such voice here; expected one of "
-            f"{', '.join(offered) or 'none'} (apt-get install {PACKAGES[voice]})"
+            f"{', '.join(offered) or 'none'} ({INSTALL[voice]})"
         )
     with tempfile.TemporaryDirectory(prefix="tts-") as tmp:
         out = Path(tmp) / "speech.wav"
