@@ -154,7 +154,8 @@ def test_a_voice_the_program_does_not_offer_is_refused(voice):
 @pytest.mark.parametrize("variant", ["en-US", "en-GB"])
 def test_pico_speaks_at_the_speed_asked(variant):
     slow, fast = (tts.synthesize("you take fire bravo", "pico", s, variant) for s in (0.8, 1.4))
-    assert np.abs(fast).max() > 1000
+    loud = tts.synthesize("you take fire bravo and I take fire delta", "pico", 1.0, variant)
+    assert 1000 < np.abs(loud).max() < 30000  # pico's own volume clips; tts's does not
     assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
 
 

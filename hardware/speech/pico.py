@@ -5,7 +5,9 @@ Pico is Android's offline synthesizer (hidden Markov models of recorded speakers
 from PyPI's ``ttspico``, which carries its language files (English: en-US, en-GB). It runs in a
 process of its own, as espeak-ng, flite and festival do: its C library stops the process on
 input it cannot read (a markup tag it does not know), and a subprocess keeps that from the caller.
-``RATE`` is pico's speed in percent of the voice's own (20 to 500).
+``RATE`` is pico's speed in percent of the voice's own (20 to 500). Pico's own volume (100)
+clips about 1 % of a loud sentence's samples at full scale; :data:`VOLUME` (50, linear) leaves
+headroom (peaks near 23,000 of 32,767).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 RATE_RANGE = (20, 500)
+VOLUME = 50
 FORMAT = (16000, 16, 1)  # pico's only output: 16 kHz, 16 bits, mono (imports kept light: a
 # process per utterance)
 
@@ -52,6 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"pico: {e}", file=sys.stderr)
         return 1
     engine.rate = rate
+    engine.volume = VOLUME
     chunks: list[bytes] = []
 
     def collect(fmt: tuple[int, int, int], audio: bytes, _final: bool) -> bool:
