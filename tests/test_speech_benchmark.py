@@ -14,6 +14,7 @@ from perturb_robot.hardware.speech import benchmark as bench
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import UTTERANCE_PAD_S, active_power
 from perturb_robot.hardware.speech.commands import FORMS, parse
+from perturb_robot.hardware.speech.errors import SpeechError
 
 pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed")
 pytestmark = pytest.mark.skipif(
@@ -227,7 +228,8 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
            "records": [record]}  # fmt: skip
     paths = {}
     changes = [("ok", {}), ("held", {"half": "heldout"}), ("ps", {"engine": "pocketsphinx"}),
-               ("veto", {"recognizer": {"max_other": 0.3}})]  # fmt: skip
+               ("veto", {"recognizer": {"max_other": 0.3}}), ("pico", {"half": "PICO"}),
+               ("nohalf", {"half": None})]  # fmt: skip
     for name, change in changes:
         paths[name] = tmp_path / f"{name}.json"
         paths[name].write_text(json.dumps({**run, "config": {**run["config"], **change}}))
@@ -239,7 +241,9 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
     assert json.loads(out.read_text())["tune"]["target_refused"] == bench.TARGETS["refused"]
     capsys.readouterr()
     for argv, said in [
-        ([paths["held"]], "heldout speakers"),
+        ([paths["held"]], "'heldout' speakers"),
+        ([paths["pico"]], "'PICO' speakers"),  # only the tuning half's runs are read
+        ([paths["nohalf"]], "None speakers"),
         ([paths["ps"]], "'pocketsphinx'"),
         ([paths["veto"]], "0.3"),
         ([paths["empty"]], "no records"),
@@ -264,7 +268,7 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
             not tts.available("pico"), reason="pico is not installed")),
     ],
 )  # fmt: skip
-def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys):
+def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys, monkeypatch):
     from perturb_robot.hardware.speech.recognizer import CommandNetRecognizer
 
     others = bench.other_speakers(voice)
@@ -277,3 +281,8 @@ def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys):
     assert all(r["outcome"] != "unsynthesizable" for r in res["records"])
     assert bench.main(["--tune", "--half", voice]) == 2
     assert f"--tune --half {voice}" in capsys.readouterr().err
+    second = bench.OTHER_SYNTHESIZERS[voice][1]  # a voice of the program missing: refused
+    offered = tuple(v for v in (tts.installed_variants(voice) or ()) if v != second)
+    monkeypatch.setattr(tts, "installed_variants", lambda v: offered)
+    with pytest.raises(SpeechError, match=f"has no voice {second}"):
+        bench.other_speakers(voice)

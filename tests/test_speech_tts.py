@@ -190,12 +190,31 @@ def test_pico_stopping_is_a_synthesis_error(monkeypatch):
 
 
 @needs_pico
-def test_the_pico_program_refuses_bad_arguments(tmp_path, capsys):
+def test_the_pico_program_refuses_bad_arguments(tmp_path, capsys, monkeypatch):
+    """Each in one line, exit 2, before anything is spoken (and no file made)."""
     from perturb_robot.hardware.speech import pico
 
     out = tmp_path / "x.wav"
-    assert pico.main(["en-US", "999", str(out)]) == 2
-    assert "rate 999: expected 20 to 500" in capsys.readouterr().err
-    assert pico.main(["en-US", "fast", str(out)]) == 2
-    assert "usage:" in capsys.readouterr().err
+    monkeypatch.setattr(sys, "stdin", io.StringIO("take fire B"))
+    for argv, said in [
+        (["en-US", "999", str(out)], "rate 999: expected 20 to 500"),
+        (["en-US", "fast", str(out)], "rate 'fast': expected an integer 20 to 500"),
+        (["en-US", "\u00b2", str(out)], "expected an integer"),
+        (["en-us", "100", str(out)], "language 'en-us': expected one of de-DE, en-GB, en-US"),
+        (["en-US", "100", str(tmp_path / "no" / "x.wav")], "expected a file in an existing folder"),
+        (["en-US", "100", str(tmp_path)], "expected a file in an existing folder"),
+        (["en-US", "100"], "expected LANGUAGE RATE OUT.wav, got 2 arguments"),
+    ]:
+        assert pico.main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0], (argv, err)
+    monkeypatch.setattr(sys, "stdin", io.StringIO("  "))
+    assert pico.main(["en-US", "100", str(out)]) == 2
+    assert "no text" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("text", ["hello\x00world", "\udcff"])
+def test_text_no_program_can_take_is_refused(text):
+    with pytest.raises(InvalidParameterError, match="without NUL or lone surrogates"):
+        tts.synthesize(text, "espeak-ng")

@@ -81,8 +81,8 @@ FESTIVAL_VOICES = ("ked_diphone", "cmu_us_slt_arctic_hts")
 PICO_VOICES = ("en-US", "en-GB")
 OTHER_SYNTHESIZERS = {"festival": FESTIVAL_VOICES, "pico": PICO_VOICES}
 HALVES = ("heldout", "tuning", "check", *OTHER_SYNTHESIZERS)
-# runs no choice may read ("unseen": festival's name in the runs made before pico came)
-NOT_FOR_CHOICE = ("heldout", *OTHER_SYNTHESIZERS, "unseen")
+# the runs a choice may read (not "unseen": festival's name in the runs made before pico came)
+FOR_CHOICE = ("tuning", "check")
 SPLIT_SEED = 12  # the one shuffle that splits speakers into halves; never changed after tuning
 CHECK_EVERY = 4  # every fourth tuning speaker of each program is a check speaker
 TARGETS = {"clean": 0.95, "20": 0.95, "10": 0.85, "refused": 0.90}
@@ -153,6 +153,11 @@ def other_speakers(voice: str) -> list[Speaker]:
         raise InvalidParameterError(f"voice {voice!r}: expected one of {tuple(OTHER_SYNTHESIZERS)}")
     if not tts.available(voice):
         raise SpeechError(f"{voice} is not installed: {tts.INSTALL[voice]}")
+    missing = [
+        v for v in OTHER_SYNTHESIZERS[voice] if v not in (tts.installed_variants(voice) or ())
+    ]
+    if missing:
+        raise SpeechError(f"{voice} has no voice {', '.join(missing)} here: {tts.INSTALL[voice]}")
     return [Speaker(voice, v) for v in OTHER_SYNTHESIZERS[voice]]
 
 
@@ -806,10 +811,10 @@ def _tuned_records(paths: Sequence[str]) -> list[dict]:
                 f"--tune-from {path!r}: a run of engine {config.get('engine')!r}, max_other "
                 f"{recognizer.get('max_other')!r}: expected --engine commandnet --max-other 1"
             )
-        if config.get("half") in NOT_FOR_CHOICE:
+        if config.get("half") not in FOR_CHOICE:
             raise InvalidParameterError(
-                f"--tune-from {path!r} is a run on the {config['half']} speakers: choose on "
-                "the tuning half or the check speakers"
+                f"--tune-from {path!r} is a run on the {config.get('half')!r} speakers: choose "
+                "on the tuning half or the check speakers"
             )
         records += recs
     return records
@@ -871,7 +876,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         _check_run_args(args)
         half = args.half or ("tuning" if args.tune else "heldout")
-        if args.tune and half in NOT_FOR_CHOICE:
+        if args.tune and half not in FOR_CHOICE:
             raise InvalidParameterError(
                 f"--tune --half {half}: choose on the tuning half or its check speakers only"
             )

@@ -37,23 +37,45 @@ def languages() -> tuple[str, ...]:
     return tuple(sorted(text & signal))
 
 
+def _arguments(args: list[str]) -> tuple[str, int, Path]:
+    """LANGUAGE RATE OUT.wav, checked before anything is spoken (ValueError: one line)."""
+    if len(args) != 3:
+        raise ValueError(f"expected LANGUAGE RATE OUT.wav, got {len(args)} arguments")
+    language, rate_text, out_text = args
+    offered = languages()
+    if language not in offered:
+        raise ValueError(f"language {language!r}: expected one of {', '.join(offered) or 'none'}")
+    if not (rate_text.isascii() and rate_text.isdigit()):
+        raise ValueError(
+            f"rate {rate_text!r}: expected an integer {RATE_RANGE[0]} to {RATE_RANGE[1]}"
+        )
+    rate = int(rate_text)
+    if not RATE_RANGE[0] <= rate <= RATE_RANGE[1]:
+        raise ValueError(f"rate {rate}: expected {RATE_RANGE[0]} to {RATE_RANGE[1]}")
+    out = Path(out_text)
+    if not out_text or out.is_dir() or not out.parent.is_dir():
+        raise ValueError(f"OUT.wav {out_text!r}: expected a file in an existing folder")
+    return language, rate, out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if len(args) != 3 or not args[1].isdigit():
-        print(f"usage: python -m {__spec__.name if __spec__ else 'pico'} LANGUAGE RATE OUT.wav",
+    try:
+        language, rate, out = _arguments(list(sys.argv[1:] if argv is None else argv))
+    except ValueError as e:
+        print(f"pico: {e} (usage: python -m {__name__} LANGUAGE RATE OUT.wav < text)",
               file=sys.stderr)  # fmt: skip
         return 2
-    language, rate, out = args[0], int(args[1]), Path(args[2])
-    if not RATE_RANGE[0] <= rate <= RATE_RANGE[1]:
-        print(f"pico: rate {rate}: expected {RATE_RANGE[0]} to {RATE_RANGE[1]}", file=sys.stderr)
+    try:
+        text = sys.stdin.read()
+    except UnicodeDecodeError as e:
+        print(f"pico: the text is not UTF-8 ({e})", file=sys.stderr)
+        return 2
+    if not text.strip():
+        print("pico: no text on standard input", file=sys.stderr)
         return 2
     import ttspico
 
-    try:
-        engine = ttspico.TtsEngine(language)
-    except RuntimeError as e:
-        print(f"pico: {e}", file=sys.stderr)
-        return 1
+    engine = ttspico.TtsEngine(language)
     engine.rate = rate
     engine.volume = VOLUME
     chunks: list[bytes] = []
@@ -64,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         chunks.append(audio)
         return True
 
-    engine.speak(sys.stdin.read(), collect)
+    engine.speak(text, collect)
     with wave.open(str(out), "wb") as w:
         w.setnchannels(1)
         w.setsampwidth(2)

@@ -1,6 +1,6 @@
 """Train the command network (:mod:`~perturb_robot.hardware.speech.commandnet`) on the tuning
 half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [--epochs N]
-[--repeats R] [--seed S]``.
+[--repeats R] [--seed S] [--vtlp W] [--festival-repeats R]``.
 
 Speakers: the benchmark's tuning half, less its **check speakers** (every fourth of each
 program, :func:`~perturb_robot.hardware.speech.benchmark.check_speakers`: the recognizer's rule
@@ -379,11 +379,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise InvalidParameterError(
                 f"--festival-repeats {args.festival_repeats}: expected >= 0"
             )
-        if args.festival_repeats and not tts.available("festival"):
-            raise InvalidParameterError(
-                f"--festival-repeats {args.festival_repeats}: festival is not installed "
-                f"({tts.INSTALL['festival']})"
-            )
+        if args.festival_repeats:
+            try:
+                bm.other_speakers("festival")
+            except SpeechError as e:
+                raise InvalidParameterError(
+                    f"--festival-repeats {args.festival_repeats}: {e}"
+                ) from e
         if not 0 <= args.vtlp <= 0.2:
             raise InvalidParameterError(f"--vtlp {args.vtlp}: expected 0 to 0.2")
         if not 0 <= args.seed < 2**31:

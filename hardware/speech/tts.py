@@ -62,6 +62,14 @@ _LONE_A = re.compile(r"\bA\b(?=\s+\w)")
 _PICO_A = re.compile(r"\bA\b")
 
 
+def _encodable(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def check_voice(voice: str) -> str:
     if voice not in VOICES:
         raise InvalidParameterError(f"voice {voice!r}: expected one of {VOICES}")
@@ -156,6 +164,8 @@ def synthesize(
         )
     if not isinstance(text, str) or not text.strip():
         raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
+    if "\x00" in text or not _encodable(text):
+        raise InvalidParameterError(f"text={text!r}: expected text without NUL or lone surrogates")
     if voice == "pico" and re.search(r"[<>]", text):
         raise InvalidParameterError(f"text={text!r}: pico reads < and > as markup; leave them out")
     program = PROGRAMS[voice]
