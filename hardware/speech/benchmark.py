@@ -686,8 +686,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=HALVES,
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
-        "festival: its voices, where choices across synthesizers are made; pico: SVOX Pico's "
-        "voices, the unseen test no choice used",
+        "festival: festival's voices (where choices across synthesizers are made); pico: SVOX "
+        "Pico's voices (the unseen test, used for no choice); --tune takes tuning or check",
     )
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
     p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")

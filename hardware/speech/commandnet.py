@@ -90,7 +90,7 @@ def _mel_filters(warp: float = 1.0) -> np.ndarray:
     return fb.astype(np.float32)
 
 
-VTLP_BOUNDARY = 4800.0  # Hz: VTLP's warp is linear below it (scaled by 1/warp's room above)
+VTLP_BOUNDARY = 4800.0  # Hz: warped frequencies stay linear (warp · f) up to it
 
 
 def vtlp(f: np.ndarray, warp: float) -> np.ndarray:
