@@ -153,9 +153,8 @@ def other_speakers(voice: str) -> list[Speaker]:
         raise InvalidParameterError(f"voice {voice!r}: expected one of {tuple(OTHER_SYNTHESIZERS)}")
     if not tts.available(voice):
         raise SpeechError(f"{voice} is not installed: {tts.INSTALL[voice]}")
-    missing = [
-        v for v in OTHER_SYNTHESIZERS[voice] if v not in (tts.installed_variants(voice) or ())
-    ]
+    offered = tts.installed_variants(voice) or ()
+    missing = [v for v in OTHER_SYNTHESIZERS[voice] if v not in offered]
     if missing:
         raise SpeechError(f"{voice} has no voice {', '.join(missing)} here: {tts.INSTALL[voice]}")
     return [Speaker(voice, v) for v in OTHER_SYNTHESIZERS[voice]]

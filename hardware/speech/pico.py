@@ -17,10 +17,10 @@ import wave
 from collections.abc import Sequence
 from pathlib import Path
 
+# imports kept light (no numpy, no package module): a process per utterance
 RATE_RANGE = (20, 500)
 VOLUME = 50
-FORMAT = (16000, 16, 1)  # pico's only output: 16 kHz, 16 bits, mono (imports kept light: a
-# process per utterance)
+FORMAT = (16000, 16, 1)  # pico's only output: 16 kHz, 16 bits, mono
 
 
 def languages() -> tuple[str, ...]:
@@ -42,16 +42,15 @@ def _arguments(args: list[str]) -> tuple[str, int, Path]:
     if len(args) != 3:
         raise ValueError(f"expected LANGUAGE RATE OUT.wav, got {len(args)} arguments")
     language, rate_text, out_text = args
+    low, high = RATE_RANGE
     offered = languages()
     if language not in offered:
         raise ValueError(f"language {language!r}: expected one of {', '.join(offered) or 'none'}")
     if not (rate_text.isascii() and rate_text.isdigit()):
-        raise ValueError(
-            f"rate {rate_text!r}: expected an integer {RATE_RANGE[0]} to {RATE_RANGE[1]}"
-        )
+        raise ValueError(f"rate {rate_text!r}: expected an integer {low} to {high}")
     rate = int(rate_text)
-    if not RATE_RANGE[0] <= rate <= RATE_RANGE[1]:
-        raise ValueError(f"rate {rate}: expected {RATE_RANGE[0]} to {RATE_RANGE[1]}")
+    if not low <= rate <= high:
+        raise ValueError(f"rate {rate}: expected {low} to {high}")
     out = Path(out_text)
     if not out_text or out.is_dir() or not out.parent.is_dir():
         raise ValueError(f"OUT.wav {out_text!r}: expected a file in an existing folder")
