@@ -275,6 +275,7 @@ class BoardLink:
         self._last_ping = 0.0
         self._last_millis: int | None = None  # the board's millis in the last PONG
         self._last_millis_at = 0.0  # when that PONG arrived
+        self._boot_hints = 0  # BOOT hints read: a PONG read before the latest one is of a past boot
         self._boot_id: int | None = None  # the board's boot id in its latest frame (v2)
         self._accept_buttons = False
         self._seen: deque[int] = deque()
@@ -369,12 +370,12 @@ class BoardLink:
 
     def ping(self) -> float:
         """One PING; its round trip in seconds (also kept in ``stats.ping_rtt_s``)."""
-        started = time.monotonic()
+        started, hints = time.monotonic(), self._boot_hints
         reply = self._call(Ping, Pong)
         rtt = time.monotonic() - started
         self.stats.ping_rtt_s.append(rtt)
         assert isinstance(reply, Pong)
-        self._note_millis(reply.millis)
+        self._note_millis(reply.millis, hints)
         return rtt
 
     @property
@@ -535,6 +536,7 @@ class BoardLink:
             case Boot():
                 with self._cond:
                     self._last_millis = None
+                    self._boot_hints += 1
                 if not restarted and self.board is not None:  # not news on the first connection
                     self._board_reset(f"BOOT hint (protocol {frame.proto}, fw {frame.fw_version})")
             case Nak():
@@ -630,11 +632,15 @@ class BoardLink:
                 self._resync = True  # its LEDs are off: show the state again
         self._record("board-reset", why)
 
-    def _note_millis(self, millis: int) -> None:
+    def _note_millis(self, millis: int, hints: int) -> None:
         """While connected: the board restarted if its millis went back (a slow clock, as in
         simavr under load, never makes it go back). Only without a boot id (v1): with one, a
-        millis wrap is no restart."""
+        millis wrap is no restart. ``hints`` is the BOOT hint count when the PING was sent: a
+        hint read since may have come after this PONG, which is then of the boot before it and
+        is not kept (kept, the next PONG's millis would go back and count the restart twice)."""
         with self._cond:
+            if hints != self._boot_hints:
+                return
             before, self._last_millis = self._last_millis, millis
             self._last_millis_at = time.monotonic()
         if self._boot_id is None and before is not None and millis < before:

@@ -59,7 +59,7 @@ from perturb_robot.hardware.link import (
     ProtocolMismatchError,
 )
 from perturb_robot.hardware.ports import VidPidError, parse_vid_pid
-from perturb_robot.hardware.protocol import Ack, All, Hello, HelloReply
+from perturb_robot.hardware.protocol import Ack, All, Hello, HelloReply, Ping
 
 HANDSHAKE_S = 1.0  # the default 3 s waits out an Uno's reset; no board here needs that long
 RECONNECT_S = 0.1
@@ -601,6 +601,34 @@ def test_a_version_1_board_still_works_and_the_version_is_said(caplog) -> None:
             assert wait_for(lambda: emu.lights == lights_of((1, 2, 3, 0, 0)))
             emu.press("R", 0)
             assert take(link, 1) == [("R", 0)]
+            assert link.stats.board_resets == 1
+        finally:
+            link.close()
+
+
+def test_a_pong_read_before_a_boot_hint_does_not_count_the_restart_twice(monkeypatch) -> None:
+    """Version 1: the reader may read a PONG and then a BOOT hint before the pinging thread
+    notes that PONG's millis; noted, the next PONG's millis would go back, a second restart."""
+    with Emulator(proto=1, fw_version="old-1") as emu:
+        link = BoardLink(emu.url, url_provider=lambda: emu.url, handshake_s=0.5, reconnect_s=0.1)
+        link.open()
+        try:
+            time.sleep(1.5)  # the old boot's millis well above the new one's at its next PONG
+            call, armed = link._call, [True]
+
+            def pong_then_reset(factory, reply_type):
+                reply = call(factory, reply_type)
+                if factory is Ping and armed[0]:
+                    armed[0] = False
+                    emu.reset()
+                    assert wait_for(lambda: link.stats.board_resets == 1)
+                return reply
+
+            monkeypatch.setattr(link, "_call", pong_then_reset)
+            link.ping()
+            assert not armed[0]
+            for _ in range(3):
+                link.ping()
             assert link.stats.board_resets == 1
         finally:
             link.close()
