@@ -660,12 +660,13 @@ class BoardLink:
             if known_id is None:  # a board with an id where there was none: reflashed, swapped
                 return f"boot id {self._boot_id:04X} from a board that had none"
             return None
-        asked_at = time.monotonic()
+        asked_at, hints = time.monotonic(), self._boot_hints
         pong = self._exchange(conn, Ping, Pong, self.tries)
         assert isinstance(pong, Pong)
         with self._cond:
             before, before_at = self._last_millis, self._last_millis_at
-            self._last_millis, self._last_millis_at = pong.millis, time.monotonic()
+            if hints == self._boot_hints:  # else of the boot before a hint (see _note_millis)
+                self._last_millis, self._last_millis_at = pong.millis, time.monotonic()
         wanted = self._wanted
         if wanted is not None and any(wanted):
             fire = 1 if wanted[0] else 0  # so that some other fire is nonzero
