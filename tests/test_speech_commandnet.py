@@ -316,6 +316,8 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         (["--json", ""], "--json '': an empty path"),
         (["--max-other", "abc"], "invalid float value: 'abc'"),
         (["--engine", "commandnet", "--first-speaker", "999"], "no speaker of the"),
+        (["--weights", "net.npz"], "--weights is the command network's"),
+        (["--engine", "commandnet", "--weights", str(log)], "expected an .npz train_commandnet"),
     ]:
         try:
             rc = bm.main(argv)
@@ -324,6 +326,20 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         assert rc == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0], (argv, err)
+
+
+@pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
+def test_the_benchmark_hears_with_a_network_of_ones_own(tmp_path):
+    """``--weights``: a network train_commandnet wrote is benchmarked, and the run says which."""
+    from perturb_robot.hardware.speech import benchmark as bm
+
+    mine, out = tmp_path / "mine.npz", tmp_path / "run.json"
+    mine.write_bytes(cn.WEIGHTS.read_bytes())
+    argv = ["--engine", "commandnet", "--weights", str(mine), "--speakers", "1", "--sounds", "0"]
+    assert bm.main([*argv, "--per-speaker", "2", "--oog-per-speaker", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["config"]["recognizer"]["command_network"] == str(mine)
+    assert len(data["records"]) == 3
 
 
 def _said(text: str, variant: str = "en-us+m3") -> np.ndarray:

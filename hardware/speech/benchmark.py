@@ -2,8 +2,9 @@
 
     python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check|festival|pico]
         [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
-        [--vosk-model DIR] [--min-confidence C] [--max-other P] [--model DIR|none] [--tune]
-        [--tune-from JSON ...] [--target-refused R] [--json PATH] [--seed S]
+        [--vosk-model DIR] [--min-confidence C] [--max-other P] [--weights PATH]
+        [--model DIR|none] [--tune] [--tune-from JSON ...] [--target-refused R] [--json PATH]
+        [--seed S]
 
 Speakers: every English espeak-ng voice (the MBROLA ones need a program Debian does not ship)
 alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
@@ -708,6 +709,12 @@ def build_parser() -> argparse.ArgumentParser:
         "this probability (default NET_MAX_OTHER; 1: never)",
     )
     p.add_argument(
+        "--weights",
+        metavar="PATH",
+        default=None,
+        help="commandnet: a weights file written by train_commandnet (default: the shipped one)",
+    )
+    p.add_argument(
         "--ps-option",
         action="append",
         default=[],
@@ -760,6 +767,10 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
         raise InvalidParameterError(
             f"--max-other is the command network's: leave it out with --engine {args.engine}"
         )
+    if args.weights is not None and args.engine != "commandnet":
+        raise InvalidParameterError(
+            f"--weights is the command network's: leave it out with --engine {args.engine}"
+        )
     if args.engine != "pocketsphinx" and (args.ps_option or args.mllr):
         raise InvalidParameterError(
             f"--ps-option and --mllr are pocketsphinx's: leave them out with --engine {args.engine}"
@@ -770,7 +781,9 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
             raise InvalidParameterError("--tune chooses max_other: leave --max-other out")
         max_other = 1.0 if args.tune else args.max_other  # (the recognizer checks it)
         return CommandNetRecognizer(
-            acoustic_model=model, max_other=NET_MAX_OTHER if max_other is None else max_other
+            args.weights,
+            acoustic_model=model,
+            max_other=NET_MAX_OTHER if max_other is None else max_other,
         )
     if args.ps_option or args.mllr or args.model:
         if args.engine == "vosk":
