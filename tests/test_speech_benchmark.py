@@ -266,13 +266,17 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
             not tts.available("festival"), reason="festival is not installed")),
         pytest.param("pico", "pico:en-US", marks=pytest.mark.skipif(
             not tts.available("pico"), reason="pico is not installed")),
+        pytest.param("rhvoice", "rhvoice:alan", marks=pytest.mark.skipif(
+            not tts.available("rhvoice"), reason=f"rhvoice is not installed "
+            f"({tts.INSTALL['rhvoice']})")),
     ],
 )  # fmt: skip
 def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys, monkeypatch):
     from perturb_robot.hardware.speech.recognizer import CommandNetRecognizer
 
     others = bench.other_speakers(voice)
-    assert {s.voice for s in others} == {voice} and len(others) == 2
+    assert {s.voice for s in others} == {voice} and len(others) == {"rhvoice": 5}.get(voice, 2)
+    assert bench.Speaker("rhvoice", "slt") not in others  # flite's and festival's slt
     assert not set(others) & (set(halves["tuning"]) | set(halves["heldout"]))
     rec = CommandNetRecognizer(agreement=False)
     res = bench.run(voice, 1, recognizer=rec, speaker_limit=1, sounds=0, seed=2)

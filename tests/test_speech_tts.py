@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import re
 import sys
 import types
 
@@ -25,6 +26,10 @@ needs_flite = pytest.mark.skipif(
 needs_pico = pytest.mark.skipif(
     not tts.available("pico"), reason="pico is not installed (pip install ttspico)"
 )
+needs_rhvoice = pytest.mark.skipif(
+    not tts.available("rhvoice") or "bdl" not in tts.installed_variants("rhvoice"),
+    reason=f"RHVoice's English voices are not installed ({tts.INSTALL['rhvoice']})",
+)
 SENTENCE = "I suggest: you take fire bravo, I take fire delta."
 
 
@@ -39,6 +44,7 @@ def voiced(samples: np.ndarray) -> float:
         pytest.param("espeak-ng", marks=needs_espeak),
         pytest.param("flite", marks=needs_flite),
         pytest.param("pico", marks=needs_pico),
+        pytest.param("rhvoice", marks=needs_rhvoice),
     ],
 )
 def test_synthesize_gives_16k_mono_int16_speech(voice):
@@ -142,12 +148,45 @@ def test_festival_speaks_at_the_speed_asked(variant):
 
 
 @pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
-@pytest.mark.parametrize("voice", ["festival", "flite", pytest.param("pico", marks=needs_pico)])
+@pytest.mark.parametrize(
+    "voice",
+    [
+        "festival",
+        "flite",
+        pytest.param("pico", marks=needs_pico),
+        pytest.param("rhvoice", marks=needs_rhvoice),
+    ],
+)
 def test_a_voice_the_program_does_not_offer_is_refused(voice):
-    """flite would speak an unknown name with its default voice, festival and pico fail on it."""
+    """flite would speak an unknown name with its default voice, RHVoice with its Russian one,
+    festival and pico fail on it."""
     with pytest.raises(InvalidParameterError, match="no such voice here; expected one of"):
         tts.synthesize("accept", voice, 1.0, "no_such_voice")
     assert tts.DEFAULT_VARIANT[voice] in tts.installed_variants(voice)
+
+
+@needs_rhvoice
+def test_rhvoice_speaks_its_english_voices_at_the_speed_asked():
+    offered = tts.installed_variants("rhvoice")
+    assert {"alan", "bdl", "clb"} <= set(offered)
+    slow, fast = (tts.synthesize("you take fire bravo", "rhvoice", s, "clb") for s in (0.8, 1.4))
+    assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
+    assert not np.array_equal(tts.synthesize("reject", "rhvoice", 1.0, "alan"),
+                              tts.synthesize("reject", "rhvoice", 1.0, "bdl"))  # fmt: skip
+    with pytest.raises(
+        SynthesisError, match=re.escape("made no audio of '...': nothing in it it can say")
+    ):
+        tts.synthesize("...", "rhvoice")
+
+
+def test_rhvoice_english_voices_are_read_from_their_info_files(tmp_path):
+    for name, info in [("bdl", "name=Bdl\nlanguage=English\n"), ("anna", "language=Russian\n"),
+                       ("lyubov", "gender=female\nLanguage=English\n"), ("empty", "")]:  # fmt: skip
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "voice.info").write_text(info)
+    (tmp_path / "no-info").mkdir()
+    assert tts._rhvoice_english(tmp_path) == ("bdl", "lyubov")
+    assert tts._rhvoice_english(tmp_path / "missing") == ()
 
 
 @needs_pico

@@ -1,6 +1,7 @@
 """The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
 
-    python -m perturb_robot.hardware.speech.benchmark [--half heldout|tuning|check|festival|pico]
+    python -m perturb_robot.hardware.speech.benchmark
+        [--half heldout|tuning|check|festival|pico|rhvoice]
         [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
         [--vosk-model DIR] [--min-confidence C] [--max-other P] [--weights PATH]
         [--model DIR|none] [--tune] [--tune-from JSON ...] [--target-refused R] [--json PATH]
@@ -12,9 +13,11 @@ alone, every espeak-ng variant on one of those voices in turn, and every flite v
 shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
 (``--tune``) and results are reported on the held-out half only (the default). The command
 network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
-not trained on). Two more synthesizers are in neither half: ``--half festival`` (festival's
-voices; first the unseen test, now where choices across synthesizers are made) and ``--half
-pico`` (SVOX Pico's: the unseen test, used for no choice).
+not trained on). Three more synthesizers are in neither half: ``--half festival`` (festival's
+voices; first the unseen test, now where choices across synthesizers are made), ``--half pico``
+(SVOX Pico's: the unseen test for one look, now spent) and ``--half rhvoice`` (RHVoice's
+English voices but slt: the unseen test, used for no choice; optional, from Debian's non-free
+component).
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
@@ -78,9 +81,12 @@ FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clo
 # MBROLA (kal_diphone is flite's kal); the unseen test for three looks, now where choices across
 # synthesizers are made
 FESTIVAL_VOICES = ("ked_diphone", "cmu_us_slt_arctic_hts")
-# a fourth, in neither half and used for no choice: SVOX Pico's two English voices
+# a fourth, in neither half: SVOX Pico's two English voices (the unseen test for one look)
 PICO_VOICES = ("en-US", "en-GB")
-OTHER_SYNTHESIZERS = {"festival": FESTIVAL_VOICES, "pico": PICO_VOICES}
+# a fifth, in neither half and used for no choice: RHVoice's English voices but slt, whose
+# speaker is flite's slt and festival's cmu_us_slt_arctic_hts, whom the recognizers have heard
+RHVOICE_VOICES = ("alan", "bdl", "clb", "evgeniy-eng", "lyubov")
+OTHER_SYNTHESIZERS = {"festival": FESTIVAL_VOICES, "pico": PICO_VOICES, "rhvoice": RHVOICE_VOICES}
 HALVES = ("heldout", "tuning", "check", *OTHER_SYNTHESIZERS)
 # the runs a choice may read (not "unseen": festival's name in the runs made before pico came)
 FOR_CHOICE = ("tuning", "check")
@@ -148,8 +154,8 @@ def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
 
 
 def other_speakers(voice: str) -> list[Speaker]:
-    """The speakers of a synthesizer in neither half (:data:`OTHER_SYNTHESIZERS`): festival or
-    pico, which nothing here was trained on."""
+    """The speakers of a synthesizer in neither half (:data:`OTHER_SYNTHESIZERS`): festival,
+    pico or rhvoice, which the shipped recognizers were not trained on."""
     if voice not in OTHER_SYNTHESIZERS:
         raise InvalidParameterError(f"voice {voice!r}: expected one of {tuple(OTHER_SYNTHESIZERS)}")
     if not tts.available(voice):
@@ -687,7 +693,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
         "festival: festival's voices (where choices across synthesizers are made); pico: SVOX "
-        "Pico's voices (the unseen test, used for no choice); --tune takes tuning or check",
+        "Pico's voices (looked at once); rhvoice: RHVoice's (the unseen test, used for no "
+        "choice); --tune takes tuning or check",
     )
     p.add_argument("--per-speaker", type=int, default=8, metavar="N")
     p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")

@@ -1,15 +1,16 @@
-"""Speech out, offline: espeak-ng (default), flite, festival or SVOX Pico, as 16 kHz mono int16
-audio.
+"""Speech out, offline: espeak-ng (default), flite, festival, SVOX Pico or RHVoice, as 16 kHz
+mono int16 audio.
 
-The first three are Debian programs (``apt-get install espeak-ng flite festival``, festival's
-voices ``festvox-kdlpc16k festvox-us-slt-hts``), Pico is PyPI's ``ttspico``
-(:mod:`~perturb_robot.hardware.speech.pico`); each runs as a subprocess writing a WAV file.
-``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets ``-s round(175·speed)``
-words per minute, flite ``duration_stretch = 1/speed``, festival ``Duration_Stretch 1/speed`` (a
-voice named ``*_hts``: its HTS engine's rate ``-r speed``), Pico the rate ``round(100·speed)``
-%. ``variant`` is the program's own voice name (espeak-ng ``-v``, e.g. "en-us+f2"; flite
-``-voice``, e.g. "kal16"; festival's ``voice_NAME``, e.g. "ked_diphone"; Pico's language,
-"en-US" or "en-GB").
+espeak-ng, flite and festival are Debian programs (``apt-get install espeak-ng flite
+festival``, festival's voices ``festvox-kdlpc16k festvox-us-slt-hts``), Pico is PyPI's
+``ttspico`` (:mod:`~perturb_robot.hardware.speech.pico`), RHVoice is in Debian's non-free
+component (``apt-get install rhvoice rhvoice-english``, optional); each runs as a subprocess
+writing a WAV file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets
+``-s round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``, festival
+``Duration_Stretch 1/speed`` (a voice named ``*_hts``: its HTS engine's rate ``-r speed``),
+Pico and RHVoice the rate ``round(100·speed)`` %. ``variant`` is the program's own voice name
+(espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16"; festival's ``voice_NAME``,
+e.g. "ked_diphone"; Pico's language, "en-US" or "en-GB"; RHVoice's voice, e.g. "bdl").
 """
 
 from __future__ import annotations
@@ -34,16 +35,28 @@ from perturb_robot.hardware.speech.commands import message_sentence
 from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
-VOICES = ("espeak-ng", "flite", "festival", "pico")
-PROGRAMS = {"espeak-ng": "espeak-ng", "flite": "flite", "festival": "text2wave", "pico": "ttspico"}
+VOICES = ("espeak-ng", "flite", "festival", "pico", "rhvoice")
+PROGRAMS = {
+    "espeak-ng": "espeak-ng",
+    "flite": "flite",
+    "festival": "text2wave",
+    "pico": "ttspico",
+    "rhvoice": "RHVoice-test",
+}
 # the Debian packages behind each (festival's two English voices without MBROLA)
 PACKAGES = {
     "espeak-ng": "espeak-ng",
     "flite": "flite",
     "festival": "festival festvox-kdlpc16k festvox-us-slt-hts",
+    "rhvoice": "rhvoice rhvoice-english",
 }
 # what installs each
-INSTALL = {v: f"apt-get install {p}" for v, p in PACKAGES.items()} | {"pico": "pip install ttspico"}
+INSTALL = {v: f"apt-get install {p}" for v, p in PACKAGES.items()} | {
+    "pico": "pip install ttspico",
+    "rhvoice": "apt-get install rhvoice rhvoice-english (Debian's non-free component)",
+}
+# where RHVoice keeps its voices, each a folder with a voice.info naming its language
+RHVOICE_VOICES = Path("/usr/share/RHVoice/voices")
 # espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
 # so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
 DEFAULT_VARIANT = {
@@ -51,6 +64,7 @@ DEFAULT_VARIANT = {
     "flite": "slt",
     "festival": "ked_diphone",
     "pico": "en-US",
+    "rhvoice": "bdl",
 }
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
@@ -93,10 +107,13 @@ def available(voice: str = "espeak-ng") -> bool:
 @cache
 def installed_variants(voice: str) -> tuple[str, ...] | None:
     """The voice names ``voice``'s program offers (flite ``-lv``, festival's ``voice.list``;
-    pico's languages; None for espeak-ng, whose variants combine freely): flite speaks an unknown
-    name with its default voice without a word, festival fails on it."""
+    pico's languages; RHVoice's English voices; None for espeak-ng, whose variants combine
+    freely): flite speaks an unknown name with its default voice without a word, festival fails
+    on it, RHVoice speaks it with its default (Russian) voice."""
     if voice == "pico":
         return pico.languages()
+    if voice == "rhvoice":
+        return _rhvoice_english()
     if voice == "flite":
         argv, stdin = ["flite", "-lv"], None
     elif voice == "festival":
@@ -108,6 +125,19 @@ def installed_variants(voice: str) -> tuple[str, ...] | None:
     except (OSError, subprocess.TimeoutExpired) as e:
         raise SynthesisError(f"{argv[0]} could not list its voices: {e}") from e
     names = re.findall(r"[A-Za-z0-9_]+", done.stdout.replace("Voices available:", ""))
+    return tuple(names)
+
+
+def _rhvoice_english(folder: Path = RHVOICE_VOICES) -> tuple[str, ...]:
+    """The voices under ``folder`` whose ``voice.info`` says ``language=English``."""
+    names = []
+    for info in sorted(folder.glob("*/voice.info")):
+        try:
+            lines = info.read_text(errors="replace").splitlines()
+        except OSError:
+            continue
+        if "language=english" in (line.strip().lower() for line in lines):
+            names.append(info.parent.name)
     return tuple(names)
 
 
@@ -137,6 +167,8 @@ def _command(
     if voice == "pico":
         argv = [sys.executable, "-m", pico.__name__, variant, str(round(100 * speed)), str(out)]
         return argv, _PICO_A.sub("eh", text)
+    if voice == "rhvoice":  # plain text on stdin (SSML only with -s)
+        return ["RHVoice-test", "-p", variant, "-r", str(round(100 * speed)), "-o", str(out)], text
     argv = [
         "flite",
         "-voice",
@@ -186,6 +218,8 @@ def synthesize(
             )
         except subprocess.TimeoutExpired as e:
             raise SynthesisError(f"{program} took over {TIMEOUT_S} s on {text!r}") from e
+        if done.returncode == 0 and not out.is_file():  # RHVoice, on text it cannot say
+            raise SynthesisError(f"{program} made no audio of {text!r}: nothing in it it can say")
         if done.returncode != 0 or not out.is_file():
             raise SynthesisError(
                 f"{program} failed on {text!r} (exit {done.returncode}): {done.stderr.strip()}"
