@@ -689,6 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--half",
+        type=_half,
         choices=HALVES,
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
@@ -696,17 +697,54 @@ def build_parser() -> argparse.ArgumentParser:
         "Pico's voices (looked at once); rhvoice: RHVoice's (the unseen test, used for no "
         "choice); --tune takes tuning or check",
     )
-    p.add_argument("--per-speaker", type=int, default=8, metavar="N")
-    p.add_argument("--oog-per-speaker", type=int, default=2, metavar="N")
-    p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
-    p.add_argument("--speakers", type=int, default=None, metavar="N", help="only the first N")
-    p.add_argument("--first-speaker", type=int, default=0, metavar="K", help="skip the first K")
-    p.add_argument("--sounds", type=int, default=30, metavar="N")
     p.add_argument(
-        "--engine", choices=("pocketsphinx", "commandnet", "vosk"), default="pocketsphinx"
+        "--per-speaker",
+        type=int,
+        default=8,
+        metavar="N",
+        help=f"commands each speaker says (default 8; at most {len(SAID)}: every phrasing in "
+        "both letter styles)",
     )
-    p.add_argument("--vosk-model", metavar="DIR", default=None)
-    p.add_argument("--min-confidence", type=float, default=None, metavar="C")
+    p.add_argument(
+        "--oog-per-speaker",
+        type=int,
+        default=2,
+        metavar="N",
+        help=f"out-of-grammar sentences each speaker says (default 2; 0 to {len(OUT_OF_GRAMMAR)})",
+    )
+    p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
+    p.add_argument(
+        "--speakers", type=int, default=None, metavar="N", help="only the half's first N speakers"
+    )
+    p.add_argument(
+        "--first-speaker", type=int, default=0, metavar="K", help="skip the half's first K"
+    )
+    p.add_argument(
+        "--sounds",
+        type=int,
+        default=30,
+        metavar="N",
+        help=f"non-speech sounds ({', '.join(SOUNDS)} in turn; default 30)",
+    )
+    p.add_argument(
+        "--engine",
+        choices=("pocketsphinx", "commandnet", "vosk"),
+        default="pocketsphinx",
+        help="the recognizer (default pocketsphinx, with --second-opinion's)",
+    )
+    p.add_argument(
+        "--vosk-model",
+        metavar="DIR",
+        default=None,
+        help="vosk: its model folder (default $VOSK_MODEL_PATH)",
+    )
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=None,
+        metavar="C",
+        help="believe a command from this confidence, 0 to 1 (default the recognizer's)",
+    )
     p.add_argument(
         "--max-other",
         type=float,
@@ -762,9 +800,29 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="R",
         help=f"share of non-commands --tune must refuse (default {TARGETS['refused']:g})",
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", metavar="PATH", default=None)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="the design's draws: letters, speeds, SNRs, noises, sounds (default 0)",
+    )
+    p.add_argument(
+        "--json",
+        metavar="PATH",
+        default=None,
+        help="write the settings, every utterance's record and the report (a new file, or an "
+        "earlier --json result)",
+    )
     return p
+
+
+def _half(value: str) -> str:
+    """``--half``'s value, with the old name of festival's half pointed to its new one."""
+    if value == "unseen":
+        raise argparse.ArgumentTypeError(
+            "'unseen' is festival's half, named festival since Pico came: --half festival"
+        )
+    return value
 
 
 def _recognizer(args: argparse.Namespace) -> Recognizer:
