@@ -292,6 +292,10 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         ["--out", str(log)],
         ["--vtlp", "0.3"],
         ["--festival-repeats", "-1"],
+        ["--festival-repeats", "65"],
+        ["--repeats", "33"],
+        ["--epochs", "501"],
+        ["--out", ""],
     ):
         assert tc.main(argv) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1

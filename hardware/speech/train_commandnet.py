@@ -43,6 +43,10 @@ from perturb_robot.outputs import check_output
 from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
+# the options' upper bounds (every utterance is held in memory while training)
+MAX_EPOCHS = 500
+MAX_REPEATS = 32
+MAX_FESTIVAL_REPEATS = 64
 CHANNELS = 160
 SOUNDS = 360  # non-speech sounds of the benchmark's kinds (other draws), taught as OTHER
 SOUND_SEED = 424242  # their generator (the benchmark's sounds are drawn from others)
@@ -344,12 +348,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--out",
-        type=Path,
-        default=cn.WEIGHTS,
+        default=str(cn.WEIGHTS),
         help="weights file, .npz (default: the shipped one, which the recognizer loads)",
     )
-    p.add_argument("--epochs", type=int, default=32, help="passes over the data (default 32)")
-    p.add_argument("--repeats", type=int, default=4, help="times each phrasing is said (default 4)")
+    p.add_argument(
+        "--epochs",
+        type=int,
+        default=32,
+        help=f"passes over the data (default 32; 1 to {MAX_EPOCHS})",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=4,
+        help=f"times each phrasing is said (default 4; 1 to {MAX_REPEATS}: all of it is held "
+        "in memory)",
+    )
     p.add_argument("--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}")
     p.add_argument(
         "--vtlp",
@@ -364,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="R",
         help="festival's two voices (the benchmark's --half festival) also train, saying "
-        "every phrasing R times (default 0: not trained on)",
+        f"every phrasing R times (default 0: not trained on; at most {MAX_FESTIVAL_REPEATS})",
     )
     return p
 
@@ -372,12 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:  # everything checked before the first utterance is synthesized
-        for name in ("epochs", "repeats"):
-            if getattr(args, name) < 1:
-                raise InvalidParameterError(f"--{name} {getattr(args, name)}: expected >= 1")
-        if args.festival_repeats < 0:
+        for name, high in (("epochs", MAX_EPOCHS), ("repeats", MAX_REPEATS)):
+            if not 1 <= getattr(args, name) <= high:
+                raise InvalidParameterError(f"--{name} {getattr(args, name)}: expected 1 to {high}")
+        if not 0 <= args.festival_repeats <= MAX_FESTIVAL_REPEATS:
             raise InvalidParameterError(
-                f"--festival-repeats {args.festival_repeats}: expected >= 0"
+                f"--festival-repeats {args.festival_repeats}: expected 0 to {MAX_FESTIVAL_REPEATS}"
             )
         if args.festival_repeats:
             try:
@@ -390,16 +404,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise InvalidParameterError(f"--vtlp {args.vtlp}: expected 0 to 0.2")
         if not 0 <= args.seed < 2**31:
             raise InvalidParameterError(f"--seed {args.seed}: expected 0 to {2**31 - 1}")
-        if args.out.suffix != ".npz":
-            raise InvalidParameterError(
-                f"--out {str(args.out)!r}: expected a file name ending .npz"
-            )
-        check_output(args.out, what="--out", kind="network")
+        if not args.out.endswith(".npz") or Path(args.out).name == ".npz":
+            raise InvalidParameterError(f"--out {args.out!r}: expected a file name ending .npz")
+        out = check_output(args.out, what="--out", kind="network")
     except PerturbRobotError as e:
         print(f"train_commandnet: {e}", file=sys.stderr)
         return 2
     meta = train(
-        args.out,
+        out,
         args.epochs,
         args.repeats,
         args.seed,
