@@ -293,6 +293,7 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         ["--vtlp", "0.3"],
         ["--festival-repeats", "-1"],
         ["--festival-repeats", "65"],
+        ["--pico-repeats", "65"],
         ["--repeats", "33"],
         ["--epochs", "501"],
         ["--out", ""],
@@ -345,6 +346,21 @@ def test_the_benchmark_hears_with_a_network_of_ones_own(tmp_path):
     data = json.loads(out.read_text())
     assert data["config"]["recognizer"]["command_network"] == str(mine)
     assert len(data["records"]) == 3
+
+
+@pytest.mark.parametrize("voice", ["festival", "pico"])
+def test_training_with_another_synthesizer_not_here_is_refused_first(voice, tmp_path, monkeypatch,
+                                                                     capsys):  # fmt: skip
+    """A synthesizer asked to train that is not installed is refused before any synthesis."""
+    from perturb_robot.hardware.speech import train_commandnet as tc
+
+    monkeypatch.setattr(tts, "available", lambda v: v != voice)
+    monkeypatch.setattr(tc, "train", lambda *a, **k: pytest.fail("trained"))
+    out = tmp_path / "net.npz"
+    assert tc.main([f"--{voice}-repeats", "2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--{voice}-repeats 2: {voice} is not installed" in err[0]
+    assert not out.exists()
 
 
 def _said(text: str, variant: str = "en-us+m3") -> np.ndarray:

@@ -1,6 +1,6 @@
 """Train the command network (:mod:`~perturb_robot.hardware.speech.commandnet`) on the tuning
 half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [--epochs N]
-[--repeats R] [--seed S] [--vtlp W] [--festival-repeats R]``.
+[--repeats R] [--seed S] [--vtlp W] [--festival-repeats R] [--pico-repeats R]``.
 
 Speakers: the benchmark's tuning half, less its **check speakers** (every fourth of each
 program, :func:`~perturb_robot.hardware.speech.benchmark.check_speakers`: the recognizer's rule
@@ -46,7 +46,7 @@ TRAIN_SEED = 7
 # the options' upper bounds (every utterance is held in memory while training)
 MAX_EPOCHS = 500
 MAX_REPEATS = 32
-MAX_FESTIVAL_REPEATS = 64
+MAX_OTHER_REPEATS = 64  # --festival-repeats, --pico-repeats
 CHANNELS = 160
 SOUNDS = 360  # non-speech sounds of the benchmark's kinds (other draws), taught as OTHER
 SOUND_SEED = 424242  # their generator (the benchmark's sounds are drawn from others)
@@ -262,14 +262,17 @@ def train(
     lr: float = 2e-3,
     vtlp: float = 0.0,
     festival_repeats: int = 0,
+    pico_repeats: int = 0,
 ) -> dict:
     t0 = time.time()
     speakers = training_speakers()
     jobs = _said(speakers, repeats, seed)
-    if festival_repeats:  # a third synthesizer's voices, said more often (two voices of 45)
-        festival = bm.other_speakers("festival")
-        jobs += _said(festival, festival_repeats, seed)
-        speakers = [*speakers, *festival]
+    # a third and a fourth synthesizer's voices, said more often (two voices each of 45)
+    for voice, times in (("festival", festival_repeats), ("pico", pico_repeats)):
+        if times:
+            more = bm.other_speakers(voice)
+            jobs += _said(more, times, seed)
+            speakers = [*speakers, *more]
     data = synthesize_all(jobs)
     brng = random.Random(seed)
     bank = [a for t, a in data if t in EVERYDAY]
@@ -328,6 +331,7 @@ def train(
         "seed": seed,
         "vtlp": vtlp,
         "festival_repeats": festival_repeats,
+        "pico_repeats": pico_repeats,
         "utterances": len(data),
         "sounds": SOUNDS,
         "speakers": [s.name for s in speakers],
@@ -378,7 +382,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="R",
         help="festival's two voices (the benchmark's --half festival) also train, saying "
-        f"every phrasing R times (default 0: not trained on; at most {MAX_FESTIVAL_REPEATS})",
+        f"every phrasing R times (default 0: not trained on; at most {MAX_OTHER_REPEATS})",
+    )
+    p.add_argument(
+        "--pico-repeats",
+        type=int,
+        default=0,
+        metavar="R",
+        help="Pico's two voices (the benchmark's --half pico) also train, saying every phrasing "
+        f"R times (default 0: not trained on; at most {MAX_OTHER_REPEATS})",
     )
     return p
 
@@ -389,17 +401,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, high in (("epochs", MAX_EPOCHS), ("repeats", MAX_REPEATS)):
             if not 1 <= getattr(args, name) <= high:
                 raise InvalidParameterError(f"--{name} {getattr(args, name)}: expected 1 to {high}")
-        if not 0 <= args.festival_repeats <= MAX_FESTIVAL_REPEATS:
-            raise InvalidParameterError(
-                f"--festival-repeats {args.festival_repeats}: expected 0 to {MAX_FESTIVAL_REPEATS}"
-            )
-        if args.festival_repeats:
-            try:
-                bm.other_speakers("festival")
-            except SpeechError as e:
+        for voice in ("festival", "pico"):
+            times = getattr(args, f"{voice}_repeats")
+            if not 0 <= times <= MAX_OTHER_REPEATS:
                 raise InvalidParameterError(
-                    f"--festival-repeats {args.festival_repeats}: {e}"
-                ) from e
+                    f"--{voice}-repeats {times}: expected 0 to {MAX_OTHER_REPEATS}"
+                )
+            if times:
+                try:
+                    bm.other_speakers(voice)
+                except SpeechError as e:
+                    raise InvalidParameterError(f"--{voice}-repeats {times}: {e}") from e
         if not 0 <= args.vtlp <= 0.2:
             raise InvalidParameterError(f"--vtlp {args.vtlp}: expected 0 to 0.2")
         if not 0 <= args.seed < 2**31:
@@ -417,6 +429,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.seed,
         vtlp=args.vtlp,
         festival_repeats=args.festival_repeats,
+        pico_repeats=args.pico_repeats,
     )
     print(json.dumps({k: meta[k] for k in ("utterances", "epochs", "seconds")}))
     return 0
