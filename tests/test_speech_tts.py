@@ -158,7 +158,7 @@ def test_festival_speaks_at_the_speed_asked(variant):
     ],
 )
 def test_a_voice_the_program_does_not_offer_is_refused(voice):
-    """flite would speak an unknown name with its default voice, RHVoice with its Russian one,
+    """flite would speak an unknown name with its default voice, RHVoice with its default one,
     festival and pico fail on it."""
     with pytest.raises(InvalidParameterError, match="no such voice here; expected one of"):
         tts.synthesize("accept", voice, 1.0, "no_such_voice")

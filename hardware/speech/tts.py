@@ -48,7 +48,6 @@ PACKAGES = {
     "espeak-ng": "espeak-ng",
     "flite": "flite",
     "festival": "festival festvox-kdlpc16k festvox-us-slt-hts",
-    "rhvoice": "rhvoice rhvoice-english",
 }
 # what installs each
 INSTALL = {v: f"apt-get install {p}" for v, p in PACKAGES.items()} | {
@@ -109,7 +108,7 @@ def installed_variants(voice: str) -> tuple[str, ...] | None:
     """The voice names ``voice``'s program offers (flite ``-lv``, festival's ``voice.list``;
     pico's languages; RHVoice's English voices; None for espeak-ng, whose variants combine
     freely): flite speaks an unknown name with its default voice without a word, festival fails
-    on it, RHVoice speaks it with its default (Russian) voice."""
+    on it, RHVoice speaks it with its default voice."""
     if voice == "pico":
         return pico.languages()
     if voice == "rhvoice":
