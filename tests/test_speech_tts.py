@@ -12,7 +12,7 @@ import pytest
 
 from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import tts
-from perturb_robot.hardware.speech.audio import SAMPLE_RATE
+from perturb_robot.hardware.speech.audio import MAX_WAV_SECONDS, SAMPLE_RATE
 from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
 from perturb_robot.team.protocol import Message
 
@@ -64,6 +64,14 @@ def test_espeak_variant_and_errors():
         tts.synthesize("robot, wait", variant="zz-no-such-voice")
     with pytest.raises(InvalidParameterError, match="variant='en us; rm'"):
         tts.synthesize("robot, wait", variant="en us; rm")
+
+
+@needs_espeak
+def test_text_longer_than_one_utterance_is_refused_before_synthesis():
+    longest = ("I take fire bravo, you take fire delta. " * 60)[: tts.MAX_TEXT]
+    assert len(tts.synthesize(longest, speed=0.5)) / SAMPLE_RATE < MAX_WAV_SECONDS
+    with pytest.raises(InvalidParameterError, match=f"expected at most {tts.MAX_TEXT}, one"):
+        tts.synthesize(longest + "x")
 
 
 def test_espeak_says_a_lone_capital_a_as_the_letter(tmp_path):

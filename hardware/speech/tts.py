@@ -68,6 +68,8 @@ DEFAULT_VARIANT = {
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
 TIMEOUT_S = 30.0
+# one utterance: at half speed well under the audio.MAX_WAV_SECONDS a WAV file may hold
+MAX_TEXT = 2000
 # espeak-ng reads a lone capital A before another word as the article ("a#"); a comma after it
 # makes it the letter, as a person would say it
 _LONE_A = re.compile(r"\bA\b(?=\s+\w)")
@@ -195,6 +197,11 @@ def synthesize(
         )
     if not isinstance(text, str) or not text.strip():
         raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
+    if len(text) > MAX_TEXT:
+        raise InvalidParameterError(
+            f"text of {len(text)} characters ({text[:30]!r}...): expected at most {MAX_TEXT}, "
+            "one utterance"
+        )
     if "\x00" in text or not _encodable(text):
         raise InvalidParameterError(f"text={text!r}: expected text without NUL or lone surrogates")
     if voice == "pico" and re.search(r"[<>]", text):
