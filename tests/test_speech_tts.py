@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import re
 import sys
 import types
 
@@ -72,6 +71,9 @@ def test_text_longer_than_one_utterance_is_refused_before_synthesis():
     assert len(tts.synthesize(longest, speed=0.5)) / SAMPLE_RATE < MAX_WAV_SECONDS
     with pytest.raises(InvalidParameterError, match=f"expected at most {tts.MAX_TEXT}, one"):
         tts.synthesize(longest + "x")
+    for marks in ("...", "?! -", "\u2014"):
+        with pytest.raises(InvalidParameterError, match="expected words to speak, not only marks"):
+            tts.synthesize(marks)
 
 
 def test_espeak_says_a_lone_capital_a_as_the_letter(tmp_path):
@@ -181,10 +183,8 @@ def test_rhvoice_speaks_its_english_voices_at_the_speed_asked():
     assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
     assert not np.array_equal(tts.synthesize("reject", "rhvoice", 1.0, "alan"),
                               tts.synthesize("reject", "rhvoice", 1.0, "bdl"))  # fmt: skip
-    with pytest.raises(
-        SynthesisError, match=re.escape("made no audio of '...': nothing in it it can say")
-    ):
-        tts.synthesize("...", "rhvoice")
+    with pytest.raises(SynthesisError, match=r"made no audio of '.*': nothing in it it can say"):
+        tts.synthesize("\u043f\u0440\u0438\u0432\u0435\u0442", "rhvoice")  # Cyrillic
 
 
 def test_rhvoice_english_voices_are_read_from_their_info_files(tmp_path):

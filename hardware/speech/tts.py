@@ -204,6 +204,8 @@ def synthesize(
         )
     if "\x00" in text or not _encodable(text):
         raise InvalidParameterError(f"text={text!r}: expected text without NUL or lone surrogates")
+    if not any(ch.isalnum() for ch in text):  # pico says near-silence, RHVoice nothing
+        raise InvalidParameterError(f"text={text!r}: expected words to speak, not only marks")
     if voice == "pico" and re.search(r"[<>]", text):
         raise InvalidParameterError(f"text={text!r}: pico reads < and > as markup; leave them out")
     program = PROGRAMS[voice]
