@@ -321,6 +321,7 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         (["--json", ""], "--json '': an empty path"),
         (["--max-other", "abc"], "invalid float value: 'abc'"),
         (["--engine", "commandnet", "--first-speaker", "999"], "no speaker of the"),
+        (["--oog-per-speaker", "99"], "--oog-per-speaker 99: expected 0 to 24"),
         (["--weights", "net.npz"], "--weights is the command network's"),
         (["--half", "unseen"], "named festival since Pico came: --half festival"),
         (["--engine", "commandnet", "--weights", str(log)], "expected an .npz train_commandnet"),

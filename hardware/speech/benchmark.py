@@ -435,8 +435,8 @@ def run(
     group = everyone[first_speaker:][:speaker_limit]
     if not group:
         raise InvalidParameterError(
-            f"first_speaker={first_speaker}, speaker_limit={speaker_limit}: no speaker of the "
-            f"{len(everyone)} {half} ones left"
+            f"first_speaker={first_speaker} (--first-speaker): no speaker of the "
+            f"{len(everyone)} {half} ones left (expected 0 to {len(everyone) - 1})"
         )
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
     items = design(group, per_speaker, seed, oog_per_speaker)
@@ -917,6 +917,10 @@ def _check_run_args(args: argparse.Namespace) -> None:
                                ("--seed", args.seed, 0)):  # fmt: skip
         if value is not None and value < low:
             raise InvalidParameterError(f"{option} {value}: expected an integer >= {low}")
+    if not 0 <= args.oog_per_speaker <= len(OUT_OF_GRAMMAR):
+        raise InvalidParameterError(
+            f"--oog-per-speaker {args.oog_per_speaker}: expected 0 to {len(OUT_OF_GRAMMAR)}"
+        )
     if not 1 <= args.per_speaker <= len(SAID):
         raise InvalidParameterError(
             f"--per-speaker {args.per_speaker}: expected 1 to {len(SAID)} (every phrasing in "
