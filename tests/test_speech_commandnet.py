@@ -270,8 +270,15 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
     truncated.write_bytes(cn.WEIGHTS.read_bytes()[:5000])
     meta = json.loads(bytes(arrays["meta"]).decode())
     no_scale = np.frombuffer(json.dumps({**meta, "feature_scale": 0}).encode(), np.uint8)
+    no_words = np.frombuffer(json.dumps({**meta, "vocabulary": None}).encode(), np.uint8)
+    one_array = tmp_path / "one.npz"
+    with one_array.open("wb") as f:
+        np.save(f, arrays["out_b"])  # an .npy file named .npz
     for path, match in [
         (truncated, "command network"),
+        (one_array, "one array, not an archive"),
+        (saved("nowords.npz", meta=no_words), "another vocabulary"),
+        (saved("scalar.npz", in_w=np.float32(1)), r"in_w \(\) \(expected"),
         (saved("noscale.npz", meta=no_scale), "feature_scale 0"),
         (saved("missing.npz", conv3_w=None), "conv3_w missing"),
         (saved("shape.npz", out_w=arrays["out_w"][:, :5]), "out_w"),
@@ -306,7 +313,7 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
     capsys.readouterr()
     for argv, said in [
         (["--max-other", "0.5"], "--max-other is the command network's"),
-        (["--engine", "commandnet", "--max-other", "0"], "max_other=0.0: expected"),
+        (["--engine", "commandnet", "--max-other", "0"], "--max-other 0.0: expected"),
         (["--engine", "commandnet", "--tune", "--max-other", "0.5"], "leave --max-other out"),
         (["--engine", "commandnet", "--mllr", "x"], "--ps-option and --mllr are pocketsphinx's"),
         (["--engine", "vosk", "--model", "none"], "--model is pocketsphinx's"),
@@ -322,6 +329,11 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         (["--max-other", "abc"], "invalid float value: 'abc'"),
         (["--engine", "commandnet", "--first-speaker", "999"], "no speaker of the"),
         (["--oog-per-speaker", "99"], "--oog-per-speaker 99: expected 0 to 24"),
+        (["--engine", "commandnet", "--weights", ""], "--weights '': expected a weights file"),
+        (
+            ["--tune-from", str(log), "--seed", "-5", "--engine", "vosk"],
+            "--tune-from makes no run: leave out --engine, --seed",
+        ),
         (["--weights", "net.npz"], "--weights is the command network's"),
         (["--half", "unseen"], "named festival since Pico came: --half festival"),
         (["--engine", "commandnet", "--weights", str(log)], "expected an .npz train_commandnet"),

@@ -836,6 +836,12 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
         raise InvalidParameterError(
             f"--weights is the command network's: leave it out with --engine {args.engine}"
         )
+    if args.weights is not None and not args.weights.strip():
+        raise InvalidParameterError(f"--weights {args.weights!r}: expected a weights file (.npz)")
+    if args.max_other is not None and not 0.0 < args.max_other <= 1.0:  # (nan too)
+        raise InvalidParameterError(
+            f"--max-other {args.max_other!r}: expected a probability above 0, at most 1"
+        )
     if args.engine != "pocketsphinx" and (args.ps_option or args.mllr):
         raise InvalidParameterError(
             f"--ps-option and --mllr are pocketsphinx's: leave them out with --engine {args.engine}"
@@ -846,7 +852,7 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
             raise InvalidParameterError("--tune chooses max_other: leave --max-other out")
         max_other = 1.0 if args.tune else args.max_other  # (the recognizer checks it)
         return CommandNetRecognizer(
-            args.weights,
+            None if args.weights is None else Path(args.weights).expanduser(),
             acoustic_model=model,
             max_other=NET_MAX_OTHER if max_other is None else max_other,
         )
@@ -944,8 +950,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"--target-refused {args.target_refused!r}: expected a share above 0, at most 1"
             )
         if args.tune_from:
-            ignored = [o for o, given in (("--tune", args.tune), ("--half", args.half),
-                       ("--max-other", args.max_other is not None)) if given]  # fmt: skip
+            parser = build_parser()
+            ignored = [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
+                       if k not in ("tune_from", "target_refused", "json")
+                       and v != parser.get_default(k)]  # fmt: skip
             if ignored:
                 raise InvalidParameterError(
                     f"--tune-from makes no run: leave out {', '.join(ignored)}"

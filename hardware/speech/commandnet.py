@@ -333,12 +333,16 @@ class CommandNet:
         self.path = Path(path) if path is not None else WEIGHTS
         where = f"command network {str(self.path)!r}"
         try:
-            with np.load(self.path, allow_pickle=False) as z:
+            loaded = np.load(self.path, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):  # an .npy file: one array
+                raise ValueError("one array, not an archive")
+            with loaded as z:
                 self.params = {k: z[k].astype(np.float32) for k in z.files if k != "meta"}
                 meta = json.loads(bytes(z["meta"]).decode())
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
             raise RecognizerError(f"{where}: {e} (expected an .npz train_commandnet wrote)") from e
-        if not isinstance(meta, dict) or tuple(meta.get("vocabulary", ())) != vocabulary():
+        said = meta.get("vocabulary") if isinstance(meta, dict) else None
+        if not isinstance(said, list) or tuple(said) != vocabulary():
             raise RecognizerError(
                 f"{where} was trained on another vocabulary than the command language's: train "
                 "it again (python -m perturb_robot.hardware.speech.train_commandnet)"
@@ -366,7 +370,8 @@ class CommandNet:
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         """Every parameter's shape, for the channels of the file's input layer."""
-        c = self.params["in_w"].shape[-1] if "in_w" in self.params else 0
+        in_w = self.params.get("in_w")
+        c = in_w.shape[-1] if in_w is not None and in_w.ndim else 0
         v = len(vocabulary())
         out: dict[str, tuple[int, ...]] = {"in_w": (STACK * N_MELS, c), "in_b": (c,)}
         for i, _ in enumerate(self.blocks):
