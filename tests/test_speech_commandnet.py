@@ -361,6 +361,36 @@ def test_the_benchmark_hears_with_a_network_of_ones_own(tmp_path):
     assert len(data["records"]) == 3
 
 
+def test_trained_weights_are_written_whole_and_never_onto_other_data(tmp_path, monkeypatch):
+    """save_weights: the file loads as the network; a file that is no network is kept; a failed
+    write leaves the network before it whole."""
+    from perturb_robot.hardware.speech import train_commandnet as tc
+    from perturb_robot.outputs import OutputPathError
+
+    with np.load(cn.WEIGHTS) as z:
+        params = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(bytes(z["meta"]).decode())
+    out = tmp_path / "net.npz"
+    assert tc.save_weights(out, params, {**meta, "seed": 1}) == out
+    again = cn.CommandNet(out)
+    assert again.meta["seed"] == 1 and np.array_equal(again.params["out_b"], params["out_b"])
+    before = out.read_bytes()
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", full)
+    with pytest.raises(OutputPathError, match="No space left"):
+        tc.save_weights(out, params, meta)
+    monkeypatch.undo()
+    assert out.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["net.npz"]
+    log = tmp_path / "log.txt"
+    log.write_text("participant data\n")
+    with pytest.raises(OutputPathError, match="is not a command network"):
+        tc.save_weights(log, params, meta)
+    assert log.read_text() == "participant data\n"
+
+
 @pytest.mark.parametrize("voice", ["festival", "pico"])
 def test_training_with_another_synthesizer_not_here_is_refused_first(voice, tmp_path, monkeypatch,
                                                                      capsys):  # fmt: skip

@@ -39,7 +39,7 @@ from perturb_robot.hardware.speech.adapt import EVERYDAY
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import LETTER_STYLES
 from perturb_robot.hardware.speech.errors import SpeechError
-from perturb_robot.outputs import check_output
+from perturb_robot.outputs import check_output, write_atomic
 from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
@@ -253,6 +253,15 @@ def batches(xs, labels, size: int, rng: np.random.Generator):
         yield x, valid, y, ypad, len(g)
 
 
+def save_weights(out: Path, params: dict, meta: dict) -> Path:
+    """Write the network's parameters and ``meta`` to ``out`` (.npz), checked again (the
+    training took long) and atomically: an interrupted write leaves the file before it whole."""
+    arrays: dict[str, np.ndarray] = {k: np.asarray(v, np.float32) for k, v in params.items()}
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    check_output(out, what="--out", kind="network")
+    return write_atomic(out, lambda f: np.savez_compressed(f, allow_pickle=False, **arrays))
+
+
 def train(
     out: Path,
     epochs: int = 32,
@@ -338,10 +347,7 @@ def train(
         "loss": history,
         "seconds": round(time.time() - t0, 1),
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, np.ndarray] = {k: np.asarray(v, np.float32) for k, v in params.items()}
-    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    np.savez_compressed(out, allow_pickle=False, **arrays)
+    save_weights(out, params, meta)
     return meta
 
 
