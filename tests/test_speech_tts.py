@@ -71,6 +71,9 @@ def test_text_longer_than_one_utterance_is_refused_before_synthesis():
     assert len(tts.synthesize(longest, speed=0.5)) / SAMPLE_RATE < MAX_WAV_SECONDS
     with pytest.raises(InvalidParameterError, match=f"expected at most {tts.MAX_TEXT}, one"):
         tts.synthesize(longest + "x")
+    if tts.available("pico"):  # digits one by one at half speed: more than a WAV file holds
+        with pytest.raises(SynthesisError, match=r"\.\.\.: its audio declares \d+ s of audio"):
+            tts.synthesize(("1234567890 " * 200)[: tts.MAX_TEXT], "pico", 0.5)
     for marks in ("...", "?! -", "\u2014"):
         with pytest.raises(InvalidParameterError, match="expected words to speak, not only marks"):
             tts.synthesize(marks)

@@ -32,7 +32,7 @@ from perturb_robot.errors import InvalidParameterError
 from perturb_robot.hardware.speech import pico
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, WavSource, import_sounddevice
 from perturb_robot.hardware.speech.commands import message_sentence
-from perturb_robot.hardware.speech.errors import AudioDeviceError, SynthesisError
+from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileError, SynthesisError
 from perturb_robot.team.protocol import Message
 
 VOICES = ("espeak-ng", "flite", "festival", "pico", "rhvoice")
@@ -68,13 +68,18 @@ DEFAULT_VARIANT = {
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
 TIMEOUT_S = 30.0
-# one utterance: at half speed well under the audio.MAX_WAV_SECONDS a WAV file may hold
+# one utterance (audio longer than audio.MAX_WAV_SECONDS is refused after its synthesis)
 MAX_TEXT = 2000
 # espeak-ng reads a lone capital A before another word as the article ("a#"); a comma after it
 # makes it the letter, as a person would say it
 _LONE_A = re.compile(r"\bA\b(?=\s+\w)")
 # Pico reads a lone capital A anywhere as the article; "eh" is the letter's sound to it
 _PICO_A = re.compile(r"\bA\b")
+
+
+def _shown(text: str, width: int = 60) -> str:
+    """``text`` as a message shows it: quoted, cut to about ``width`` characters."""
+    return repr(text) if len(text) <= width else f"{text[: width - 3]!r}..."
 
 
 def _encodable(text: str) -> bool:
@@ -199,15 +204,19 @@ def synthesize(
         raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
     if len(text) > MAX_TEXT:
         raise InvalidParameterError(
-            f"text of {len(text)} characters ({text[:30]!r}...): expected at most {MAX_TEXT}, "
+            f"text of {len(text)} characters ({_shown(text)}): expected at most {MAX_TEXT}, "
             "one utterance"
         )
     if "\x00" in text or not _encodable(text):
-        raise InvalidParameterError(f"text={text!r}: expected text without NUL or lone surrogates")
+        raise InvalidParameterError(
+            f"text={_shown(text)}: expected text without NUL or lone surrogates"
+        )
     if not any(ch.isalnum() for ch in text):  # pico says near-silence, RHVoice nothing
-        raise InvalidParameterError(f"text={text!r}: expected words to speak, not only marks")
+        raise InvalidParameterError(f"text={_shown(text)}: expected words to speak, not only marks")
     if voice == "pico" and re.search(r"[<>]", text):
-        raise InvalidParameterError(f"text={text!r}: pico reads < and > as markup; leave them out")
+        raise InvalidParameterError(
+            f"text={_shown(text)}: pico reads < and > as markup; leave them out"
+        )
     program = PROGRAMS[voice]
     if not available(voice):
         raise SynthesisError(f"{program} is not installed: {INSTALL[voice]}")
@@ -225,14 +234,22 @@ def synthesize(
                 argv, input=stdin, capture_output=True, text=True, timeout=TIMEOUT_S, check=False
             )
         except subprocess.TimeoutExpired as e:
-            raise SynthesisError(f"{program} took over {TIMEOUT_S} s on {text!r}") from e
+            raise SynthesisError(f"{program} took over {TIMEOUT_S} s on {_shown(text)}") from e
         if done.returncode == 0 and not out.is_file():  # RHVoice, on text it cannot say
-            raise SynthesisError(f"{program} made no audio of {text!r}: nothing in it it can say")
+            raise SynthesisError(
+                f"{program} made no audio of {_shown(text)}: nothing in it it can say"
+            )
         if done.returncode != 0 or not out.is_file():
             raise SynthesisError(
-                f"{program} failed on {text!r} (exit {done.returncode}): {done.stderr.strip()}"
+                f"{program} failed on {_shown(text)} (exit {done.returncode}): "
+                f"{done.stderr.strip()}"
             )
-        return WavSource(out).samples
+        try:
+            return WavSource(out).samples
+        except AudioFileError as e:  # e.g. digits read one by one at a slow speed: too long
+            raise SynthesisError(
+                f"{program} on {_shown(text)}: {e}".replace(repr(str(out)), "its audio")
+            ) from e
 
 
 def play(samples: np.ndarray, device: int | str | None = None) -> None:
