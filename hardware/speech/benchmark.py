@@ -714,17 +714,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
     p.add_argument(
-        "--speakers", type=int, default=None, metavar="N", help="only the half's first N speakers"
+        "--speakers", type=int, default=None, metavar="N", help="only the half's first N speakers (N >= 1)"
     )
     p.add_argument(
-        "--first-speaker", type=int, default=0, metavar="K", help="skip the half's first K"
+        "--first-speaker", type=int, default=0, metavar="K", help="skip the half's first K (K >= 0)"
     )
     p.add_argument(
         "--sounds",
         type=int,
         default=30,
         metavar="N",
-        help=f"non-speech sounds ({', '.join(SOUNDS)} in turn; default 30)",
+        help=f"non-speech sounds ({', '.join(SOUNDS)} in turn; default 30, N >= 0)",
     )
     p.add_argument(
         "--engine",
@@ -804,7 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed",
         type=int,
         default=0,
-        help="the design's draws: letters, speeds, SNRs, noises, sounds (default 0)",
+        help="the design's draws: letters, speeds, SNRs, noises, sounds (default 0; >= 0)",
     )
     p.add_argument(
         "--json",
@@ -850,7 +850,7 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
     if args.engine == "commandnet":
         if args.tune and args.max_other is not None:
             raise InvalidParameterError("--tune chooses max_other: leave --max-other out")
-        max_other = 1.0 if args.tune else args.max_other  # (the recognizer checks it)
+        max_other = 1.0 if args.tune else args.max_other
         return CommandNetRecognizer(
             None if args.weights is None else Path(args.weights).expanduser(),
             acoustic_model=model,
@@ -941,7 +941,8 @@ def _check_run_args(args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
         if args.json is not None:  # checked before the run: never onto data, never lost
             check_output(args.json, inputs=args.tune_from or (), what="--json", kind="json")
@@ -950,7 +951,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"--target-refused {args.target_refused!r}: expected a share above 0, at most 1"
             )
         if args.tune_from:
-            parser = build_parser()
             ignored = [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
                        if k not in ("tune_from", "target_refused", "json")
                        and v != parser.get_default(k)]  # fmt: skip

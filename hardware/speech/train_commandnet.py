@@ -374,7 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"times each phrasing is said (default 4; 1 to {MAX_REPEATS}: all of it is held "
         "in memory)",
     )
-    p.add_argument("--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}")
+    p.add_argument(
+        "--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}; 0 to {2**31 - 1}"
+    )
     p.add_argument(
         "--vtlp",
         type=float,
