@@ -714,7 +714,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--full", action="store_true", help="every phrasing at every speed and SNR")
     p.add_argument(
-        "--speakers", type=int, default=None, metavar="N", help="only the half's first N speakers (N >= 1)"
+        "--speakers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="only the half's first N speakers (N >= 1)",
     )
     p.add_argument(
         "--first-speaker", type=int, default=0, metavar="K", help="skip the half's first K (K >= 0)"
