@@ -275,7 +275,9 @@ class BoardLink:
         self._last_ping = 0.0
         self._last_millis: int | None = None  # the board's millis in the last PONG
         self._last_millis_at = 0.0  # when that PONG arrived
-        self._boot_hints = 0  # BOOT hints read: a PONG read before the latest one is of a past boot
+        # bumped where the last millis is cleared or replaced (a BOOT hint, a reconnect's check):
+        # a PONG asked for before then is of a past boot, or older than the baseline
+        self._millis_epoch = 0
         self._boot_id: int | None = None  # the board's boot id in its latest frame (v2)
         self._accept_buttons = False
         self._seen: deque[int] = deque()
@@ -370,12 +372,14 @@ class BoardLink:
 
     def ping(self) -> float:
         """One PING; its round trip in seconds (also kept in ``stats.ping_rtt_s``)."""
-        started, hints = time.monotonic(), self._boot_hints
+        with self._cond:
+            epoch = self._millis_epoch
+        started = time.monotonic()
         reply = self._call(Ping, Pong)
         rtt = time.monotonic() - started
         self.stats.ping_rtt_s.append(rtt)
         assert isinstance(reply, Pong)
-        self._note_millis(reply.millis, hints)
+        self._note_millis(reply.millis, epoch)
         return rtt
 
     @property
@@ -536,7 +540,7 @@ class BoardLink:
             case Boot():
                 with self._cond:
                     self._last_millis = None
-                    self._boot_hints += 1
+                    self._millis_epoch += 1
                 if not restarted and self.board is not None:  # not news on the first connection
                     self._board_reset(f"BOOT hint (protocol {frame.proto}, fw {frame.fw_version})")
             case Nak():
@@ -632,14 +636,15 @@ class BoardLink:
                 self._resync = True  # its LEDs are off: show the state again
         self._record("board-reset", why)
 
-    def _note_millis(self, millis: int, hints: int) -> None:
+    def _note_millis(self, millis: int, epoch: int) -> None:
         """While connected: the board restarted if its millis went back (a slow clock, as in
         simavr under load, never makes it go back). Only without a boot id (v1): with one, a
-        millis wrap is no restart. ``hints`` is the BOOT hint count when the PING was sent: a
-        hint read since may have come after this PONG, which is then of the boot before it and
-        is not kept (kept, the next PONG's millis would go back and count the restart twice)."""
+        millis wrap is no restart. ``epoch`` is ``_millis_epoch`` before the PING was asked
+        for: where the last millis was cleared or replaced since (a BOOT hint read after this
+        PONG, a reconnect's check), this PONG may be of the boot before and is not kept (kept,
+        the next PONG's millis would go back and count the restart twice)."""
         with self._cond:
-            if hints != self._boot_hints:
+            if epoch != self._millis_epoch:
                 return
             before, self._last_millis = self._last_millis, millis
             self._last_millis_at = time.monotonic()
@@ -660,13 +665,16 @@ class BoardLink:
             if known_id is None:  # a board with an id where there was none: reflashed, swapped
                 return f"boot id {self._boot_id:04X} from a board that had none"
             return None
-        asked_at, hints = time.monotonic(), self._boot_hints
+        with self._cond:
+            epoch = self._millis_epoch
+        asked_at = time.monotonic()
         pong = self._exchange(conn, Ping, Pong, self.tries)
         assert isinstance(pong, Pong)
         with self._cond:
             before, before_at = self._last_millis, self._last_millis_at
-            if hints == self._boot_hints:  # else of the boot before a hint (see _note_millis)
+            if epoch == self._millis_epoch:  # else of the boot before a hint (see _note_millis)
                 self._last_millis, self._last_millis_at = pong.millis, time.monotonic()
+                self._millis_epoch += 1  # the new baseline: a caller's older PONG is not kept
         wanted = self._wanted
         if wanted is not None and any(wanted):
             fire = 1 if wanted[0] else 0  # so that some other fire is nonzero

@@ -630,6 +630,11 @@ def test_a_pong_read_before_a_boot_hint_does_not_count_the_restart_twice(monkeyp
             for _ in range(3):
                 link.ping()
             assert link.stats.board_resets == 1
+            time.sleep(1.5)  # (its millis go back only from well above the new boot's)
+            emu.reset(lose_hint=True)  # a restart with no hint is still told by its millis
+            assert wait_for(lambda: link.stats.board_resets == 2)
+            link.ping()
+            assert link.stats.board_resets == 2
         finally:
             link.close()
 
