@@ -8,6 +8,7 @@ import json
 import random
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -362,8 +363,8 @@ def test_the_benchmark_hears_with_a_network_of_ones_own(tmp_path):
 
 
 def test_trained_weights_are_written_whole_and_never_onto_other_data(tmp_path, monkeypatch):
-    """save_weights: the file loads as the network; a file that is no network is kept; a failed
-    write leaves the network before it whole."""
+    """save_weights: the file loads as the network; a failed write leaves the network before it
+    whole; a file that is no network is kept, and the new network is written beside it."""
     from perturb_robot.hardware.speech import train_commandnet as tc
     from perturb_robot.outputs import OutputPathError
 
@@ -384,11 +385,13 @@ def test_trained_weights_are_written_whole_and_never_onto_other_data(tmp_path, m
         tc.save_weights(out, params, meta)
     monkeypatch.undo()
     assert out.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["net.npz"]
-    log = tmp_path / "log.txt"
+    log = tmp_path / "log.npz"
     log.write_text("participant data\n")
-    with pytest.raises(OutputPathError, match="is not a command network"):
-        tc.save_weights(log, params, meta)
+    with pytest.raises(OutputPathError, match=r"is not a command network.*kept in") as refused:
+        tc.save_weights(log, params, {**meta, "seed": 2})
     assert log.read_text() == "participant data\n"
+    rescued = refused.value.args[0].rsplit("kept in ", 1)[1]
+    assert cn.CommandNet(rescued).meta["seed"] == 2 and Path(rescued).parent == tmp_path
 
 
 @pytest.mark.parametrize("voice", ["festival", "pico"])

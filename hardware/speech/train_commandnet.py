@@ -21,12 +21,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import random
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 import scipy.signal
@@ -39,7 +42,7 @@ from perturb_robot.hardware.speech.adapt import EVERYDAY
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE, active_power
 from perturb_robot.hardware.speech.commands import LETTER_STYLES
 from perturb_robot.hardware.speech.errors import SpeechError
-from perturb_robot.outputs import check_output, write_atomic
+from perturb_robot.outputs import OutputPathError, check_output, write_atomic
 from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
@@ -255,11 +258,32 @@ def batches(xs, labels, size: int, rng: np.random.Generator):
 
 def save_weights(out: Path, params: dict, meta: dict) -> Path:
     """Write the network's parameters and ``meta`` to ``out`` (.npz), checked again (the
-    training took long) and atomically: an interrupted write leaves the file before it whole."""
-    arrays: dict[str, np.ndarray] = {k: np.asarray(v, np.float32) for k, v in params.items()}
+    training took long) and atomically: an interrupted write leaves the file before it whole.
+    Where ``out`` cannot take them, they are written to a new file beside it (or in the
+    temporary folder) and the error names it: a trained network is never lost."""
+    # (no allow_pickle: numpy 1.26's savez would store it as an array)
+    arrays: dict[str, Any] = {k: np.asarray(v, np.float32) for k, v in params.items()}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    check_output(out, what="--out", kind="network")
-    return write_atomic(out, lambda f: np.savez_compressed(f, allow_pickle=False, **arrays))
+
+    def write(f: IO[bytes]) -> None:
+        np.savez_compressed(f, **arrays)
+
+    try:
+        check_output(out, what="--out", kind="network")
+        return write_atomic(out, write)
+    except OutputPathError as e:
+        for folder in (out.parent, Path(tempfile.gettempdir())):
+            rescue = None
+            try:
+                fd, rescue = tempfile.mkstemp(".npz", f"{out.stem}-rescued-", folder)
+                with os.fdopen(fd, "wb") as f:
+                    write(f)
+            except OSError:
+                if rescue is not None:
+                    Path(rescue).unlink(missing_ok=True)
+                continue
+            raise OutputPathError(f"{e}; the trained network is kept in {rescue}") from e
+        raise
 
 
 def train(
@@ -430,15 +454,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PerturbRobotError as e:
         print(f"train_commandnet: {e}", file=sys.stderr)
         return 2
-    meta = train(
-        out,
-        args.epochs,
-        args.repeats,
-        args.seed,
-        vtlp=args.vtlp,
-        festival_repeats=args.festival_repeats,
-        pico_repeats=args.pico_repeats,
-    )
+    try:
+        meta = train(
+            out,
+            args.epochs,
+            args.repeats,
+            args.seed,
+            vtlp=args.vtlp,
+            festival_repeats=args.festival_repeats,
+            pico_repeats=args.pico_repeats,
+        )
+    except OutputPathError as e:  # after the training: where the network is kept instead
+        print(f"train_commandnet: {e}", file=sys.stderr)
+        return 2
     print(json.dumps({k: meta[k] for k in ("utterances", "epochs", "seconds")}))
     return 0
 
