@@ -145,6 +145,13 @@ def test_cli_writes_json_and_refuses_bad_settings(tmp_path, capsys):
     assert "commands: 1" in capsys.readouterr().out
     assert bench.main(["--min-confidence", "2", "--speakers", "1"]) == 2
     assert "--min-confidence 2.0: expected 0 to 1" in capsys.readouterr().err
+    from perturb_robot.errors import InvalidParameterError
+
+    for kwargs, said in [({"speaker_limit": 0}, "speaker_limit=0: expected None or >= 1"),
+                         ({"first_speaker": -1}, "first_speaker=-1: no speaker"),
+                         ({"first_speaker": 56}, "expected 0 to 55")]:  # fmt: skip
+        with pytest.raises(InvalidParameterError, match=said):
+            bench.run("heldout", 1, **kwargs)
 
 
 def korean_model() -> Path | None:
@@ -267,8 +274,9 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
         pytest.param("pico", "pico:en-US", marks=pytest.mark.skipif(
             not tts.available("pico"), reason="pico is not installed")),
         pytest.param("rhvoice", "rhvoice:alan", marks=pytest.mark.skipif(
-            not tts.available("rhvoice"), reason=f"rhvoice is not installed "
-            f"({tts.INSTALL['rhvoice']})")),
+            not tts.available("rhvoice") or not set(bench.RHVOICE_VOICES)
+            <= set(tts.installed_variants("rhvoice") or ()),
+            reason=f"RHVoice's English voices are not installed ({tts.INSTALL['rhvoice']})")),
     ],
 )  # fmt: skip
 def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys, monkeypatch):

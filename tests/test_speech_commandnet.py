@@ -279,7 +279,7 @@ def test_bad_weights_audio_and_arguments_are_refused_in_one_line(tmp_path, capsy
         (truncated, "command network"),
         (one_array, "one array, not an archive"),
         (saved("nowords.npz", meta=no_words), "another vocabulary"),
-        (saved("scalar.npz", in_w=np.float32(1)), r"in_w \(\) \(expected"),
+        (saved("scalar.npz", in_w=np.float32(1)), r"in_w of shape \(\): expected a 2-D input"),
         (saved("noscale.npz", meta=no_scale), "feature_scale 0"),
         (saved("missing.npz", conv3_w=None), "conv3_w missing"),
         (saved("shape.npz", out_w=arrays["out_w"][:, :5]), "out_w"),

@@ -160,12 +160,16 @@ def test_festival_speaks_at_the_speed_asked(variant):
     assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
 
 
-@pytest.mark.skipif(not tts.available("festival"), reason="festival is not installed")
 @pytest.mark.parametrize(
     "voice",
     [
-        "festival",
-        "flite",
+        pytest.param(
+            "festival",
+            marks=pytest.mark.skipif(
+                not tts.available("festival"), reason="festival is not installed"
+            ),
+        ),
+        pytest.param("flite", marks=needs_flite),
         pytest.param("pico", marks=needs_pico),
         pytest.param("rhvoice", marks=needs_rhvoice),
     ],
@@ -186,7 +190,7 @@ def test_rhvoice_speaks_its_english_voices_at_the_speed_asked():
     assert 1.5 < len(slow) / len(fast) < 2.0  # 1.4 / 0.8 = 1.75
     assert not np.array_equal(tts.synthesize("reject", "rhvoice", 1.0, "alan"),
                               tts.synthesize("reject", "rhvoice", 1.0, "bdl"))  # fmt: skip
-    with pytest.raises(SynthesisError, match=r"made no audio of '.*': nothing in it it can say"):
+    with pytest.raises(SynthesisError, match=r"made no audio of '.*' and no error: nothing in it"):
         tts.synthesize("\u043f\u0440\u0438\u0432\u0435\u0442", "rhvoice")  # Cyrillic
 
 

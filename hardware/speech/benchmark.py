@@ -431,13 +431,15 @@ def run(
         raise InvalidParameterError(
             f"oog_per_speaker={oog_per_speaker!r}: expected 0 to {len(OUT_OF_GRAMMAR)}"
         )
+    if speaker_limit is not None and (isinstance(speaker_limit, bool) or speaker_limit < 1):
+        raise InvalidParameterError(f"speaker_limit={speaker_limit!r}: expected None or >= 1")
     everyone = other_speakers(half) if half in OTHER_SYNTHESIZERS else split(speakers())[half]
-    group = everyone[first_speaker:][:speaker_limit]
-    if not group:
+    if isinstance(first_speaker, bool) or not 0 <= first_speaker < len(everyone):
         raise InvalidParameterError(
-            f"first_speaker={first_speaker} (--first-speaker): no speaker of the "
-            f"{len(everyone)} {half} ones left (expected 0 to {len(everyone) - 1})"
+            f"first_speaker={first_speaker!r}: no speaker of the {len(everyone)} {half} ones "
+            f"there; expected 0 to {len(everyone) - 1}"
         )
+    group = everyone[first_speaker:][:speaker_limit]
     rec = recognizer if recognizer is not None else make_recognizer("pocketsphinx")
     items = design(group, per_speaker, seed, oog_per_speaker)
     bank = babble_bank()

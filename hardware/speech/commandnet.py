@@ -355,6 +355,10 @@ class CommandNet:
                 and all(type(d) is int and 1 <= d <= 64 for d in blocks)):  # fmt: skip
             raise RecognizerError(f"{where}: blocks {blocks!r}: expected a list of dilations 1-64")
         self.blocks = tuple(blocks)
+        if "in_w" in self.params and self.params["in_w"].ndim != 2:
+            raise RecognizerError(
+                f"{where}: in_w of shape {self.params['in_w'].shape}: expected a 2-D input layer"
+            )
         shapes = self.shapes()
         wrong = [f"{k} {self.params[k].shape if k in self.params else 'missing'} (expected {s})"
                  for k, s in shapes.items()
@@ -370,8 +374,7 @@ class CommandNet:
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         """Every parameter's shape, for the channels of the file's input layer."""
-        in_w = self.params.get("in_w")
-        c = in_w.shape[-1] if in_w is not None and in_w.ndim else 0
+        c = self.params["in_w"].shape[-1] if "in_w" in self.params else 0
         v = len(vocabulary())
         out: dict[str, tuple[int, ...]] = {"in_w": (STACK * N_MELS, c), "in_b": (c,)}
         for i, _ in enumerate(self.blocks):

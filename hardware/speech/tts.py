@@ -192,7 +192,9 @@ def _command(
 def synthesize(
     text: str, voice: str = "espeak-ng", speed: float = 1.0, variant: str | None = None
 ) -> np.ndarray:
-    """``text`` spoken by ``voice`` at relative ``speed``: 16 kHz mono int16 samples."""
+    """``text`` spoken by ``voice`` at relative ``speed``: 16 kHz mono int16 samples. The text
+    must hold a letter or a digit ("&" or "%" alone is refused) and at most :data:`MAX_TEXT`
+    characters."""
     check_voice(voice)
     speed = check_speed(speed)
     variant = DEFAULT_VARIANT[voice] if variant is None else variant
@@ -201,7 +203,8 @@ def synthesize(
             f"variant={variant!r}: expected a {voice} voice name such as {DEFAULT_VARIANT[voice]!r}"
         )
     if not isinstance(text, str) or not text.strip():
-        raise InvalidParameterError(f"text={text!r}: expected a non-empty string to speak")
+        shown = _shown(text) if isinstance(text, str) else repr(text)
+        raise InvalidParameterError(f"text={shown}: expected a non-empty string to speak")
     if len(text) > MAX_TEXT:
         raise InvalidParameterError(
             f"text of {len(text)} characters ({_shown(text)}): expected at most {MAX_TEXT}, "
@@ -235,9 +238,10 @@ def synthesize(
             )
         except subprocess.TimeoutExpired as e:
             raise SynthesisError(f"{program} took over {TIMEOUT_S} s on {_shown(text)}") from e
-        if done.returncode == 0 and not out.is_file():  # RHVoice, on text it cannot say
+        if done.returncode == 0 and not out.is_file():  # RHVoice, on text it cannot read
             raise SynthesisError(
-                f"{program} made no audio of {_shown(text)}: nothing in it it can say"
+                f"{program} made no audio of {_shown(text)} and no error: nothing in it it could "
+                "say, as it seems"
             )
         if done.returncode != 0 or not out.is_file():
             raise SynthesisError(
