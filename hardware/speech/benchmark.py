@@ -838,12 +838,15 @@ def _recognizer(args: argparse.Namespace) -> Recognizer:
         raise InvalidParameterError(
             f"--max-other is the command network's: leave it out with --engine {args.engine}"
         )
-    if args.weights is not None and args.engine != "commandnet":
-        raise InvalidParameterError(
-            f"--weights is the command network's: leave it out with --engine {args.engine}"
-        )
-    if args.weights is not None and not args.weights.strip():
-        raise InvalidParameterError(f"--weights {args.weights!r}: expected a weights file (.npz)")
+    if args.weights is not None:
+        if args.engine != "commandnet":
+            raise InvalidParameterError(
+                f"--weights is the command network's: leave it out with --engine {args.engine}"
+            )
+        if not args.weights.strip():
+            raise InvalidParameterError(
+                f"--weights {args.weights!r}: expected a weights file (.npz)"
+            )
     if args.max_other is not None and not 0.0 < args.max_other <= 1.0:  # (nan too)
         raise InvalidParameterError(
             f"--max-other {args.max_other!r}: expected a probability above 0, at most 1"

@@ -189,19 +189,8 @@ def _command(
     return argv, None
 
 
-def synthesize(
-    text: str, voice: str = "espeak-ng", speed: float = 1.0, variant: str | None = None
-) -> np.ndarray:
-    """``text`` spoken by ``voice`` at relative ``speed``: 16 kHz mono int16 samples. The text
-    must hold a letter or a digit ("&" or "%" alone is refused) and at most :data:`MAX_TEXT`
-    characters."""
-    check_voice(voice)
-    speed = check_speed(speed)
-    variant = DEFAULT_VARIANT[voice] if variant is None else variant
-    if not isinstance(variant, str) or not re.fullmatch(r"[A-Za-z0-9_+\-.]+", variant):
-        raise InvalidParameterError(
-            f"variant={variant!r}: expected a {voice} voice name such as {DEFAULT_VARIANT[voice]!r}"
-        )
+def _check_text(text: object, voice: str) -> None:
+    """Refuse text no voice should be given (one line naming it), before any program runs."""
     if not isinstance(text, str) or not text.strip():
         shown = _shown(text) if isinstance(text, str) else repr(text)
         raise InvalidParameterError(f"text={shown}: expected a non-empty string to speak")
@@ -220,6 +209,22 @@ def synthesize(
         raise InvalidParameterError(
             f"text={_shown(text)}: pico reads < and > as markup; leave them out"
         )
+
+
+def synthesize(
+    text: str, voice: str = "espeak-ng", speed: float = 1.0, variant: str | None = None
+) -> np.ndarray:
+    """``text`` spoken by ``voice`` at relative ``speed``: 16 kHz mono int16 samples. The text
+    must hold a letter or a digit ("&" or "%" alone is refused) and at most :data:`MAX_TEXT`
+    characters."""
+    check_voice(voice)
+    speed = check_speed(speed)
+    variant = DEFAULT_VARIANT[voice] if variant is None else variant
+    if not isinstance(variant, str) or not re.fullmatch(r"[A-Za-z0-9_+\-.]+", variant):
+        raise InvalidParameterError(
+            f"variant={variant!r}: expected a {voice} voice name such as {DEFAULT_VARIANT[voice]!r}"
+        )
+    _check_text(text, voice)
     program = PROGRAMS[voice]
     if not available(voice):
         raise SynthesisError(f"{program} is not installed: {INSTALL[voice]}")
