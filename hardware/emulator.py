@@ -26,7 +26,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterable
-from typing import Literal, NoReturn, Protocol, TypeVar, cast
+from typing import Literal, Protocol, TypeVar, cast
 
 from perturb_robot.errors import HardwareError, PerturbRobotError
 from perturb_robot.hardware.board_model import (
@@ -51,6 +51,7 @@ from perturb_robot.hardware.protocol import (
     decode,
     encode,
 )
+from perturb_robot.parsing import OneLineParser
 
 Direction = Literal["rx", "tx"]  # rx: host → board, tx: board → host
 TICK_S = 0.002
@@ -435,13 +436,6 @@ def _command(emu: Emulator, words: list[str]) -> str:
     return _HELP
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a bad argument is one line on stderr and exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def _seconds(text: str) -> float:
     try:
         value = float(text)
@@ -469,7 +463,7 @@ def _bounded(low: int, high: int) -> Callable[[str], int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="python -m perturb_robot.hardware.emulator",
         description="Emulate the fire-table board; prints the URL to open and runs until killed.",
     )
