@@ -277,13 +277,19 @@ def test_tune_from_reads_command_network_runs_only(tmp_path, capsys):
             not tts.available("rhvoice") or not set(bench.RHVOICE_VOICES)
             <= set(tts.installed_variants("rhvoice") or ()),
             reason=f"RHVoice's English voices are not installed ({tts.INSTALL['rhvoice']})")),
+        pytest.param("mbrola", "mbrola:mb-us1", marks=pytest.mark.skipif(
+            not tts.available("mbrola") or not set(bench.MBROLA_VOICES)
+            <= set(tts.installed_variants("mbrola") or ()),
+            reason=f"MBROLA's English voices are not installed ({tts.INSTALL['mbrola']})")),
     ],
 )  # fmt: skip
 def test_other_synthesizers_are_in_neither_half(voice, first, halves, capsys, monkeypatch):
     from perturb_robot.hardware.speech.recognizer import CommandNetRecognizer
 
     others = bench.other_speakers(voice)
-    assert {s.voice for s in others} == {voice} and len(others) == {"rhvoice": 5}.get(voice, 2)
+    assert {s.voice for s in others} == {voice} and len(others) == {"rhvoice": 5, "mbrola": 4}.get(
+        voice, 2
+    )
     assert bench.Speaker("rhvoice", "slt") not in others  # flite's and festival's slt
     assert not set(others) & (set(halves["tuning"]) | set(halves["heldout"]))
     rec = CommandNetRecognizer(agreement=False)

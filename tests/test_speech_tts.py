@@ -29,6 +29,10 @@ needs_rhvoice = pytest.mark.skipif(
     not tts.available("rhvoice") or "bdl" not in tts.installed_variants("rhvoice"),
     reason=f"RHVoice's English voices are not installed ({tts.INSTALL['rhvoice']})",
 )
+needs_mbrola = pytest.mark.skipif(
+    not tts.available("mbrola") or "mb-us1" not in tts.installed_variants("mbrola"),
+    reason=f"MBROLA's English voices are not installed ({tts.INSTALL['mbrola']})",
+)
 SENTENCE = "I suggest: you take fire bravo, I take fire delta."
 
 
@@ -44,6 +48,7 @@ def voiced(samples: np.ndarray) -> float:
         pytest.param("flite", marks=needs_flite),
         pytest.param("pico", marks=needs_pico),
         pytest.param("rhvoice", marks=needs_rhvoice),
+        pytest.param("mbrola", marks=needs_mbrola),
     ],
 )
 def test_synthesize_gives_16k_mono_int16_speech(voice):
@@ -172,6 +177,7 @@ def test_festival_speaks_at_the_speed_asked(variant):
         pytest.param("flite", marks=needs_flite),
         pytest.param("pico", marks=needs_pico),
         pytest.param("rhvoice", marks=needs_rhvoice),
+        pytest.param("mbrola", marks=needs_mbrola),
     ],
 )
 def test_a_voice_the_program_does_not_offer_is_refused(voice):
@@ -192,6 +198,32 @@ def test_rhvoice_speaks_its_english_voices_at_the_speed_asked():
                               tts.synthesize("reject", "rhvoice", 1.0, "bdl"))  # fmt: skip
     with pytest.raises(SynthesisError, match=r"made no audio of '.*' and no error: nothing in it"):
         tts.synthesize("\u043f\u0440\u0438\u0432\u0435\u0442", "rhvoice")  # Cyrillic
+
+
+@needs_mbrola
+def test_mbrola_speaks_its_diphone_voices_through_espeak_ng():
+    a, b = (tts.synthesize("you take fire bravo", "mbrola", 1.0, v) for v in ("mb-us1", "mb-us2"))
+    assert not np.array_equal(a, b)
+    plain = tts.synthesize("you take fire bravo", "espeak-ng", 1.0, "en-us")
+    assert not np.array_equal(a[: len(plain)], plain[: len(a)])
+    slow, fast = (tts.synthesize("you take fire bravo", "mbrola", s, "mb-us3") for s in (0.8, 1.4))
+    assert 1.4 < len(slow) / len(fast) < 2.1  # 1.4 / 0.8 = 1.75
+
+
+def test_mbrola_english_voices_are_those_listed_with_their_database(tmp_path):
+    listing = """Pty Language       Age/Gender VoiceName          File                 Other Languages
+ 7  af              --/M      afrikaans-mbrola-1 mb/mb-af1
+11  en              --/M      en-afrikaans       mb/mb-af1-en
+ 3  en-uk           --/M      english-mb-en1     mb/mb-en1            (en-gb 3)(en 2)
+ 5  en-us           --/F      us-mbrola-1        mb/mb-us1            (en 8)
+ 5  en-us           --/M      us-mbrola-2        mb/mb-us2            (en 7)
+"""
+    for name in ("af1", "en1", "us1"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / name).write_bytes(b"db")
+    (tmp_path / "us2").mkdir()  # a folder without its database
+    assert tts._mbrola_english(listing, tmp_path) == ("mb-af1-en", "mb-en1", "mb-us1")
+    assert tts._mbrola_english("", tmp_path) == ()
 
 
 def test_rhvoice_english_voices_are_read_from_their_info_files(tmp_path):

@@ -1,23 +1,23 @@
 """The held-out speech benchmark (issue 12): a benchmark that cannot be tuned to.
 
     python -m perturb_robot.hardware.speech.benchmark
-        [--half heldout|tuning|check|festival|pico|rhvoice]
+        [--half heldout|tuning|check|festival|pico|rhvoice|mbrola]
         [--per-speaker N] [--oog-per-speaker N] [--full] [--engine pocketsphinx|commandnet|vosk]
         [--vosk-model DIR] [--min-confidence C] [--max-other P] [--weights PATH]
         [--model DIR|none] [--tune] [--tune-from JSON ...] [--target-refused R] [--json PATH]
         [--seed S]
 
-Speakers: every English espeak-ng voice (the MBROLA ones need a program Debian does not ship)
-alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
+Speakers: every English espeak-ng voice (files under ``gmw/``; not its MBROLA ones) alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
 ``awb_time`` (a clock-only voice that cannot say other words). They are split once, by a fixed
 shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
 (``--tune``) and results are reported on the held-out half only (the default). The command
 network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
-not trained on). Three more synthesizers are in neither half: ``--half festival`` (festival's
+not trained on). Four more synthesizers are in neither half: ``--half festival`` (festival's
 voices; first the unseen test, now where choices across synthesizers are made), ``--half pico``
-(SVOX Pico's: the unseen test for one look, now spent) and ``--half rhvoice`` (RHVoice's
-English voices but slt: the unseen test, used for no choice; optional, from Debian's non-free
-component).
+(SVOX Pico's: the unseen test for one look, now spent), ``--half rhvoice`` (RHVoice's
+English voices but slt: the unseen test, looked at once per recognizer) and ``--half mbrola``
+(MBROLA's four English diphone voices through espeak-ng's front end: the newest unseen test);
+the last two are optional, from Debian's contrib and non-free components.
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at
@@ -86,7 +86,15 @@ PICO_VOICES = ("en-US", "en-GB")
 # a fifth, in neither half and used for no choice: RHVoice's English voices but slt, whose
 # speaker is flite's slt and festival's cmu_us_slt_arctic_hts, whom the recognizers have heard
 RHVOICE_VOICES = ("alan", "bdl", "clb", "evgeniy-eng", "lyubov")
-OTHER_SYNTHESIZERS = {"festival": FESTIVAL_VOICES, "pico": PICO_VOICES, "rhvoice": RHVOICE_VOICES}
+# a sixth, in neither half: MBROLA's English diphone voices (recorded people, American female,
+# two American males, a British male), said through espeak-ng's text front end
+MBROLA_VOICES = ("mb-us1", "mb-us2", "mb-us3", "mb-en1")
+OTHER_SYNTHESIZERS = {
+    "festival": FESTIVAL_VOICES,
+    "pico": PICO_VOICES,
+    "rhvoice": RHVOICE_VOICES,
+    "mbrola": MBROLA_VOICES,
+}
 HALVES = ("heldout", "tuning", "check", *OTHER_SYNTHESIZERS)
 # the runs a choice may read (not "unseen": festival's name in the runs made before pico came)
 FOR_CHOICE = ("tuning", "check")
@@ -155,7 +163,7 @@ def check_speakers(tuning: Sequence[Speaker]) -> list[Speaker]:
 
 def other_speakers(voice: str) -> list[Speaker]:
     """The speakers of a synthesizer in neither half (:data:`OTHER_SYNTHESIZERS`): festival,
-    pico or rhvoice, which the shipped recognizers were not trained on."""
+    pico, rhvoice or mbrola, which the shipped recognizers were not trained on."""
     if voice not in OTHER_SYNTHESIZERS:
         raise InvalidParameterError(f"voice {voice!r}: expected one of {tuple(OTHER_SYNTHESIZERS)}")
     if not tts.available(voice):
@@ -696,8 +704,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
         "festival: festival's voices (where choices across synthesizers are made); pico: SVOX "
-        "Pico's voices (looked at once); rhvoice: RHVoice's (the unseen test, used for no "
-        "choice); --tune takes tuning or check",
+        "Pico's voices (looked at once); rhvoice: RHVoice's (an unseen test); mbrola: MBROLA's "
+        "(the newest unseen test); --tune takes tuning or check",
     )
     p.add_argument(
         "--per-speaker",

@@ -1,16 +1,18 @@
-"""Speech out, offline: espeak-ng (default), flite, festival, SVOX Pico or RHVoice, as 16 kHz
-mono int16 audio.
+"""Speech out, offline: espeak-ng (default), flite, festival, SVOX Pico, RHVoice or MBROLA, as
+16 kHz mono int16 audio.
 
 espeak-ng, flite and festival are Debian programs (``apt-get install espeak-ng flite
 festival``, festival's voices ``festvox-kdlpc16k festvox-us-slt-hts``), Pico is PyPI's
 ``ttspico`` (:mod:`~perturb_robot.hardware.speech.pico`), RHVoice is in Debian's non-free
-component (``apt-get install rhvoice rhvoice-english``, optional); each runs as a subprocess
-writing a WAV file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng gets
+component (``apt-get install rhvoice rhvoice-english``, optional), and so are MBROLA's diphone
+voices, spoken through espeak-ng's text front end (``apt-get install mbrola mbrola-us1
+mbrola-us2 mbrola-us3 mbrola-en1``, optional); each runs as a subprocess writing a WAV file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng (MBROLA too) gets
 ``-s round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``, festival
 ``Duration_Stretch 1/speed`` (a voice named ``*_hts``: its HTS engine's rate ``-r speed``),
 Pico and RHVoice the rate ``round(100·speed)`` %. ``variant`` is the program's own voice name
 (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16"; festival's ``voice_NAME``,
-e.g. "ked_diphone"; Pico's language, "en-US" or "en-GB"; RHVoice's voice, e.g. "bdl").
+e.g. "ked_diphone"; Pico's language, "en-US" or "en-GB"; RHVoice's voice, e.g. "bdl"; MBROLA's
+espeak-ng voice, e.g. "mb-us1").
 """
 
 from __future__ import annotations
@@ -35,13 +37,14 @@ from perturb_robot.hardware.speech.commands import message_sentence
 from perturb_robot.hardware.speech.errors import AudioDeviceError, AudioFileError, SynthesisError
 from perturb_robot.team.protocol import Message
 
-VOICES = ("espeak-ng", "flite", "festival", "pico", "rhvoice")
+VOICES = ("espeak-ng", "flite", "festival", "pico", "rhvoice", "mbrola")
 PROGRAMS = {
     "espeak-ng": "espeak-ng",
     "flite": "flite",
     "festival": "text2wave",
     "pico": "ttspico",
     "rhvoice": "RHVoice-test",
+    "mbrola": "mbrola",  # run by espeak-ng
 }
 # the Debian packages behind each (festival's two English voices without MBROLA)
 PACKAGES = {
@@ -53,9 +56,13 @@ PACKAGES = {
 INSTALL = {v: f"apt-get install {p}" for v, p in PACKAGES.items()} | {
     "pico": "pip install ttspico",
     "rhvoice": "apt-get install rhvoice rhvoice-english (Debian's non-free component)",
+    "mbrola": "apt-get install espeak-ng mbrola mbrola-us1 mbrola-us2 mbrola-us3 mbrola-en1 "
+    "(Debian's contrib and non-free components)",
 }
 # where RHVoice keeps its voices, each a folder with a voice.info naming its language
 RHVOICE_VOICES = Path("/usr/share/RHVoice/voices")
+# where MBROLA's diphone databases lie, each NAME as NAME/NAME
+MBROLA_DATABASES = Path("/usr/share/mbrola")
 # espeak-ng's own default "en" (British) is recognized far worse by pocketsphinx's US model, and
 # so is plain "en-us"; the "+m3" variant is a US male voice it hears well (see accuracy.py)
 DEFAULT_VARIANT = {
@@ -64,6 +71,7 @@ DEFAULT_VARIANT = {
     "festival": "ked_diphone",
     "pico": "en-US",
     "rhvoice": "bdl",
+    "mbrola": "mb-us1",
 }
 ESPEAK_WPM = 175
 SPEED_RANGE = (0.5, 2.0)
@@ -107,19 +115,30 @@ def available(voice: str = "espeak-ng") -> bool:
     """Whether the program behind ``voice`` is installed."""
     if check_voice(voice) == "pico":
         return importlib.util.find_spec(PROGRAMS[voice]) is not None
+    if voice == "mbrola" and shutil.which(PROGRAMS["espeak-ng"]) is None:
+        return False
     return shutil.which(PROGRAMS[voice]) is not None
 
 
 @cache
 def installed_variants(voice: str) -> tuple[str, ...] | None:
     """The voice names ``voice``'s program offers (flite ``-lv``, festival's ``voice.list``;
-    pico's languages; RHVoice's English voices; None for espeak-ng, whose variants combine
-    freely): flite speaks an unknown name with its default voice without a word, festival fails
-    on it, RHVoice speaks it with its default voice."""
+    pico's languages; RHVoice's English voices; MBROLA's English voices with their database
+    here; None for espeak-ng, whose variants combine freely): flite speaks an unknown name with
+    its default voice without a word, festival fails on it, RHVoice speaks it with its default
+    voice, espeak-ng an MBROLA voice without its database not at all."""
     if voice == "pico":
         return pico.languages()
     if voice == "rhvoice":
         return _rhvoice_english()
+    if voice == "mbrola":
+        try:
+            done = subprocess.run(
+                ["espeak-ng", "--voices=mb"], capture_output=True, text=True, timeout=TIMEOUT_S
+            )
+        except (OSError, subprocess.TimeoutExpired) as e:
+            raise SynthesisError(f"espeak-ng could not list its MBROLA voices: {e}") from e
+        return _mbrola_english(done.stdout)
     if voice == "flite":
         argv, stdin = ["flite", "-lv"], None
     elif voice == "festival":
@@ -147,11 +166,26 @@ def _rhvoice_english(folder: Path = RHVOICE_VOICES) -> tuple[str, ...]:
     return tuple(names)
 
 
+def _mbrola_english(listing: str, folder: Path = MBROLA_DATABASES) -> tuple[str, ...]:
+    """The English voices in espeak-ng's ``--voices=mb`` ``listing`` (their language "en" or
+    "en-..."; a file ``mb/mb-NAME`` or ``mb/mb-NAME-en``) whose database ``folder/NAME/NAME``
+    is installed, as ``-v`` names."""
+    names = []
+    for line in listing.splitlines()[1:]:
+        fields = line.split()
+        if len(fields) < 5 or not re.fullmatch(r"en(-.*)?", fields[1].lower()):
+            continue
+        found = re.fullmatch(r"mb/(mb-([a-z]+[0-9]+)(-en)?)", fields[4])
+        if found and (folder / found[2] / found[2]).is_file():
+            names.append(found[1])
+    return tuple(sorted(names))
+
+
 def _command(
     text: str, voice: str, variant: str, speed: float, out: Path
 ) -> tuple[list[str], str | None]:
     """The argv and the standard input that synthesize ``text`` into ``out``."""
-    if voice == "espeak-ng":
+    if voice in ("espeak-ng", "mbrola"):  # MBROLA: espeak-ng's front end, its diphones
         argv = [
             "espeak-ng",
             "-v",
