@@ -211,7 +211,7 @@ def test_mbrola_speaks_its_diphone_voices_through_espeak_ng():
 
 
 def test_mbrola_english_voices_are_those_listed_with_their_database(tmp_path):
-    listing = """Pty Language       Age/Gender VoiceName          File                 Other Languages
+    listing = """Pty Language       Age/Gender VoiceName          File                 Other
  7  af              --/M      afrikaans-mbrola-1 mb/mb-af1
 11  en              --/M      en-afrikaans       mb/mb-af1-en
  3  en-uk           --/M      english-mb-en1     mb/mb-en1            (en-gb 3)(en 2)

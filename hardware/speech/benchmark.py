@@ -7,17 +7,18 @@
         [--model DIR|none] [--tune] [--tune-from JSON ...] [--target-refused R] [--json PATH]
         [--seed S]
 
-Speakers: every English espeak-ng voice (files under ``gmw/``; not its MBROLA ones) alone, every espeak-ng variant on one of those voices in turn, and every flite voice but
-``awb_time`` (a clock-only voice that cannot say other words). They are split once, by a fixed
-shuffle, into a tuning half and a held-out half; thresholds are chosen on the tuning half
-(``--tune``) and results are reported on the held-out half only (the default). The command
-network's rule is chosen on the tuning half's check speakers (``--half check``: those it was
-not trained on). Four more synthesizers are in neither half: ``--half festival`` (festival's
-voices; first the unseen test, now where choices across synthesizers are made), ``--half pico``
-(SVOX Pico's: the unseen test for one look, now spent), ``--half rhvoice`` (RHVoice's
-English voices but slt: the unseen test, looked at once per recognizer) and ``--half mbrola``
-(MBROLA's four English diphone voices through espeak-ng's front end: the newest unseen test);
-the last two are optional, from Debian's contrib and non-free components.
+Speakers: every English espeak-ng voice (files under ``gmw/``; not its MBROLA ones) alone,
+every espeak-ng variant on one of those voices in turn, and every flite voice but ``awb_time``
+(a clock-only voice that cannot say other words). They are split once, by a fixed shuffle, into
+a tuning half and a held-out half; thresholds are chosen on the tuning half (``--tune``) and
+results are reported on the held-out half only (the default). The command network's rule is
+chosen on the tuning half's check speakers (``--half check``: those it was not trained on).
+Four more synthesizers are in neither half: ``--half festival`` (festival's voices; first the
+unseen test, now where choices across synthesizers are made), ``--half pico`` (SVOX Pico's: the
+unseen test for one look, now spent), ``--half rhvoice`` (RHVoice's English voices but slt: the
+unseen test, looked at once per recognizer) and ``--half mbrola`` (MBROLA's four English
+diphone voices through espeak-ng's front end: the newest unseen test); the last two are
+optional, from Debian's contrib and non-free components.
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
 table in :mod:`~perturb_robot.hardware.speech.commands`), with NATO and with plain letters, at

@@ -6,8 +6,9 @@ festival``, festival's voices ``festvox-kdlpc16k festvox-us-slt-hts``), Pico is 
 ``ttspico`` (:mod:`~perturb_robot.hardware.speech.pico`), RHVoice is in Debian's non-free
 component (``apt-get install rhvoice rhvoice-english``, optional), and so are MBROLA's diphone
 voices, spoken through espeak-ng's text front end (``apt-get install mbrola mbrola-us1
-mbrola-us2 mbrola-us3 mbrola-en1``, optional); each runs as a subprocess writing a WAV file. ``speed`` is relative to each voice's natural rate (1.0): espeak-ng (MBROLA too) gets
-``-s round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``, festival
+mbrola-us2 mbrola-us3 mbrola-en1``, optional); each runs as a subprocess writing a WAV file.
+``speed`` is relative to each voice's natural rate (1.0): espeak-ng (MBROLA too) gets ``-s
+round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``, festival
 ``Duration_Stretch 1/speed`` (a voice named ``*_hts``: its HTS engine's rate ``-r speed``),
 Pico and RHVoice the rate ``round(100·speed)`` %. ``variant`` is the program's own voice name
 (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16"; festival's ``voice_NAME``,
