@@ -16,7 +16,7 @@ import pytest
 from perturb_robot.hardware.speech import commandnet as cn
 from perturb_robot.hardware.speech import tts
 from perturb_robot.hardware.speech.audio import SAMPLE_RATE
-from perturb_robot.hardware.speech.commands import FORMS, parse, sentence_trie, sentences
+from perturb_robot.hardware.speech.commands import FORMS, Command, parse, sentence_trie, sentences
 from perturb_robot.hardware.speech.errors import RecognizerError
 
 ALL = [s for f in FORMS for s in sentences(f.element)]
@@ -483,9 +483,10 @@ def test_the_network_recognizer_asks_pocketsphinx_where_unsure():
 
 @pytest.mark.skipif(not tts.available("espeak-ng"), reason="espeak-ng is not installed")
 def test_a_word_outside_the_language_is_refused():
-    """ "take fire foxtrot" is heard as "take fire delta" within a gap of 4, but the network
-    gave a word outside the language a high probability at some step: at the default
-    max_other it is a say-again naming that probability; at 1 it is believed."""
+    """ "take fire foxtrot" is heard as some command (every sentence of the network's graph is
+    one), but the network gave a word outside the language a high probability at some step:
+    believed from any gap, at the default max_other it is a say-again naming that
+    probability; at 1 it is believed."""
     import math
 
     from perturb_robot.errors import InvalidParameterError
@@ -493,19 +494,20 @@ def test_a_word_outside_the_language_is_refused():
 
     audio = _said("take fire foxtrot")
     heard = cn.shared_net().hear(audio)
-    assert heard.words == ["take", "fire", "delta"] and 0 < heard.gap < 4
+    said = " ".join(heard.words)
+    assert isinstance(parse(said), Command) and heard.gap > 0
     assert heard.other >= NET_MAX_OTHER
-    sure = math.exp(-4.0)
+    sure = math.exp(-(heard.gap + 1.0))
     vetoed = CommandNetRecognizer(min_confidence=sure, agreement=False)
     h = vetoed.recognize(audio)
     assert h.command is None and h.other == heard.other
     assert h.result.reason == (
-        f"heard a word outside the language in 'take fire delta' (probability "
+        f"heard a word outside the language in {said!r} (probability "
         f"{heard.other:.2f} >= {NET_MAX_OTHER:g})"
     )
     assert h.to_dict()["net_other"] == heard.other
     never = CommandNetRecognizer(min_confidence=sure, agreement=False, max_other=1.0)
-    assert never.recognize(audio).command == parse("take fire delta")
+    assert never.recognize(audio).command == parse(said)
     assert never.describe()["max_other"] == 1.0
     commands = _said("you take fire bravo and I take fire delta")
     assert cn.shared_net().hear(commands).other < 0.01  # a command: nothing outside heard

@@ -634,16 +634,16 @@ class PocketsphinxRecognizer(Recognizer):
 
 
 # the command network's command is believed within NET_BELIEVED_GAP nats of what it heard, or
-# within NET_AGREED_GAP where pocketsphinx heard the same command: the largest gaps (steps of 0.5)
-# and the best right refusing >= 90 % of out-of-grammar sentences and of sounds on the tuning
-# half's check speakers (README)
+# within NET_AGREED_GAP where pocketsphinx heard the same command, and never where the network
+# gave a word outside the language NET_MAX_OTHER at some step: for the shipped weights, chosen
+# together on two draws of the tuning half's check speakers (gaps in steps of 0.5): the most
+# commands right refusing >= 95 % of out-of-grammar sentences and of sounds, then the fewest
+# wrong, then the smallest gaps (README). The equal gaps mean pocketsphinx's agreement adds
+# nothing for this network: it is never asked.
 NET_BELIEVED_GAP = 1.5
-NET_AGREED_GAP = 6.0
+NET_AGREED_GAP = 1.5
 NET_MIN_CONFIDENCE = math.exp(-NET_BELIEVED_GAP)
-# ... but never where the network gave a word outside the language this probability at some
-# step: the largest refusing >= 95 % of out-of-grammar sentences and of sounds on two draws of
-# the check speakers (README)
-NET_MAX_OTHER = 0.3
+NET_MAX_OTHER = 0.2
 
 
 class CommandNetRecognizer(Recognizer):

@@ -4,7 +4,8 @@ half: ``python -m perturb_robot.hardware.speech.train_commandnet [--out PATH] [-
 
 Speakers: the benchmark's tuning half, less its **check speakers** (every fourth of each
 program, :func:`~perturb_robot.hardware.speech.benchmark.check_speakers`: the recognizer's rule
-is chosen on them; nothing of the held-out half is used). Each
+is chosen on them; nothing of the held-out half is used), and by default festival's and Pico's
+two voices each (``--half festival``, ``--half pico``; RHVoice and MBROLA stay unseen). Each
 training speaker says every phrasing of the benchmark in both letter styles ``repeats`` times
 (letters and speed drawn, speed 0.75–1.5) and :data:`OTHER_SENTENCES` (everyday sentences and
 near-commands such as "take fire golf"; none is one of the benchmark's out-of-grammar
@@ -46,6 +47,12 @@ from perturb_robot.outputs import OutputPathError, check_output, write_atomic
 from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
+# the shipped weights' recipe: each tuning speaker says every phrasing REPEATS times, festival's
+# and Pico's two voices each FESTIVAL_REPEATS and PICO_REPEATS times (README: "The shipped
+# network")
+REPEATS = 5
+FESTIVAL_REPEATS = 12
+PICO_REPEATS = 12
 # the options' upper bounds (every utterance is held in memory while training)
 MAX_EPOCHS = 500
 MAX_REPEATS = 32
@@ -289,13 +296,13 @@ def save_weights(out: Path, params: dict, meta: dict) -> Path:
 def train(
     out: Path,
     epochs: int = 32,
-    repeats: int = 4,
+    repeats: int = REPEATS,
     seed: int = TRAIN_SEED,
     batch_size: int = 32,
     lr: float = 2e-3,
     vtlp: float = 0.0,
-    festival_repeats: int = 0,
-    pico_repeats: int = 0,
+    festival_repeats: int = FESTIVAL_REPEATS,
+    pico_repeats: int = PICO_REPEATS,
 ) -> dict:
     t0 = time.time()
     speakers = training_speakers()
@@ -394,9 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--repeats",
         type=int,
-        default=4,
-        help=f"times each phrasing is said (default 4; 1 to {MAX_REPEATS}: all of it is held "
-        "in memory)",
+        default=REPEATS,
+        help=f"times each phrasing is said (default {REPEATS}; 1 to {MAX_REPEATS}: all of it is "
+        "held in memory)",
     )
     p.add_argument(
         "--seed", type=int, default=TRAIN_SEED, help=f"default {TRAIN_SEED}; 0 to {2**31 - 1}"
@@ -411,18 +418,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--festival-repeats",
         type=int,
-        default=0,
+        default=FESTIVAL_REPEATS,
         metavar="R",
         help="festival's two voices (the benchmark's --half festival) also train, saying "
-        f"every phrasing R times (default 0: not trained on; at most {MAX_OTHER_REPEATS})",
+        f"every phrasing R times (default {FESTIVAL_REPEATS}; 0: not trained on; at most "
+        f"{MAX_OTHER_REPEATS})",
     )
     p.add_argument(
         "--pico-repeats",
         type=int,
-        default=0,
+        default=PICO_REPEATS,
         metavar="R",
         help="Pico's two voices (the benchmark's --half pico) also train, saying every phrasing "
-        f"R times (default 0: not trained on; at most {MAX_OTHER_REPEATS})",
+        f"R times (default {PICO_REPEATS}; 0: not trained on; at most {MAX_OTHER_REPEATS})",
     )
     return p
 
