@@ -715,6 +715,7 @@ def cmd_hear(args: argparse.Namespace) -> int:
         _check_outputs(args, inputs=args.files)
     argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
     argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
+    argv += ["--pad", args.pad] if args.pad is not None else []
     if args.acoustic_model is not None:  # checked here: one line, before any decoding
         from perturb_robot.hardware.speech.recognizer import acoustic_model_arg
 
@@ -1047,6 +1048,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the recognizer (default: vosk when a model is configured, else "
                     "pocketsphinx; commandnet: the command network)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
+    he.add_argument("--pad", metavar="S", help="seconds of silence at each end of every file "
+                    "(0 to 2; default 0): 0.25 for files cut at the speech, never for "
+                    "recordings")  # fmt: skip
     he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     he.add_argument(
         "--second-opinion", metavar="moonshine|moonshine+net|none", help=SECOND_OPINION_HELP

@@ -311,6 +311,24 @@ def test_vosk_code_path_with_a_non_english_model():
 
 
 @needs_espeak
+def test_hear_pads_files_cut_at_the_speech_where_asked(tmp_path, capsys):
+    """A synthesizer's file starts and ends at the speech; the command network, which loses a
+    word that reaches an end, hears it with --pad's silence around it."""
+    said = "you take fire bravo and I take fire delta"
+    cut = write_wav(tmp_path / "cut.wav", tts.synthesize(said))
+    assert hear.main([str(cut), "--engine", "commandnet", "--pad", "0.25", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["command"] == parse(said).to_dict()
+    for bad in ("-0.1", "2.5", "nan", "x"):
+        with pytest.raises(SystemExit) as e:
+            hear.main([str(cut), "--pad", bad])
+        assert e.value.code == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert f"--pad: {bad!r}: expected seconds from 0 to 2" in line
+    with pytest.raises(InvalidParameterError, match="pad_s=True"):
+        hear.hear_files([cut], pad_s=True)
+
+
+@needs_espeak
 def test_hear_main_prints_and_writes_json(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv(VOSK_MODEL_ENV, raising=False)
     a = write_wav(tmp_path / "a.wav", tts.synthesize("you take bravo and I take delta"))

@@ -1,8 +1,9 @@
 """``hear``: recognize WAV files and print each one's parsed command — for checking a microphone
 set-up and for tests.
 
-    python -m perturb_robot.hardware.speech.hear FILE.wav ... [--engine pocketsphinx|vosk]
-        [--vosk-model DIR] [--acoustic-model DIR|none]
+    python -m perturb_robot.hardware.speech.hear FILE.wav ...
+        [--engine pocketsphinx|commandnet|vosk] [--vosk-model DIR] [--acoustic-model DIR|none]
+        [--pad S]
         [--second-opinion moonshine|moonshine+net|none] [--json [PATH]]
 
 Each file is one utterance. Its entry is ``{"file": ..., "text": ..., "command": {"kind":
@@ -16,13 +17,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import warnings
 from collections.abc import Sequence
 
+import numpy as np
+
 from perturb_robot.errors import InvalidParameterError, PerturbRobotError
-from perturb_robot.hardware.speech.audio import WavSource
+from perturb_robot.hardware.speech.audio import SAMPLE_RATE, UTTERANCE_PAD_S, WavSource
 from perturb_robot.hardware.speech.commands import SayAgain
 from perturb_robot.hardware.speech.errors import RecognizerFallbackWarning, SpeechError
 from perturb_robot.hardware.speech.recognizer import (
@@ -38,6 +42,8 @@ from perturb_robot.hardware.speech.recognizer import (
 from perturb_robot.outputs import check_output, write_json
 from perturb_robot.parsing import OneLineParser
 
+MAX_PAD_S = 2.0  # --pad
+
 
 def hear_files(
     paths: Sequence[str | os.PathLike],
@@ -46,17 +52,25 @@ def hear_files(
     *,
     recognizer: Recognizer | None = None,
     sources: Sequence[WavSource] | None = None,
+    pad_s: float = 0.0,
 ) -> list[dict]:
     """Each file's text and parsed command (None: say again), one recognizer for all files,
     reset before each file so that no file's result depends on the files before it. Raises
     :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or unreadable
-    file. ``sources``: the files already read by :func:`read_wavs`."""
+    file. ``sources``: the files already read by :func:`read_wavs`. ``pad_s``: seconds of
+    silence put at each end of every file first, for files cut at the speech (a synthesizer's):
+    the command network loses a word that reaches an end (README); not for recordings, whose
+    background at the ends silence before it would spoil."""
+    if isinstance(pad_s, bool) or not isinstance(pad_s, int | float) or not 0 <= pad_s <= MAX_PAD_S:
+        raise InvalidParameterError(f"pad_s={pad_s!r}: expected seconds from 0 to {MAX_PAD_S:g}")
     sources = read_wavs(paths) if sources is None else sources
     rec = recognizer if recognizer is not None else make_recognizer(engine, vosk_model)
+    pad = np.zeros(round(pad_s * SAMPLE_RATE), np.int16)
     out = []
     for path, source in zip(paths, sources, strict=True):
         rec.reset()
-        h = rec.recognize(source.samples)
+        samples = np.concatenate([pad, source.samples, pad]) if len(pad) else source.samples
+        h = rec.recognize(samples)
         entry = {"file": str(path), "text": h.text, "command": h.result.to_dict(),
                  "confidence": h.confidence}  # fmt: skip
         if h.second is not None:
@@ -97,6 +111,16 @@ def _acoustic_model(text: str):
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+def _pad(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 <= value <= MAX_PAD_S:  # nan fails too
+        raise argparse.ArgumentTypeError(f"{text!r}: expected seconds from 0 to {MAX_PAD_S:g}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="hear", description="Recognize spoken commands in WAV files (offline).")
     p.add_argument("files", nargs="+", metavar="FILE.wav", help="one utterance per file")
@@ -120,6 +144,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR|none",
         help="pocketsphinx's acoustic model: its parameter files from DIR, or none for "
         "pocketsphinx's own (default: adapted to the benchmark's tuning voices)",
+    )
+    p.add_argument(
+        "--pad",
+        type=_pad,
+        default=0.0,
+        metavar="S",
+        help=f"seconds of silence put at each end of every file (0 to {MAX_PAD_S:g}; default 0): "
+        f"{UTTERANCE_PAD_S:g} for files cut at the speech, such as a synthesizer's, which the "
+        "command network would lose a word of; never for recordings",
     )
     p.add_argument(
         "--second-opinion",
@@ -165,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         for w in caught:
             print(f"hear: {w.message}", file=sys.stderr)
-        entries = hear_files(args.files, recognizer=recognizer, sources=sources)
+        entries = hear_files(args.files, recognizer=recognizer, sources=sources, pad_s=args.pad)
     except SpeechError as e:
         print(f"hear: {e}", file=sys.stderr)
         return 2
