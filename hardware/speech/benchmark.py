@@ -17,7 +17,7 @@ Four more synthesizers are in neither half: ``--half festival`` (festival's voic
 unseen test, now where choices across synthesizers are made), ``--half pico`` (SVOX Pico's: the
 unseen test for one look, now spent), ``--half rhvoice`` (RHVoice's English voices but slt: the
 unseen test, looked at once per recognizer) and ``--half mbrola`` (MBROLA's four English
-diphone voices through espeak-ng's front end: the newest unseen test); the last two are
+diphone voices through espeak-ng's front end, looked at once); the last two are
 optional, from Debian's contrib and non-free components.
 
 Each speaker says the command language: every phrasing of :data:`PHRASINGS` (every form of the
@@ -84,11 +84,12 @@ FLITE_VOICES = ("kal", "kal16", "awb", "rms", "slt")  # awb_time speaks only clo
 FESTIVAL_VOICES = ("ked_diphone", "cmu_us_slt_arctic_hts")
 # a fourth, in neither half: SVOX Pico's two English voices (the unseen test for one look)
 PICO_VOICES = ("en-US", "en-GB")
-# a fifth, in neither half and used for no choice: RHVoice's English voices but slt, whose
+# a fifth, in neither half, looked at once per recognizer: RHVoice's English voices but slt, whose
 # speaker is flite's slt and festival's cmu_us_slt_arctic_hts, whom the recognizers have heard
 RHVOICE_VOICES = ("alan", "bdl", "clb", "evgeniy-eng", "lyubov")
-# a sixth, in neither half: MBROLA's English diphone voices (recorded people, American female,
-# two American males, a British male), said through espeak-ng's text front end
+# a sixth, in neither half, looked at once per recognizer: MBROLA's English diphone voices
+# (recorded people: an American female, two American males, a British male), said through
+# espeak-ng's text front end
 MBROLA_VOICES = ("mb-us1", "mb-us2", "mb-us3", "mb-en1")
 OTHER_SYNTHESIZERS = {
     "festival": FESTIVAL_VOICES,
@@ -705,8 +706,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="default: heldout (with --tune: tuning); check: the tuning half's check speakers; "
         "festival: festival's voices (where choices across synthesizers are made); pico: SVOX "
-        "Pico's voices (looked at once); rhvoice: RHVoice's (an unseen test); mbrola: MBROLA's "
-        "(the newest unseen test); --tune takes tuning or check",
+        "Pico's voices (looked at once); rhvoice: RHVoice's, mbrola: MBROLA's (unseen tests, "
+        "looked at once per recognizer); --tune takes tuning or check",
     )
     p.add_argument(
         "--per-speaker",

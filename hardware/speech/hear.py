@@ -59,8 +59,8 @@ def hear_files(
     :class:`~perturb_robot.hardware.speech.errors.AudioFileError` for a missing or unreadable
     file. ``sources``: the files already read by :func:`read_wavs`. ``pad_s``: seconds of
     silence put at each end of every file first, for files cut at the speech (a synthesizer's):
-    the command network loses a word that reaches an end (README); not for recordings, whose
-    background at the ends silence before it would spoil."""
+    the command network loses a word that reaches an end; not for recordings, where silence
+    before their background spoils what the network hears (README)."""
     if isinstance(pad_s, bool) or not isinstance(pad_s, int | float) or not 0 <= pad_s <= MAX_PAD_S:
         raise InvalidParameterError(f"pad_s={pad_s!r}: expected seconds from 0 to {MAX_PAD_S:g}")
     sources = read_wavs(paths) if sources is None else sources

@@ -48,8 +48,8 @@ from perturb_robot.parsing import OneLineParser
 
 TRAIN_SEED = 7
 # the shipped weights' recipe: each tuning speaker says every phrasing REPEATS times, festival's
-# and Pico's two voices each FESTIVAL_REPEATS and PICO_REPEATS times (README: "The shipped
-# network")
+# and Pico's two voices each FESTIVAL_REPEATS and PICO_REPEATS times (README: "The third
+# network (shipped)")
 REPEATS = 5
 FESTIVAL_REPEATS = 12
 PICO_REPEATS = 12
