@@ -713,21 +713,23 @@ def cmd_hear(args: argparse.Namespace) -> int:
 
     if args.json != "-":
         _check_outputs(args, inputs=args.files)
-    argv = [*args.files, *(["--engine", args.engine] if args.engine else [])]
-    argv += ["--vosk-model", args.vosk_model] if args.vosk_model else []
-    argv += ["--pad", args.pad] if args.pad is not None else []
+    # each option as --name=VALUE and the files after "--": a value or a file name starting with
+    # "-" is passed on as it is
+    argv = [f"--engine={args.engine}"] if args.engine else []
+    argv += [f"--vosk-model={args.vosk_model}"] if args.vosk_model else []
+    argv += [f"--pad={args.pad}"] if args.pad is not None else []
     if args.acoustic_model is not None:  # checked here: one line, before any decoding
         from perturb_robot.hardware.speech.recognizer import acoustic_model_arg
 
         acoustic_model_arg(args.acoustic_model)
-        argv += ["--acoustic-model", args.acoustic_model]
+        argv += [f"--acoustic-model={args.acoustic_model}"]
     if args.second_opinion is not None:
         from perturb_robot.hardware.speech.recognizer import second_opinion_arg
 
         second_opinion_arg(args.second_opinion, args.engine or "auto")
-        argv += ["--second-opinion", args.second_opinion]
-    argv += ["--json", args.json] if args.json else []
-    return hear_main(argv)
+        argv += [f"--second-opinion={args.second_opinion}"]
+    argv += [f"--json={args.json}"] if args.json else []
+    return hear_main([*argv, "--", *args.files])
 
 
 def cmd_hardware(args: argparse.Namespace) -> int:
@@ -1049,7 +1051,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "pocketsphinx; commandnet: the command network)")  # fmt: skip
     he.add_argument("--vosk-model", metavar="DIR", help="vosk model (or $VOSK_MODEL_PATH)")
     he.add_argument("--pad", metavar="S", help="seconds of silence at each end of every file "
-                    "(0 to 2; default 0): 0.25 for files cut at the speech, never for "
+                    "(0 to 0.5; default 0): 0.25 for files cut at the speech, never for "
                     "recordings")  # fmt: skip
     he.add_argument("--acoustic-model", metavar="DIR|none", help=ACOUSTIC_MODEL_HELP)
     he.add_argument(

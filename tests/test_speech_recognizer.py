@@ -311,21 +311,31 @@ def test_vosk_code_path_with_a_non_english_model():
 
 
 @needs_espeak
-def test_hear_pads_files_cut_at_the_speech_where_asked(tmp_path, capsys):
+def test_hear_pads_files_cut_at_the_speech_where_asked(tmp_path, capsys, monkeypatch):
     """A synthesizer's file starts and ends at the speech; the command network, which loses a
     word that reaches an end, hears it with --pad's silence around it."""
     said = "you take fire bravo and I take fire delta"
     cut = write_wav(tmp_path / "cut.wav", tts.synthesize(said))
     assert hear.main([str(cut), "--engine", "commandnet", "--pad", "0.25", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["command"] == parse(said).to_dict()
-    for bad in ("-0.1", "2.5", "nan", "x"):
+    for bad in ("-0.1", "0.6", "nan", "x"):
         with pytest.raises(SystemExit) as e:
-            hear.main([str(cut), "--pad", bad])
+            hear.main([str(cut), f"--pad={bad}"])
         assert e.value.code == 2
         (line,) = capsys.readouterr().err.splitlines()
-        assert f"--pad: {bad!r}: expected seconds from 0 to 2" in line
+        assert f"--pad: {bad!r}: expected seconds from 0 to 0.5" in line
     with pytest.raises(InvalidParameterError, match="pad_s=True"):
         hear.hear_files([cut], pad_s=True)
+    assert hear.hear_files([cut], "commandnet", pad_s=np.float32(0.25))[0]["command"] is not None
+    from perturb_robot.cli import main as cli_main  # passes the value and the files on as given
+
+    with pytest.raises(SystemExit) as e:
+        cli_main(["hear", "--pad=-inf", str(cut)])
+    assert e.value.code == 2 and "--pad: '-inf': expected" in capsys.readouterr().err
+    write_wav(tmp_path / "-cut.wav", tts.synthesize(said))
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["hear", "--engine", "commandnet", "--pad", "0.25", "--", "-cut.wav"]) == 0
+    assert "-> suggest human=D robot=B" in capsys.readouterr().out
 
 
 @needs_espeak

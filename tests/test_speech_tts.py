@@ -200,6 +200,15 @@ def test_rhvoice_speaks_its_english_voices_at_the_speed_asked():
         tts.synthesize("\u043f\u0440\u0438\u0432\u0435\u0442", "rhvoice")  # Cyrillic
 
 
+@needs_espeak
+def test_text_the_program_says_only_silence_of_is_refused():
+    """espeak-ng (and MBROLA through it) says nothing for a digit of another script."""
+    with pytest.raises(SynthesisError, match="made only silence of '\u0663'"):
+        tts.synthesize("\u0663", "espeak-ng")
+    with pytest.raises(InvalidParameterError, match="voice 'MBROLA'"):
+        tts.installed_variants("MBROLA")
+
+
 @needs_mbrola
 def test_mbrola_speaks_its_diphone_voices_through_espeak_ng():
     a, b = (tts.synthesize("you take fire bravo", "mbrola", 1.0, v) for v in ("mb-us1", "mb-us2"))

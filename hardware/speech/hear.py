@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import numbers
 import os
 import sys
 import warnings
@@ -42,7 +43,9 @@ from perturb_robot.hardware.speech.recognizer import (
 from perturb_robot.outputs import check_output, write_json
 from perturb_robot.parsing import OneLineParser
 
-MAX_PAD_S = 2.0  # --pad
+# --pad's largest: the network learned with 0.1-0.5 s of silence around each utterance, and
+# hears clean files padded with a second of it wrongly
+MAX_PAD_S = 0.5
 
 
 def hear_files(
@@ -61,7 +64,11 @@ def hear_files(
     silence put at each end of every file first, for files cut at the speech (a synthesizer's):
     the command network loses a word that reaches an end; not for recordings, where silence
     before their background spoils what the network hears (README)."""
-    if isinstance(pad_s, bool) or not isinstance(pad_s, int | float) or not 0 <= pad_s <= MAX_PAD_S:
+    if (
+        isinstance(pad_s, bool)
+        or not isinstance(pad_s, numbers.Real)
+        or not 0 <= pad_s <= MAX_PAD_S
+    ):
         raise InvalidParameterError(f"pad_s={pad_s!r}: expected seconds from 0 to {MAX_PAD_S:g}")
     sources = read_wavs(paths) if sources is None else sources
     rec = recognizer if recognizer is not None else make_recognizer(engine, vosk_model)

@@ -8,7 +8,8 @@ component (``apt-get install rhvoice rhvoice-english``, optional), and so are MB
 voices, spoken through espeak-ng's text front end (``apt-get install mbrola mbrola-us1
 mbrola-us2 mbrola-us3 mbrola-en1``, optional); each runs as a subprocess writing a WAV file.
 ``speed`` is relative to each voice's natural rate (1.0): espeak-ng (MBROLA too) gets ``-s
-round(175·speed)`` words per minute, flite ``duration_stretch = 1/speed``, festival
+round(175·speed)`` words per minute (its audio 1.47 times shorter at 1.4 and 2.3 at 2.0;
+MBROLA's 1.55 and 2.8), flite ``duration_stretch = 1/speed``, festival
 ``Duration_Stretch 1/speed`` (a voice named ``*_hts``: its HTS engine's rate ``-r speed``),
 Pico and RHVoice the rate ``round(100·speed)`` %. ``variant`` is the program's own voice name
 (espeak-ng ``-v``, e.g. "en-us+f2"; flite ``-voice``, e.g. "kal16"; festival's ``voice_NAME``,
@@ -79,6 +80,8 @@ SPEED_RANGE = (0.5, 2.0)
 TIMEOUT_S = 30.0
 # one utterance (audio longer than audio.MAX_WAV_SECONDS is refused after its synthesis)
 MAX_TEXT = 2000
+# audio whose loudest sample is this or under (-54 dBFS) is silence, not speech
+SILENT_PEAK = 64
 # espeak-ng reads a lone capital A before another word as the article ("a#"); a comma after it
 # makes it the letter, as a person would say it
 _LONE_A = re.compile(r"\bA\b(?=\s+\w)")
@@ -128,7 +131,7 @@ def installed_variants(voice: str) -> tuple[str, ...] | None:
     here; None for espeak-ng, whose variants combine freely): flite speaks an unknown name with
     its default voice without a word, festival fails on it, RHVoice speaks it with its default
     voice, espeak-ng an MBROLA voice without its database not at all."""
-    if voice == "pico":
+    if check_voice(voice) == "pico":
         return pico.languages()
     if voice == "rhvoice":
         return _rhvoice_english()
@@ -289,11 +292,16 @@ def synthesize(
                 f"{done.stderr.strip()}"
             )
         try:
-            return WavSource(out).samples
+            samples = WavSource(out).samples
         except AudioFileError as e:  # e.g. digits read one by one at a slow speed: too long
             raise SynthesisError(
                 f"{program} on {_shown(text)}: {e}".replace(repr(str(out)), "its audio")
             ) from e
+    if not len(samples) or int(np.abs(samples.astype(np.int32)).max()) <= SILENT_PEAK:
+        raise SynthesisError(  # e.g. espeak-ng on a digit of another script
+            f"{program} made only silence of {_shown(text)}: nothing in it it could say"
+        )
+    return samples
 
 
 def play(samples: np.ndarray, device: int | str | None = None) -> None:
