@@ -37,7 +37,6 @@ import math
 import platform
 import random
 import re
-import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -121,11 +120,8 @@ class Speaker:
 
 
 def _espeak_list(kind: str) -> list[str]:
-    out = subprocess.run(
-        ["espeak-ng", f"--voices={kind}"], capture_output=True, text=True, check=True, timeout=30
-    ).stdout
-    rows = [line.split() for line in out.splitlines()[1:] if line.strip()]
-    return [r[4].removeprefix("!v/") for r in rows if len(r) >= 5]
+    """The files of espeak-ng's ``--voices=KIND`` listing, as ``-v`` takes them."""
+    return [r[4].removeprefix("!v/") for r in tts.listing_rows(tts.espeak_listing(kind))]
 
 
 def espeak_voices() -> list[str]:

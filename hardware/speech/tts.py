@@ -136,13 +136,7 @@ def installed_variants(voice: str) -> tuple[str, ...] | None:
     if voice == "rhvoice":
         return _rhvoice_english()
     if voice == "mbrola":
-        try:
-            done = subprocess.run(
-                ["espeak-ng", "--voices=mb"], capture_output=True, text=True, timeout=TIMEOUT_S
-            )
-        except (OSError, subprocess.TimeoutExpired) as e:
-            raise SynthesisError(f"espeak-ng could not list its MBROLA voices: {e}") from e
-        return _mbrola_english(done.stdout)
+        return _mbrola_english(espeak_listing("mb"))
     if voice == "flite":
         argv, stdin = ["flite", "-lv"], None
     elif voice == "festival":
@@ -170,14 +164,35 @@ def _rhvoice_english(folder: Path = RHVOICE_VOICES) -> tuple[str, ...]:
     return tuple(names)
 
 
+@cache
+def espeak_listing(kind: str) -> str:
+    """espeak-ng's ``--voices=KIND`` listing ("en", "variant", "mb"), as it prints it."""
+    try:
+        done = subprocess.run(
+            ["espeak-ng", f"--voices={kind}"],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError) as e:
+        raise SynthesisError(f"espeak-ng could not list its voices (--voices={kind}): {e}") from e
+    return done.stdout
+
+
+def listing_rows(listing: str) -> list[list[str]]:
+    """An espeak-ng voice ``listing``'s rows, its header left out, each as its columns
+    (priority, language, age/gender, voice name, file, other languages)."""
+    return [fields for line in listing.splitlines()[1:] if len(fields := line.split()) >= 5]
+
+
 def _mbrola_english(listing: str, folder: Path = MBROLA_DATABASES) -> tuple[str, ...]:
     """The English voices in espeak-ng's ``--voices=mb`` ``listing`` (their language "en" or
     "en-..."; a file ``mb/mb-NAME`` or ``mb/mb-NAME-en``) whose database ``folder/NAME/NAME``
     is installed, as ``-v`` names."""
     names = []
-    for line in listing.splitlines()[1:]:
-        fields = line.split()
-        if len(fields) < 5 or not re.fullmatch(r"en(-.*)?", fields[1].lower()):
+    for fields in listing_rows(listing):
+        if not re.fullmatch(r"en(-.*)?", fields[1].lower()):
             continue
         found = re.fullmatch(r"mb/(mb-([a-z]+[0-9]+)(-en)?)", fields[4])
         if found and (folder / found[2] / found[2]).is_file():
